@@ -1,0 +1,77 @@
+# delay_comp_ros: two commands on a fresh clone with Python 3.11 and make:
+#   make demo   the paper scenario through the ROS stack (lockstep), then its summary
+#   make test   ruff + mypy (core) + pytest with the ROS environment set
+# Everything runs from .venv, created or updated from requirements/*.txt (idempotent: a stamp file
+# depends on the requirements files, so an unchanged venv costs nothing).
+
+PYTHON      ?= python3.11
+VENV        ?= .venv
+VPY         := $(VENV)/bin/python
+PIP_LOG     := $(VENV)/pip-install.log
+REQS        := requirements/base.txt requirements/ros.txt requirements/dev.txt
+STAMP_REQS  := $(VENV)/.stamp-requirements
+STAMP_PKG   := $(VENV)/.stamp-package
+PKG         := delay_comp_ros
+EXES        := simulator_node predictor_node logger_node bag_player_node
+PYTEST_ARGS ?=
+DEMO_ARGS   ?=
+
+# The environment every rclpy process needs (see README, "Installing"). ROS_DOMAIN_ID and
+# ROS_LOG_DIR are chosen per run inside the recipes (shell $$ = the recipe's shell pid).
+ROS_ENV := AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
+           RCUTILS_COLORIZED_OUTPUT=0 PYTHONUNBUFFERED=1
+define with_ros_env
+logdir=$$(mktemp -d -t delay_comp_ros_log.XXXXXX); \
+domain=$${ROS_DOMAIN_ID:-$$(( $$$$ % 100 + 1 ))}; \
+echo "ROS_DOMAIN_ID=$$domain ROS_LOG_DIR=$$logdir"; \
+env $(ROS_ENV) ROS_DOMAIN_ID=$$domain ROS_LOG_DIR=$$logdir $(1); rc=$$?; \
+rm -rf "$$logdir"; exit $$rc
+endef
+
+.PHONY: venv test lint demo bench clean distclean
+
+venv: $(STAMP_PKG)
+
+$(STAMP_REQS): $(REQS)
+	@test -x $(VPY) || { echo "venv: creating $(VENV) with $(PYTHON)"; $(PYTHON) -m venv $(VENV); }
+	@echo "venv: installing $(REQS) (log: $(PIP_LOG))"
+	@$(VPY) -m pip install $(addprefix -r ,$(REQS)) >$(PIP_LOG) 2>&1 \
+	  || { tail -n 25 $(PIP_LOG); echo "venv: pip failed, full log in $(PIP_LOG)"; exit 1; }
+	@touch $@
+
+# The package goes into the venv twice over: an editable install (imports and console scripts in
+# $(VENV)/bin, live with the source tree), plus the layout `ros2 run` and ament_index_python look
+# for under the prefix $(VENV): lib/$(PKG)/<exe> (links to the console scripts), the ament index
+# marker, and share/$(PKG)/{package.xml,config,launch} (links into the source tree).
+$(STAMP_PKG): $(STAMP_REQS) setup.py setup.cfg package.xml
+	@echo "venv: installing $(PKG) (editable) into $(VENV)"
+	@$(VPY) -m pip install --no-deps --no-build-isolation -e . >>$(PIP_LOG) 2>&1 \
+	  || { tail -n 25 $(PIP_LOG); echo "venv: pip failed, full log in $(PIP_LOG)"; exit 1; }
+	@mkdir -p $(VENV)/lib/$(PKG) $(VENV)/share/ament_index/resource_index/packages $(VENV)/share/$(PKG)
+	@for exe in $(EXES); do ln -sfn ../../bin/$$exe $(VENV)/lib/$(PKG)/$$exe; done
+	@cp resource/$(PKG) $(VENV)/share/ament_index/resource_index/packages/$(PKG)
+	@for item in package.xml config launch; do \
+	  rm -rf $(VENV)/share/$(PKG)/$$item; ln -sfn $(CURDIR)/$$item $(VENV)/share/$(PKG)/$$item; done
+	@touch $@
+
+lint: venv
+	$(VENV)/bin/ruff check .
+	@if [ -d $(PKG)/core ]; then $(VENV)/bin/mypy $(PKG)/core; else echo "mypy: no $(PKG)/core yet"; fi
+
+test: lint
+	@$(call with_ros_env,$(VPY) -m pytest $(PYTEST_ARGS))
+
+demo: venv
+	@$(call with_ros_env,$(VENV)/bin/delay-comp simulate --system unicycle --predictor exact \
+	  --x0 1,1,1 --T 10 --dt 0.001 --delays 0.25,0.6 $(DEMO_ARGS))
+
+bench: venv
+	@$(call with_ros_env,$(VENV)/bin/delay-comp bench predictors)
+	@$(call with_ros_env,$(VPY) bench/ros_lockstep.py)
+
+clean:
+	rm -rf build install log .pytest_cache .ruff_cache .mypy_cache *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)

@@ -1,0 +1,1 @@
+"""Thin rclpy nodes around the pure core (simulator, predictor, logger, bag player)."""

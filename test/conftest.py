@@ -1,0 +1,222 @@
+"""Shared pytest fixtures for tests that start real ROS 2 processes.
+
+Fixtures (all function scoped unless noted):
+
+* ``repo_root`` (session): the repository root, a ``Path``.
+* ``ros_env``: a ``dict`` environment for a child rclpy process: the current environment plus
+  ``AMENT_PREFIX_PATH`` (the venv prefix, where ``make venv`` put the ament index marker, unless
+  already set), ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a ``ROS_DOMAIN_ID`` of its own
+  (1..100, distinct for each test of this run, random base per run so that concurrent runs
+  rarely meet), ``ROS_LOG_DIR`` under the test's ``tmp_path``, ``PYTHONUNBUFFERED=1``.
+  Use ``ros_env["ROS_DOMAIN_ID"]`` to join the same domain from another process.
+* ``spawn``: a factory ``spawn(cmd, *, name=None, env=None, cwd=None) -> Child`` that starts
+  a child process with stdout and stderr merged into ``tmp_path/<name>.log`` (no pipes to fill),
+  in a new session. Every child still alive at teardown is stopped (SIGINT, then SIGTERM, then
+  SIGKILL of its process group, each after a bounded wait), and the Fast DDS shared-memory files
+  (``/dev/shm/fastrtps_*``, ``/dev/shm/sem.fastrtps_*``) that appeared during the test and are
+  held open by no process are removed.
+* ``node_cmd``: ``node_cmd("predictor_node", "--ros-args", ...)`` builds the command line that
+  runs a node of this package with the test interpreter (``python -m
+  delay_comp_ros.nodes.<exe>``), so the tests do not depend on where console scripts landed.
+
+``Child`` offers ``wait_for(pattern, timeout)`` (regex on the log, raises ``TimeoutError`` with
+the log tail), ``wait(timeout)`` (exit code or ``TimeoutError``), ``stop(timeout)`` (SIGINT, then
+escalation; returns the exit code), ``output()`` and ``alive``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHM_DIR = Path("/dev/shm")
+_DOMAIN_BASE = random.Random(os.getpid() ^ time.time_ns()).randrange(100)
+_DOMAIN_COUNTER = itertools.count()
+
+
+def next_domain_id() -> int:
+    """A ROS_DOMAIN_ID in 1..100 distinct from the previous 99 of this test run."""
+    return 1 + (_DOMAIN_BASE + next(_DOMAIN_COUNTER)) % 100
+
+
+def ros_environment(log_dir: Path, domain_id: int | None = None) -> dict[str, str]:
+    """The environment a child rclpy process needs (see the module docstring)."""
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", str(Path(sys.prefix)))
+    if not env["AMENT_PREFIX_PATH"]:
+        env["AMENT_PREFIX_PATH"] = str(Path(sys.prefix))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(next_domain_id() if domain_id is None else domain_id)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env["ROS_LOG_DIR"] = str(log_dir)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    return env
+
+
+class Child:
+    """A child process whose merged output goes to a log file."""
+
+    def __init__(self, name: str, proc: subprocess.Popen[bytes], log_path: Path) -> None:
+        self.name = name
+        self.proc = proc
+        self.log_path = log_path
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def output(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+
+    def tail(self, n: int = 40) -> str:
+        return "\n".join(self.output().splitlines()[-n:])
+
+    def wait_for(self, pattern: str, timeout: float) -> re.Match[str]:
+        """Wait until the log matches ``pattern``; TimeoutError (with the log tail) otherwise."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        while True:
+            match = regex.search(self.output())
+            if match:
+                return match
+            if not self.alive:
+                raise RuntimeError(
+                    f"{self.name} exited (rc={self.proc.returncode}) before /{pattern}/:\n"
+                    f"{self.tail()}"
+                )
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{self.name}: no /{pattern}/ in {timeout} s:\n{self.tail()}")
+            time.sleep(0.05)
+
+    def wait(self, timeout: float) -> int:
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired as exc:
+            raise TimeoutError(f"{self.name} still running after {timeout} s:\n{self.tail()}") from exc
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL of the process group; returns the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if not self.alive:
+                break
+            self.proc.send_signal(sig)
+            try:
+                return self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        if self.alive:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.proc.wait(5)
+        return int(self.proc.returncode)
+
+
+def _shm_files() -> set[str]:
+    if not SHM_DIR.is_dir():
+        return set()
+    return {p.name for p in SHM_DIR.iterdir() if "fastrtps" in p.name}
+
+
+def _open_shm_paths() -> set[str]:
+    """Basenames of /dev/shm files any process here has open or mapped."""
+    held: set[str] = set()
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            for fd in (proc / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("/dev/shm/"):
+                    held.add(target.rsplit("/", 1)[1])
+            for line in (proc / "maps").read_text().splitlines():
+                if "/dev/shm/" in line:
+                    held.add(line.rsplit("/", 1)[1].removesuffix(" (deleted)"))
+        except (OSError, PermissionError):
+            continue
+    return held
+
+
+def cleanup_shm(before: set[str]) -> list[str]:
+    """Remove Fast DDS shared-memory files created since ``before`` that nobody holds."""
+    new = _shm_files() - before
+    if not new:
+        return []
+    held = _open_shm_paths()
+    removed = []
+    for name in sorted(new - held):
+        try:
+            (SHM_DIR / name).unlink()
+            removed.append(name)
+        except OSError:
+            pass
+    return removed
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO_ROOT
+
+
+@pytest.fixture
+def ros_env(tmp_path: Path) -> dict[str, str]:
+    return ros_environment(tmp_path / "ros_log")
+
+
+@pytest.fixture
+def node_cmd() -> Callable[..., list[str]]:
+    def build(exe: str, *args: str) -> list[str]:
+        return [sys.executable, "-m", f"delay_comp_ros.nodes.{exe}", *args]
+
+    return build
+
+
+@pytest.fixture
+def spawn(tmp_path: Path, ros_env: dict[str, str]) -> Iterator[Callable[..., Child]]:
+    shm_before = _shm_files()
+    children: list[Child] = []
+    names = itertools.count()
+
+    def start(
+        cmd: Sequence[str],
+        *,
+        name: str | None = None,
+        env: dict[str, str] | None = None,
+        cwd: Path | str | None = None,
+    ) -> Child:
+        label = name or f"{Path(cmd[0]).name}-{next(names)}"
+        log_path = tmp_path / f"{label}.log"
+        with log_path.open("wb") as log:
+            proc = subprocess.Popen(
+                list(cmd),
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=ros_env if env is None else env,
+                cwd=str(cwd or REPO_ROOT),
+                start_new_session=True,
+            )
+        child = Child(label, proc, log_path)
+        children.append(child)
+        return child
+
+    yield start
+    for child in reversed(children):
+        child.stop(timeout=5.0)
+    cleanup_shm(shm_before)
