@@ -1,0 +1,307 @@
+"""logger_node: record the stack's topics as raw CDR into a rosbag2 bag with MCAP storage.
+
+One bag folder per run, ``<output_dir>/<bag_name or UTC time stamp>``. Messages are stamped with
+their reception time (rmw receive time, system clock), written
+through :class:`delay_comp_ros.core.bags.BagRecorder` and flushed to disk every ``flush_period``
+seconds, so a killed logger leaves a bag readable up to the last flush after
+``delay-comp bag recover PATH``. SIGINT and SIGTERM stop the node, take every message still queued,
+and finalise the bag (MCAP summary + metadata.yaml). A write that fails is reported and ends the
+node with exit code 1; a bag that cannot be created ends it with exit code 2.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.callback_groups import CallbackGroup
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from delay_comp_ros.core.bags import BagError, BagRecorder
+
+DEFAULT_TOPICS = [
+    '/clock:rosgraph_msgs/msg/Clock',
+    'odom:nav_msgs/msg/Odometry',
+    'cmd_vel',
+    'applied_cmd:geometry_msgs/msg/TwistStamped',
+    'prediction_1:nav_msgs/msg/Odometry',
+    'prediction_2:nav_msgs/msg/Odometry',
+    '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
+    'predictor/status:std_msgs/msg/Float64MultiArray',
+]
+EXIT_CONFIG, EXIT_WRITE = 2, 1
+
+
+class LoggerError(Exception):
+    """A configuration or write error that ends the node with a clear message."""
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def parse_topic_entry(entry: str) -> tuple[str, str | None]:
+    """Split 'name' or 'name:pkg/msg/Type' into (name, type or None)."""
+    name, _, msgtype = entry.strip().partition(':')
+    if not name or (msgtype and msgtype.count('/') != 2):
+        msg = f"parameter 'topics': bad entry {entry!r}; expected 'name' or 'name:pkg/msg/Type'"
+        raise LoggerError(msg, EXIT_CONFIG)
+    return name, msgtype or None
+
+
+def import_msg_class(msgtype: str) -> Any:
+    """The Python class of 'pkg/msg/Type'."""
+    pkg, sub, name = msgtype.split('/')
+    try:
+        return getattr(importlib.import_module(f'{pkg}.{sub}'), name)
+    except (ImportError, AttributeError) as err:
+        msg = f'message type {msgtype!r} cannot be imported: {err}'
+        raise LoggerError(msg, EXIT_CONFIG) from err
+
+
+def _descr(text: str, read_only: bool = True, **ranges: Any) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=read_only, **ranges)
+
+
+class _PolledGroup(CallbackGroup):
+    """Keeps the recorded subscriptions out of the executor's wait set: they are polled."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+
+def _never_called(_msg: Any) -> None:
+    """Callback of a polled subscription (the executor never runs it)."""
+
+
+class LoggerNode(Node):
+    """Raw subscriptions to a list of topics, written into one MCAP bag."""
+
+    def __init__(self) -> None:
+        super().__init__('logger_node')
+        self._declare()
+        gp = self.get_parameter
+        self.flush_period = float(gp('flush_period').value)
+        entries = [parse_topic_entry(e) for e in gp('topics').value]
+        self.qos = self._make_qos(int(gp('qos_depth').value), str(gp('reliability').value))
+        self.path = self._bag_path(str(gp('output_dir').value), str(gp('bag_name').value))
+        try:
+            self.recorder = BagRecorder(self.path, fsync=bool(gp('fsync').value))
+        except BagError as err:
+            raise LoggerError(f"parameter 'output_dir': {err}", EXIT_CONFIG) from err
+        self.error: LoggerError | None = None
+        self._subs: dict[str, Any] = {}
+        self._polled = _PolledGroup()
+        self._takers: list[tuple[Any, Any, Any]] = []
+        self._pending: dict[str, str | None] = {}
+        for name, msgtype in entries:
+            full = self.resolve_topic_name(name)
+            self._pending[full] = msgtype
+        self.poll_period = float(gp('poll_period').value)
+        self.discovery_period = float(gp('discovery_period').value)
+        self._resolve()
+        self.get_logger().info(
+            f'recording {len(self._pending) + len(self._subs)} topics to {self.path} '
+            f'(flush every {self.flush_period:g} s)')
+
+    def _declare(self) -> None:
+        d = self.declare_parameter
+        d('output_dir', 'runs/bags', _descr('folder that receives one bag folder per run'))
+        d('bag_name', '', _descr('bag folder name; empty: UTC time stamp'))
+        d('topics', DEFAULT_TOPICS, _descr(
+            "topics to record: 'name' (type discovered from the graph) or 'name:pkg/msg/Type'"))
+        d('flush_period', 1.0, _descr('seconds between flushes to disk', floating_point_range=[
+            FloatingPointRange(from_value=0.01, to_value=60.0)]))
+        d('fsync', True, _descr('fsync the bag file at every flush'))
+        d('qos_depth', 10000, _descr('subscription history depth', integer_range=[
+            IntegerRange(from_value=1, to_value=1000000)]))
+        d('reliability', 'reliable',
+          _descr("subscription reliability: 'reliable' or 'best_effort'"))
+        d('poll_period', 0.005, _descr(
+            'seconds between takes of the queued messages',
+            floating_point_range=[FloatingPointRange(from_value=0.0005, to_value=1.0)]))
+        d('discovery_period', 0.1, _descr(
+            'seconds between graph queries for topics of unknown type',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)]))
+
+    @staticmethod
+    def _make_qos(depth: int, reliability: str) -> QoSProfile:
+        policies = {'reliable': ReliabilityPolicy.RELIABLE,
+                    'best_effort': ReliabilityPolicy.BEST_EFFORT}
+        if reliability not in policies:
+            msg = f"parameter 'reliability': {reliability!r}; accepted: 'reliable', 'best_effort'"
+            raise LoggerError(msg, EXIT_CONFIG)
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                          reliability=policies[reliability], durability=DurabilityPolicy.VOLATILE)
+
+    @staticmethod
+    def _bag_path(output_dir: str, bag_name: str) -> Path:
+        base = Path(output_dir).expanduser()
+        if not bag_name:
+            bag_name = datetime.now(UTC).strftime('%Y%m%dT%H%M%S_%fZ')
+        if '/' in bag_name:
+            msg = f"parameter 'bag_name': {bag_name!r} must not contain '/'"
+            raise LoggerError(msg, EXIT_CONFIG)
+        try:
+            base.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            msg = f"parameter 'output_dir': cannot create {str(base)!r}: {err.strerror or err}"
+            raise LoggerError(msg, EXIT_CONFIG) from err
+        return base / bag_name
+
+    def _resolve(self) -> None:
+        """Subscribe to every pending topic whose type is configured or now visible in the graph."""
+        if not self._pending:
+            return
+        graph = dict(self.get_topic_names_and_types()) if None in self._pending.values() else {}
+        for topic, msgtype in list(self._pending.items()):
+            if msgtype is None:
+                types = graph.get(topic, [])
+                if not types:
+                    continue
+                if len(types) > 1:
+                    self.get_logger().warning(
+                        f'{topic} has several types {types}; recording {types[0]}')
+                msgtype = types[0]
+            self._subscribe(topic, msgtype)
+            del self._pending[topic]
+
+    def _subscribe(self, topic: str, msgtype: str) -> None:
+        cls = import_msg_class(msgtype)
+        try:
+            conn = self.recorder.add_topic(topic, msgtype)
+        except BagError as err:
+            raise LoggerError(f"parameter 'topics': {err}", EXIT_CONFIG) from err
+        sub = self.create_subscription(cls, topic, _never_called, self.qos, raw=True,
+                                       callback_group=self._polled)
+        self._subs[topic] = sub
+        self._takers.append((sub.handle, cls, conn))
+        self.get_logger().debug(f'subscribed {topic} [{msgtype}]')
+
+    def poll(self) -> None:
+        """Take and write every message queued on every topic (receive time from rmw)."""
+        write = self.recorder.write
+        for handle, cls, conn in self._takers:
+            while (taken := handle.take_message(cls, True)) is not None:
+                write(conn, taken[1]['received_timestamp'], taken[0])
+
+    def _guarded(self, func: Callable[..., Any], *args: Any) -> None:
+        if self.error is not None:
+            return
+        try:
+            func(*args)
+        except BagError as err:
+            self.error = LoggerError(str(err), EXIT_WRITE)
+
+    def _on_flush(self) -> None:
+        n = self.recorder.flushed
+        self._guarded(self.recorder.flush)
+        if self.recorder.flushed != n:
+            self.get_logger().debug(f'flushed {self.recorder.flushed} messages')
+
+    def finish(self) -> None:
+        """Close the bag (summary + metadata.yaml)."""
+        self.recorder.close()
+        counts = ', '.join(f'{t}={c}' for t, c in self.recorder.counts.items())
+        self.get_logger().info(
+            f'bag closed: {self.path} ({self.recorder.written} messages: {counts})')
+
+
+class _Stop:
+    """SIGINT / SIGTERM set a flag that the polling loop sees within one poll period."""
+
+    def __init__(self) -> None:
+        self.signum = 0
+        signal.signal(signal.SIGINT, self._set)
+        signal.signal(signal.SIGTERM, self._set)
+
+    def _set(self, signum: int, _frame: Any) -> None:
+        self.signum = signum
+
+
+def run(node: LoggerNode, executor: SingleThreadedExecutor, stop: _Stop) -> None:
+    """Poll the subscriptions every ``poll_period`` until a signal; flush and discover on time.
+
+    The loop sleeps between polls (a signal interrupts the sleep), and spins the executor without
+    waiting ten times a second for the parameter services: a message costs one take, not a wake-up.
+    """
+    now = time.monotonic()
+    next_flush, next_graph, next_spin = now + node.flush_period, now, now
+    while rclpy.ok() and not stop.signum and node.error is None:
+        node._guarded(node.poll)
+        now = time.monotonic()
+        if now >= next_flush:
+            node._on_flush()
+            next_flush = max(next_flush + node.flush_period, now)
+        if now >= next_graph:
+            node._resolve()
+            next_graph = now + node.discovery_period
+        if now >= next_spin:
+            executor.spin_once(timeout_sec=0.0)
+            next_spin = now + 0.1
+        time.sleep(max(0.0, node.poll_period - (time.monotonic() - now)))
+
+
+def _drain(node: LoggerNode, quiet_s: float = 0.3, limit_s: float = 5.0) -> None:
+    """Take what is still queued until nothing arrives for ``quiet_s`` (at most ``limit_s``)."""
+    end = time.monotonic() + limit_s
+    last, since = node.recorder.written, time.monotonic()
+    while time.monotonic() < end and time.monotonic() - since < quiet_s and node.error is None:
+        node._guarded(node.poll)
+        if node.recorder.written != last:
+            last, since = node.recorder.written, time.monotonic()
+        time.sleep(0.01)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``logger_node [--ros-args ...]``; returns the exit code."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = _Stop()
+    node: LoggerNode | None = None
+    code = 0
+    try:
+        node = LoggerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        run(node, executor, stop)
+        if node.error is None:
+            _drain(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except LoggerError as err:
+        print(f'logger_node: error: {err}', file=sys.stderr)
+        code = err.code
+    if node is not None:
+        code = _finish(node) or code
+        node.destroy_node()
+    rclpy.try_shutdown()
+    return code
+
+
+def _finish(node: LoggerNode) -> int:
+    err = node.error
+    try:
+        node.finish()
+    except BagError as exc:
+        err = err or LoggerError(str(exc), EXIT_WRITE)
+    if err is not None:
+        print(f'logger_node: error: {err} (output_dir {node.path.parent})', file=sys.stderr)
+        return err.code
+    return 0
+
+
+
+
+if __name__ == '__main__':
+    sys.exit(main())
