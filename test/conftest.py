@@ -26,6 +26,7 @@ escalation; returns the exit code), ``output()`` and ``alive``.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import random
@@ -107,7 +108,9 @@ class Child:
         try:
             return self.proc.wait(timeout)
         except subprocess.TimeoutExpired as exc:
-            raise TimeoutError(f"{self.name} still running after {timeout} s:\n{self.tail()}") from exc
+            raise TimeoutError(
+                f"{self.name} still running after {timeout} s:\n{self.tail()}"
+            ) from exc
 
     def stop(self, timeout: float = 10.0) -> int:
         """SIGINT, then SIGTERM, then SIGKILL of the process group; returns the exit code."""
@@ -120,10 +123,8 @@ class Child:
             except subprocess.TimeoutExpired:
                 continue
         if self.alive:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(self.proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
             self.proc.wait(5)
         return int(self.proc.returncode)
 

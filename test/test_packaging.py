@@ -10,7 +10,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-
 from conftest import Child
 
 EXES = ("simulator_node", "predictor_node", "logger_node")
@@ -27,10 +26,17 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # The base path is the package itself, so no package selection is needed (and the
     # colcon-package-selection plugin is not part of the pinned tools).
     cmd = [
-        str(colcon), "--log-base", str(ws / "log"), "build",
-        "--base-paths", str(repo),
-        "--build-base", str(ws / "build"), "--install-base", str(ws / "install"),
-    ]  # fmt: skip
+        str(colcon),
+        "--log-base",
+        str(ws / "log"),
+        "build",
+        "--base-paths",
+        str(repo),
+        "--build-base",
+        str(ws / "build"),
+        "--install-base",
+        str(ws / "install"),
+    ]
     proc = subprocess.run(cmd, cwd=ws, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return ws / "install"
@@ -80,9 +86,7 @@ def test_installed_predictor_node_starts(
     )
     config = prefix / "share" / "delay_comp_ros" / "config" / "paper_scenario.yaml"
     exe = prefix / "lib" / "delay_comp_ros" / "predictor_node"
-    child = spawn(
-        [str(exe), "--ros-args", "--params-file", str(config)], name="predictor", env=env
-    )
+    child = spawn([str(exe), "--ros-args", "--params-file", str(config)], name="predictor", env=env)
     child.wait_for(r"predictor_node ready", timeout=30)
     assert child.stop(timeout=10) == 0, child.tail()
     assert "Traceback" not in child.output()

@@ -1,0 +1,307 @@
+"""Helpers shared by the nodes: message conversions, time stamps, parameters, the main() pattern.
+
+Conventions (README, "Nodes and topics"):
+
+* State X = (x, y, theta) <-> nav_msgs/Odometry: pose.position.{x, y}, yaw quaternion
+  (z = sin(theta/2), w = cos(theta/2)); theta is unwrapped against the previous state, so the
+  core sees a continuous angle. Odometry twist (child frame): linear.x = v, angular.z = omega.
+* Command vector u <-> Twist: u_1 = omega = angular.z, u_2 = v = linear.x (further inputs of
+  other systems: linear.y, linear.z, angular.x, angular.y).
+* Step k <-> stamp: t_k = k dt with dt in integer nanoseconds, k = round(stamp / dt).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from numpy.typing import NDArray
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from delay_comp_ros.core.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+TWO_PI = 2.0 * math.pi
+NS = 1_000_000_000
+#: Twist fields carrying u_1, u_2, ... (u_1 = omega, u_2 = v for the unicycle).
+CMD_FIELDS: tuple[tuple[str, str], ...] = (
+    ("angular", "z"),
+    ("linear", "x"),
+    ("linear", "y"),
+    ("linear", "z"),
+    ("angular", "x"),
+    ("angular", "y"),
+)
+EXIT_OK, EXIT_RUNTIME, EXIT_CONFIG = 0, 1, 2
+T = TypeVar("T")
+
+
+class NodeConfigError(ConfigError):
+    """A parameter is invalid: the message names it and says what is accepted."""
+
+
+# ---------------------------------------------------------------------------------------------
+# time
+
+
+def dt_to_ns(dt: float) -> int:
+    """The step length in integer nanoseconds (stamps are exact multiples of it)."""
+    return int(round(dt * NS))
+
+
+def set_stamp(stamp: Time, ns: int) -> None:
+    """Write a time in nanoseconds into a builtin_interfaces/Time."""
+    stamp.sec, stamp.nanosec = divmod(ns, NS)
+
+
+def stamp_ns(stamp: Time) -> int:
+    """A builtin_interfaces/Time in nanoseconds."""
+    return int(stamp.sec) * NS + int(stamp.nanosec)
+
+
+def step_of(stamp: Time, dt_ns: int) -> int:
+    """The step index k = round(stamp / dt)."""
+    return (stamp_ns(stamp) + dt_ns // 2) // dt_ns
+
+
+# ---------------------------------------------------------------------------------------------
+# state <-> Odometry
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float]:
+    """(z, w) of the rotation by yaw about z."""
+    half = 0.5 * yaw
+    return math.sin(half), math.cos(half)
+
+
+def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
+    """Yaw of a quaternion in (-pi, pi]."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def unwrap(yaw: float, previous: float) -> float:
+    """The angle equal to yaw modulo 2 pi that is nearest to previous."""
+    return yaw + TWO_PI * round((previous - yaw) / TWO_PI)
+
+
+def fill_odometry(msg: Odometry, ns: int, x: FloatArray, twist: FloatArray | None = None) -> None:
+    """Write state x = (x, y, theta) at time ns, and the body twist u = (omega, v), into msg."""
+    set_stamp(msg.header.stamp, ns)
+    pose = msg.pose.pose
+    pose.position.x = float(x[0])
+    pose.position.y = float(x[1])
+    pose.orientation.z, pose.orientation.w = yaw_quaternion(float(x[2]))
+    if twist is not None:
+        msg.twist.twist.angular.z = float(twist[0])
+        msg.twist.twist.linear.x = float(twist[1])
+
+
+def odometry_state(msg: Odometry, previous_theta: float | None) -> FloatArray:
+    """State (x, y, theta) of an Odometry message; theta unwrapped against previous_theta."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    yaw = quaternion_yaw(q.x, q.y, q.z, q.w)
+    if previous_theta is not None and math.isfinite(previous_theta):
+        yaw = unwrap(yaw, previous_theta)
+    return np.array((p.x, p.y, yaw))
+
+
+def odometry_finite(msg: Odometry) -> bool:
+    """True when the pose and twist fields are all finite."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    t = msg.twist.twist
+    values = (
+        p.x,
+        p.y,
+        p.z,
+        q.x,
+        q.y,
+        q.z,
+        q.w,
+        t.linear.x,
+        t.linear.y,
+        t.linear.z,
+        t.angular.x,
+        t.angular.y,
+        t.angular.z,
+    )
+    return all(math.isfinite(v) for v in values)
+
+
+def make_odometry(frame_id: str, child_frame_id: str) -> Odometry:
+    """A preallocated Odometry with its frames and identity orientation."""
+    msg = Odometry()
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    msg.pose.pose.orientation.w = 1.0
+    return msg
+
+
+# ---------------------------------------------------------------------------------------------
+# command vector <-> Twist / TwistStamped
+
+
+def twist_of(msg: Twist | TwistStamped) -> Twist:
+    """The Twist inside a Twist or TwistStamped."""
+    return msg.twist if isinstance(msg, TwistStamped) else msg
+
+
+def fill_twist(twist: Twist, u: Sequence[float] | FloatArray) -> None:
+    """Write the command vector u into a Twist (u_1 = angular.z, u_2 = linear.x, ...)."""
+    for (group, axis), value in zip(CMD_FIELDS, u, strict=False):
+        setattr(getattr(twist, group), axis, float(value))
+
+
+def twist_vector(twist: Twist, m: int, out: FloatArray | None = None) -> FloatArray:
+    """The command vector of a Twist (inverse of fill_twist)."""
+    out = np.empty(m) if out is None else out
+    for i, (group, axis) in enumerate(CMD_FIELDS[:m]):
+        out[i] = getattr(getattr(twist, group), axis)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# parameters
+
+
+def describe(
+    text: str,
+    *,
+    read_only: bool = False,
+    float_range: tuple[float, float] | None = None,
+    int_range: tuple[int, int] | None = None,
+    choices: Sequence[str] | None = None,
+) -> ParameterDescriptor:
+    """A ParameterDescriptor with description, optional range and the accepted choices."""
+    if choices:
+        text = f"{text} (one of: {', '.join(choices)})"
+    descriptor = ParameterDescriptor(description=text, read_only=read_only)
+    if choices:
+        descriptor.additional_constraints = "one of: " + ", ".join(choices)
+    if float_range is not None:
+        lo, hi = float_range
+        descriptor.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi)]
+    if int_range is not None:
+        lo_i, hi_i = int_range
+        descriptor.integer_range = [IntegerRange(from_value=lo_i, to_value=hi_i, step=1)]
+    return descriptor
+
+
+def _accepted(default: Any, descriptor: ParameterDescriptor) -> str:
+    if descriptor.floating_point_range:
+        r = descriptor.floating_point_range[0]
+        return f"a number in [{r.from_value:g}, {r.to_value:g}]"
+    if descriptor.integer_range:
+        r = descriptor.integer_range[0]
+        return f"an integer in [{r.from_value}, {r.to_value}]"
+    if descriptor.additional_constraints:
+        return descriptor.additional_constraints
+    kinds = {
+        bool: "true or false",
+        int: "an integer",
+        float: "a floating-point number (1.0, not 1)",
+        str: "a string",
+    }
+    if isinstance(default, list):
+        item = type(default[0]) if default else float
+        return f"a list of {kinds.get(item, 'values')} values"
+    return kinds.get(type(default), "a value of the default's type")
+
+
+def declare(node: Node, name: str, default: Any, descriptor: ParameterDescriptor) -> Any:
+    """Declare a parameter and return its value; a bad override raises NodeConfigError."""
+    try:
+        value = node.declare_parameter(name, default, descriptor).value
+    except ParameterException as err:
+        given = _override_text(node, name)
+        raise NodeConfigError(
+            f"parameter '{name}': {given} not accepted; expected {_accepted(default, descriptor)}"
+        ) from err
+    choices = _choices(descriptor)
+    if choices and value not in choices:
+        raise NodeConfigError(
+            f"parameter '{name}': {value!r} not accepted; expected one of: {', '.join(choices)}"
+        )
+    return value
+
+
+def _choices(descriptor: ParameterDescriptor) -> list[str]:
+    prefix = "one of: "
+    text = descriptor.additional_constraints
+    return text[len(prefix) :].split(", ") if text.startswith(prefix) else []
+
+
+def _override_text(node: Node, name: str) -> str:
+    override = getattr(node, "_parameter_overrides", {}).get(name)
+    return repr(override.value) if override is not None else "the value"
+
+
+def config_call(build: Callable[[], T], name: str) -> T:
+    """Run a core constructor; its ConfigError becomes a NodeConfigError naming the parameter."""
+    try:
+        return build()
+    except NodeConfigError:
+        raise
+    except ConfigError as err:
+        text = str(err).removeprefix(f"{name}: ")
+        raise NodeConfigError(f"parameter '{name}': {text}") from None
+
+
+def check_range(name: str, value: float, lo: float, hi: float) -> str | None:
+    """A one-line reason when value is outside [lo, hi] or not finite, else None."""
+    if not math.isfinite(value) or not lo <= value <= hi:
+        return f"parameter '{name}': {value!r} not accepted; expected a number in [{lo:g}, {hi:g}]"
+    return None
+
+
+def set_result(reason: str | None) -> SetParametersResult:
+    """SetParametersResult accepting (reason None) or rejecting with the reason."""
+    return SetParametersResult(successful=reason is None, reason=reason or "")
+
+
+# ---------------------------------------------------------------------------------------------
+# main()
+
+
+def run_node(
+    make: Callable[[], Node],
+    args: list[str] | None = None,
+    spin: Callable[[Node], None] | None = None,
+) -> int:
+    """The Jazzy main() pattern: init, build, spin, clean shutdown on Ctrl-C / SIGTERM.
+
+    ``spin`` defaults to rclpy.spin (a SingleThreadedExecutor). A NodeConfigError (or a core
+    ConfigError) prints one line and returns exit code 2. The node's ``exit_code`` attribute, if
+    any, is returned otherwise.
+    """
+    rclpy.init(args=sys.argv if args is None else args)
+    node: Node | None = None
+    code = EXIT_OK
+    try:
+        node = make()
+        (spin or rclpy.spin)(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr, flush=True)
+        code = EXIT_CONFIG
+    finally:
+        if node is not None:
+            code = code or int(getattr(node, "exit_code", EXIT_OK))
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

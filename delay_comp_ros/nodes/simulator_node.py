@@ -1,0 +1,400 @@
+"""simulator_node: the plant behind one delay queue per input (core DelayedPlant), over ROS.
+
+Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``use_stamped_cmd``); publishes ``odom``
+(nav_msgs/Odometry at t_k, twist = the commands applied on the step that ended at t_k),
+``applied_cmd`` (TwistStamped stamped t_k: the commands applied on step k, after the delays),
+``/clock`` and ``/diagnostics``.
+
+Modes (parameter ``mode``):
+
+* ``lockstep``: publish /clock t_k and odom X_k, wait up to ``lockstep_timeout`` s (wall) for
+  the command of step k, then step the plant and publish X_{k+1}. Deterministic and as fast as
+  the loop allows. The command of step k is, with plain Twist, the first one received after
+  odom X_k was published; with TwistStamped, the first one stamped t_k or later (older ones are
+  counted as stale and dropped). On a miss (no command in time) or a rejected (non-finite)
+  command the hold policy decides: ``hold_last`` applies the previous command again (what the
+  predictor's command history assumes for a missing step), ``zero`` applies zeros. Misses are
+  counted and reported.
+* ``realtime``: a wall-clock timer at 1/dt steps the plant with the latest command received;
+  ticks without a new command are counted as late, skipped timer ticks as missed, and the
+  achieved rate is reported.
+
+The node exits with code 0 once t >= T (``T`` > 0), after a short linger so that reliable
+subscribers receive the last messages.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.loop import DelayedPlant
+from delay_comp_ros.core.registry import SYSTEMS, make_system
+
+from .common import (
+    EXIT_RUNTIME,
+    NodeConfigError,
+    config_call,
+    declare,
+    describe,
+    dt_to_ns,
+    fill_odometry,
+    fill_twist,
+    make_odometry,
+    run_node,
+    set_result,
+    set_stamp,
+    step_of,
+    twist_vector,
+)
+
+MODES = ("lockstep", "realtime")
+HOLD_POLICIES = ("hold_last", "zero")
+QOS_DEPTH = 1000
+LINGER_S = 0.3
+
+
+class SimulatorNode(Node):
+    """Thin wrapper of DelayedPlant: one plant step per control step."""
+
+    def __init__(self) -> None:
+        super().__init__("simulator_node")
+        self.exit_code = 0
+        self._declare_parameters()
+        self.plant = DelayedPlant(
+            self.system, self.delays, self.x0, self.initial_history, self.noise, self.seed
+        )
+        m = self.system.m
+        self.n_steps = round(self.T / self.delays.dt) if self.T > 0 else 0
+        self.dt_ns = dt_to_ns(self.delays.dt)
+        self.command = np.zeros(m)  # the command used on the current step
+        self._incoming = np.zeros(m)
+        self.cmd_ready = False
+        self.done = False
+        self.counters = dict.fromkeys(("commands", "misses", "rejected", "stale", "late"), 0)
+        self._applied_prev = np.zeros(m)
+        self._make_io()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._start_wall = time.monotonic()
+        self._ticks = 0
+        self._diag_timer = self.create_timer(
+            self.diagnostics_period, self._publish_diagnostics, clock=steady
+        )
+        self._rt_timer = None
+        if self.mode == "realtime":
+            self._rt_timer = self.create_timer(self.delays.dt, self._realtime_tick, clock=steady)
+            self._rt_timer.cancel()
+
+    # -- parameters ------------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        ro = {"read_only": True}
+        self.system_name = declare(
+            self, "system", "unicycle", describe("plant model", choices=list(SYSTEMS), **ro)
+        )
+        self.system = make_system(self.system_name)
+        self.mode = declare(self, "mode", "lockstep", describe("stepping", choices=MODES, **ro))
+        dt = declare(self, "dt", 0.001, describe("step length, s", float_range=(1e-6, 1.0), **ro))
+        delays = declare(
+            self,
+            "delays",
+            list(self.system.default_delays),
+            describe("input delays D_i, s (multiples of dt, sorted)", **ro),
+        )
+        self.delays = config_call(lambda: Delays(tuple(delays), dt), "delays")
+        self.T = declare(
+            self, "T", 10.0, describe("episode length, s (0: no end)", float_range=(0.0, 1e9), **ro)
+        )
+        self.x0 = self._vector("x0", list(self.system.default_x0), self.system.n, "initial state")
+        self.initial_history = self._vector(
+            "initial_history",
+            [0.0] * self.system.m,
+            self.system.m,
+            "commands applied before the first",
+        )
+        self.noise = declare(
+            self,
+            "noise",
+            0.0,
+            describe(
+                "uniform disturbance amplitude on dX/dt (0 = off)", float_range=(0.0, 1e3), **ro
+            ),
+        )
+        self.seed = declare(
+            self, "seed", 0, describe("disturbance seed", int_range=(0, 2**31 - 1), **ro)
+        )
+        self.use_stamped = declare(
+            self, "use_stamped_cmd", False, describe("cmd_vel is TwistStamped", **ro)
+        )
+        self.odom_frame = declare(self, "odom_frame", "odom", describe("odometry frame", **ro))
+        self.base_frame = declare(self, "base_frame", "base_link", describe("robot frame", **ro))
+        self.lockstep_timeout = declare(
+            self,
+            "lockstep_timeout",
+            1.0,
+            describe(
+                "lockstep: wall seconds to wait for the command of a step",
+                float_range=(1e-4, 3600.0),
+            ),
+        )
+        self.hold_policy = declare(
+            self,
+            "hold_policy",
+            "hold_last",
+            describe(
+                "command used on a lockstep miss or a rejected command", choices=HOLD_POLICIES
+            ),
+        )
+        self.wait_for_subscribers = declare(
+            self,
+            "wait_for_subscribers",
+            1,
+            describe(
+                "odom subscribers (and a cmd_vel publisher) to wait for before step 0",
+                int_range=(0, 100),
+                **ro,
+            ),
+        )
+        self.startup_timeout = declare(
+            self,
+            "startup_timeout",
+            30.0,
+            describe("wall seconds to wait for them", float_range=(0.0, 3600.0), **ro),
+        )
+        self.publish_clock = declare(
+            self, "publish_clock", True, describe("publish /clock (sim time = k dt)", **ro)
+        )
+        self.diagnostics_period = declare(
+            self,
+            "diagnostics_period",
+            1.0,
+            describe(
+                "wall seconds between /diagnostics messages", float_range=(0.01, 3600.0), **ro
+            ),
+        )
+        self.add_on_set_parameters_callback(self._on_set)
+
+    def _vector(self, name: str, default: list[float], size: int, text: str) -> np.ndarray:
+        value = declare(self, name, default, describe(f"{text} ({size} values)", read_only=True))
+        if len(value) != size or not all(math.isfinite(v) for v in value):
+            raise NodeConfigError(
+                f"parameter '{name}': {list(value)} not accepted; expected {size} finite numbers"
+            )
+        return np.array(value, dtype=np.float64)
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name == "hold_policy" and p.value not in HOLD_POLICIES:
+                return set_result(
+                    f"parameter 'hold_policy': {p.value!r} not accepted; expected "
+                    f"one of: {', '.join(HOLD_POLICIES)}"
+                )
+        for p in params:
+            if p.name == "hold_policy":
+                self.hold_policy = p.value
+            elif p.name == "lockstep_timeout":
+                self.lockstep_timeout = p.value
+        return set_result(None)
+
+    # -- I/O ---------------------------------------------------------------------------------
+    def _make_io(self) -> None:
+        qos = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        self.odom_pub = self.create_publisher(Odometry, "odom", qos)
+        self.applied_pub = self.create_publisher(TwistStamped, "applied_cmd", qos)
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        cmd_type = TwistStamped if self.use_stamped else Twist
+        self.cmd_sub = self.create_subscription(cmd_type, "cmd_vel", self._on_cmd, qos)
+        self._odom = make_odometry(self.odom_frame, self.base_frame)
+        self._applied = TwistStamped()
+        self._applied.header.frame_id = self.base_frame
+        self._clock_msg = ClockMsg()
+
+    def _on_cmd(self, msg: Twist | TwistStamped) -> None:
+        twist = msg.twist if self.use_stamped else msg
+        u = twist_vector(twist, self.system.m, self._incoming)
+        if not np.isfinite(u).all():
+            self.counters["rejected"] += 1
+            self.get_logger().warn(
+                "cmd_vel: non-finite command rejected", throttle_duration_sec=1.0
+            )
+            return
+        if self.use_stamped and step_of(msg.header.stamp, self.dt_ns) < self.plant.k:
+            self.counters["stale"] += 1
+            return
+        self.counters["commands"] += 1
+        self.command[:] = u
+        self.cmd_ready = True
+
+    def publish_state(self) -> None:
+        """Publish /clock and odom for the current step (X_k at t_k)."""
+        ns = self.plant.k * self.dt_ns
+        if self.publish_clock:
+            set_stamp(self._clock_msg.clock, ns)
+            self.clock_pub.publish(self._clock_msg)
+        fill_odometry(self._odom, ns, self.plant.x, self._applied_prev)
+        self.cmd_ready = False
+        self.odom_pub.publish(self._odom)
+
+    def advance(self, got_command: bool) -> None:
+        """Step the plant with the command of this step (or the hold policy), publish X_{k+1}."""
+        if not got_command and self.hold_policy == "zero":
+            self.command[:] = 0.0
+        k = self.plant.k
+        self.plant.step(self.command)
+        applied = self.plant.applied
+        set_stamp(self._applied.header.stamp, k * self.dt_ns)
+        fill_twist(self._applied.twist, applied)
+        self.applied_pub.publish(self._applied)
+        self._applied_prev = applied
+        if self.n_steps and self.plant.k >= self.n_steps:
+            self.done = True
+        self.publish_state()
+
+    # -- realtime ----------------------------------------------------------------------------
+    def start_realtime(self) -> None:
+        self._start_wall = time.monotonic()
+        self._ticks = 0
+        assert self._rt_timer is not None
+        self._rt_timer.reset()
+
+    def _realtime_tick(self) -> None:
+        if self.done:
+            return
+        self._ticks += 1
+        got = self.cmd_ready
+        if not got:
+            self.counters["late"] += 1
+        self.advance(got)
+
+    def rate(self) -> tuple[float, int]:
+        """Achieved steps per second and missed timer ticks (realtime)."""
+        elapsed = max(time.monotonic() - self._start_wall, 1e-9)
+        expected = int(elapsed / self.delays.dt)
+        return self._ticks / elapsed, max(expected - self._ticks, 0)
+
+    # -- diagnostics -------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name="simulator_node: plant", hardware_id=self.get_name())
+        c = self.counters
+        problems = c["misses"] + c["rejected"]
+        status.level = DiagnosticStatus.OK if problems == 0 else DiagnosticStatus.WARN
+        status.message = f"{self.mode}: step {self.plant.k}" + (
+            f", {c['misses']} lockstep misses, {c['rejected']} rejected commands"
+            if problems
+            else ""
+        )
+        values = {
+            "mode": self.mode,
+            "step": self.plant.k,
+            "t": self.plant.k * self.delays.dt,
+            **c,
+            "hold_policy": self.hold_policy,
+        }
+        if self.mode == "realtime":
+            rate, missed = self.rate()
+            values.update(achieved_rate_hz=round(rate, 2), missed_ticks=missed)
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    # -- start-up ----------------------------------------------------------------------------
+    def peers_ready(self) -> bool:
+        need = self.wait_for_subscribers
+        return need == 0 or (
+            self.odom_pub.get_subscription_count() >= need
+            and self.cmd_sub.get_publisher_count() >= 1
+        )
+
+
+def _linger(executor: SingleThreadedExecutor, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def _wait_for_peers(node: SimulatorNode, executor: SingleThreadedExecutor) -> bool:
+    deadline = time.monotonic() + node.startup_timeout
+    while not node.peers_ready():
+        if time.monotonic() > deadline:
+            node.get_logger().error(
+                f"startup: {node.odom_pub.get_subscription_count()} odom subscribers and "
+                f"{node.cmd_sub.get_publisher_count()} cmd_vel publishers after "
+                f"{node.startup_timeout:g} s (waiting for {node.wait_for_subscribers}); giving up"
+            )
+            node.exit_code = EXIT_RUNTIME
+            return False
+        executor.spin_once(timeout_sec=0.02)
+    _linger(executor, 0.2 if node.wait_for_subscribers else 0.0)
+    return True
+
+
+def spin(node: Node) -> None:
+    """Run the episode in the node's mode, then return (the node exits)."""
+    assert isinstance(node, SimulatorNode)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        if not _wait_for_peers(node, executor):
+            return
+        node.get_logger().info(
+            f"simulator_node ready: {node.mode}, dt={node.delays.dt:g} s, "
+            f"delays={list(node.delays.seconds)} s, T={node.T:g} s, x0={node.x0.tolist()}"
+        )
+        start = time.monotonic()
+        node.publish_state()
+        if node.mode == "lockstep":
+            _lockstep(node, executor)
+        else:
+            node.start_realtime()
+            while not node.done:
+                executor.spin_once(timeout_sec=0.1)
+        wall = time.monotonic() - start
+        node.get_logger().info(
+            f"episode done: {node.plant.k} steps in {wall:.3f} s wall "
+            f"({node.plant.k / max(wall, 1e-9):.0f} steps/s), counters {node.counters}, "
+            f"final |X| = {float(np.linalg.norm(node.plant.x)):.6g}"
+        )
+        node._publish_diagnostics()
+        _linger(executor, LINGER_S)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def _lockstep(node: SimulatorNode, executor: SingleThreadedExecutor) -> None:
+    while not node.done:
+        deadline = time.monotonic() + node.lockstep_timeout
+        while not node.cmd_ready:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                node.counters["misses"] += 1
+                node.get_logger().warn(
+                    f"lockstep: no command for step {node.plant.k} within "
+                    f"{node.lockstep_timeout:g} s; {node.hold_policy}",
+                    throttle_duration_sec=1.0,
+                )
+                break
+            executor.spin_once(timeout_sec=remaining)
+        node.advance(node.cmd_ready)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SimulatorNode, args, spin)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
