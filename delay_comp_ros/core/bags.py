@@ -10,14 +10,17 @@
 
 from __future__ import annotations
 
+import math
 import os
 import struct
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 from io import StringIO
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.errors import WriterError
@@ -27,6 +30,7 @@ from rosbags.typesys.store import Typestore
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 _OP_HEADER, _OP_FOOTER, _OP_CHUNK, _OP_DATA_END = 0x01, 0x02, 0x06, 0x0F
+FloatArray = NDArray[np.float64]
 
 
 class BagError(Exception):
@@ -287,3 +291,425 @@ def _write_metadata(
     tmp = path / 'metadata.yaml.tmp'
     tmp.write_text(out.getvalue())
     tmp.replace(path / 'metadata.yaml')
+
+
+# ----------------------------------------------------------------------------------------------
+# Reading a recorded run of the stack
+
+TWO_PI = 2.0 * math.pi
+NS = 1_000_000_000
+ROLES = ('odom', 'cmd', 'applied', 'status', 'predictions')
+
+
+@dataclass
+class TopicNames:
+    """Topic names of the stack in a bag; ``predictions`` empty means 'every prediction_<i>'."""
+
+    odom: str = '/odom'
+    cmd: str = '/cmd_vel'
+    applied: str = '/applied_cmd'
+    status: str = '/predictor/status'
+    predictions: tuple[str, ...] = ()
+
+    @classmethod
+    def from_overrides(cls, items: Sequence[str]) -> TopicNames:
+        """Names from 'role=/topic' strings (role: odom, cmd, applied, status, prediction_<i>)."""
+        names = cls()
+        preds: dict[int, str] = {}
+        for item in items:
+            role, sep, topic = item.partition('=')
+            topic = topic if topic.startswith('/') else f'/{topic}'
+            if role.startswith('prediction_') and role[11:].isdigit() and sep:
+                preds[int(role[11:])] = topic
+            elif role in ROLES[:4] and sep and topic != '/':
+                setattr(names, role, topic)
+            else:
+                msg = (f"--topic {item!r}: expected ROLE=TOPIC, ROLE one of odom, cmd, applied, "
+                       'status, prediction_<i>')
+                raise BagError(msg)
+        if preds:
+            names.predictions = tuple(preds[i] for i in sorted(preds))
+        return names
+
+
+class MissingTopicsError(BagError):
+    """The bag lacks topics a command needs; the message lists what is missing and what is there."""
+
+    def __init__(self, path: Path, missing: Sequence[str], found: Mapping[str, str]) -> None:
+        listing = ', '.join(f'{t} [{found[t]}]' for t in sorted(found)) or 'no topics'
+        super().__init__(f'bag {str(path)!r} lacks {", ".join(missing)}; it has: {listing}')
+        self.missing = list(missing)
+        self.found = dict(found)
+
+
+@dataclass
+class Series:
+    """Samples of one topic: t (K,) seconds, values (K, c), log_ns (K,) bag time stamps."""
+
+    t: FloatArray
+    values: FloatArray
+    log_ns: NDArray[np.int64]
+
+    @classmethod
+    def empty(cls, width: int) -> Series:
+        return cls(np.zeros(0), np.zeros((0, width)), np.zeros(0, dtype=np.int64))
+
+
+@dataclass
+class Run:
+    """A recorded run: odometry states (yaw unwrapped), commands, applied commands, P_i, status."""
+
+    path: Path
+    topics: dict[str, str]
+    odom: Series                 # values: x, y, theta (unwrapped)
+    odom_twist: Series           # values: omega, v (applied, from the odometry twist)
+    cmd: Series                  # values: omega, v; t = time of the step that computed it
+    applied: Series              # values: omega, v; t = step the commands were applied on
+    predictions: list[Series]    # values: x, y, theta; t = the time predicted (t_k + D_i)
+    status: Series               # values: the rows of predictor/status
+    status_labels: list[str]
+    dt: float
+    cmd_alignment: str = ''
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def m(self) -> int:
+        return len(self.predictions) or self.cmd.values.shape[1]
+
+    def steps(self, t: FloatArray) -> NDArray[np.int64]:
+        """Step indices k = round(t / dt)."""
+        return np.rint(np.asarray(t) / self.dt).astype(np.int64)
+
+
+def wrap_angle(a: FloatArray) -> FloatArray:
+    """Angles mapped into [-pi, pi)."""
+    return (np.asarray(a) + math.pi) % TWO_PI - math.pi
+
+
+def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
+    """Yaw of a quaternion in (-pi, pi]."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def unwrap_yaw(yaw: FloatArray, start: float | None = None) -> FloatArray:
+    """Continuous yaw: each sample moved by 2 pi k to the value nearest the previous one."""
+    out = np.array(yaw, dtype=np.float64)
+    prev = start
+    for j, value in enumerate(out):
+        if prev is not None:
+            value += TWO_PI * round((prev - value) / TWO_PI)
+            out[j] = value
+        prev = value
+    return out
+
+
+def _stamp_s(stamp: Any) -> float:
+    return (int(stamp.sec) * NS + int(stamp.nanosec)) / NS
+
+
+def _pose_row(msg: Any) -> tuple[float, float, float]:
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    return float(p.x), float(p.y), quaternion_yaw(q.x, q.y, q.z, q.w)
+
+
+def _twist_row(twist: Any) -> tuple[float, float]:
+    return float(twist.angular.z), float(twist.linear.x)
+
+
+def iter_messages(path: Path, topics: Sequence[str], backend: str = 'rosbags',
+                  ) -> Iterable[tuple[str, int, Any]]:
+    """(topic, bag time ns, message) in bag order; backend 'rosbags' (AnyReader) or 'mcap'."""
+    if backend == 'mcap':
+        yield from _iter_mcap(path, topics)
+        return
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([path], default_typestore=jazzy_typestore()) as reader:
+        conns = [c for c in reader.connections if c.topic in topics]
+        for conn, stamp, raw in reader.messages(connections=conns):
+            yield conn.topic, stamp, reader.deserialize(raw, conn.msgtype)
+
+
+def _iter_mcap(path: Path, topics: Sequence[str]) -> Iterable[tuple[str, int, Any]]:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with _mcap_file(path).open('rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages(topics=list(topics)):
+            yield channel.topic, message.log_time, decoded
+
+
+def bag_topics(path: Path | str) -> dict[str, str]:
+    """Topic -> message type of a bag (AnyReader)."""
+    from rosbags.highlevel import AnyReader
+
+    path = Path(path)
+    try:
+        with AnyReader([path], default_typestore=jazzy_typestore()) as reader:
+            return {c.topic: c.msgtype for c in reader.connections}
+    except Exception as err:  # rosbags raises its own error classes for unreadable bags
+        msg = (f'bag {str(path)!r} cannot be read: {err} '
+               '(for a recording whose logger was killed: delay-comp bag recover PATH)')
+        raise BagError(msg) from err
+
+
+def _prediction_topics(found: Mapping[str, str], names: TopicNames) -> tuple[str, ...]:
+    if names.predictions:
+        return names.predictions
+    base = names.odom.rsplit('/', 1)[0]
+    pred = {}
+    for topic in found:
+        head, _, tail = topic.rpartition('/prediction_')
+        if head == base and tail.isdigit():
+            pred[int(tail)] = topic
+    return tuple(pred[i] for i in sorted(pred))
+
+
+def read_run(path: Path | str, names: TopicNames | None = None,
+             require: Sequence[str] = ('odom', 'cmd'), backend: str = 'rosbags') -> Run:
+    """Read a run recorded from the stack; MissingTopicsError lists what a required role lacks."""
+    path = Path(path)
+    names = names or TopicNames()
+    found = bag_topics(path)
+    preds = _prediction_topics(found, names)
+    wanted = {'odom': names.odom, 'cmd': names.cmd, 'applied': names.applied,
+              'status': names.status}
+    missing = [f'{role} ({wanted[role]})' for role in require
+               if role in wanted and wanted[role] not in found]
+    if 'predictions' in require and not preds:
+        missing.append(f'predictions ({names.odom.rsplit("/", 1)[0]}/prediction_<i>)')
+    if missing:
+        raise MissingTopicsError(path, missing, found)
+    rows: dict[str, list[Any]] = {t: [] for t in (*wanted.values(), *preds)}
+    stamps: dict[str, list[int]] = {t: [] for t in rows}
+    labels: list[str] = []
+    for topic, log_ns, msg in iter_messages(path, [t for t in rows if t in found], backend):
+        stamps[topic].append(log_ns)
+        if topic == names.status:
+            labels = labels or [d.label for d in msg.layout.dim]
+            rows[topic].append([float(v) for v in msg.data])
+        elif topic in (names.odom, *preds):
+            rows[topic].append((_stamp_s(msg.header.stamp), *_pose_row(msg),
+                                *_twist_row(msg.twist.twist)))
+        else:
+            has_header = hasattr(msg, 'header')
+            twist = msg.twist if has_header else msg
+            rows[topic].append((_stamp_s(msg.header.stamp) if has_header else math.nan,
+                                *_twist_row(twist)))
+    return _assemble(path, found, names, preds, rows, stamps, labels)
+
+
+def _arr(rows: list[Any], width: int) -> FloatArray:
+    return np.asarray(rows, dtype=np.float64).reshape(-1, width) if rows else np.zeros((0, width))
+
+
+def _assemble(path: Path, found: dict[str, str], names: TopicNames, preds: tuple[str, ...],
+              rows: dict[str, list[Any]], stamps: dict[str, list[int]], labels: list[str]) -> Run:
+    def logs(topic: str) -> NDArray[np.int64]:
+        return np.asarray(stamps[topic], dtype=np.int64)
+
+    od = _arr(rows[names.odom], 6)
+    order = np.argsort(od[:, 0], kind='stable')
+    od, od_log = od[order], logs(names.odom)[order]
+    od[:, 3] = unwrap_yaw(od[:, 3])
+    dt = round(float(np.median(np.diff(od[:, 0]))) * NS) / NS if od.shape[0] > 1 else 1.0
+    odom = Series(od[:, 0], od[:, 1:4], od_log)
+    twist = Series(od[:, 0], od[:, 4:6], od_log)
+    status = _status_series(rows[names.status], logs(names.status))
+    cmd, how = _align_cmd(_arr(rows[names.cmd], 3), logs(names.cmd), odom, status)
+    ap = _arr(rows[names.applied], 3)
+    applied = Series(ap[:, 0], ap[:, 1:3], logs(names.applied))
+    predictions = [_prediction_series(_arr(rows[t], 6), logs(t), odom) for t in preds]
+    counts = {t: len(v) for t, v in rows.items()}
+    return Run(path, found, odom, twist, cmd, applied, predictions, status, labels, dt, how,
+               counts)
+
+
+def _status_series(rows: list[list[float]], log_ns: NDArray[np.int64]) -> Series:
+    width = max((len(r) for r in rows), default=0)
+    values = np.full((len(rows), width), np.nan)
+    for j, r in enumerate(rows):
+        values[j, :len(r)] = r
+    t = values[:, 0] if width else np.zeros(len(rows))
+    return Series(t, values, log_ns)
+
+
+def _align_cmd(c: FloatArray, log_ns: NDArray[np.int64], odom: Series,
+               status: Series) -> tuple[Series, str]:
+    """Step times of the commands: their stamps, else the status rows, else the odometry."""
+    if c.shape[0] and np.all(np.isfinite(c[:, 0])):
+        return Series(c[:, 0], c[:, 1:3], log_ns), 'stamp'
+    n = c.shape[0]
+    if n and status.t.shape[0] == n:
+        return Series(status.t.copy(), c[:, 1:3], log_ns), 'status rows'
+    if n and n <= odom.t.shape[0] and odom.t.shape[0] - n <= 1:
+        return Series(odom.t[:n].copy(), c[:, 1:3], log_ns), 'odometry sequence'
+    # otherwise: the latest odometry received before each command
+    idx = np.searchsorted(odom.log_ns, log_ns, side='right') - 1
+    t = np.where(idx >= 0, odom.t[np.clip(idx, 0, None)], np.nan) if n else np.zeros(0)
+    return Series(t, c[:, 1:3], log_ns), 'receive time'
+
+
+def _prediction_series(p: FloatArray, log_ns: NDArray[np.int64], odom: Series) -> Series:
+    """P_i with its yaw unwrapped to the branch of the true yaw at the predicted time."""
+    values = p[:, 1:4].copy()
+    if values.shape[0] and odom.t.shape[0]:
+        ref = np.interp(p[:, 0], odom.t, odom.values[:, 2])
+        values[:, 2] = ref + wrap_angle(values[:, 2] - ref)
+    return Series(p[:, 0], values, log_ns)
+
+
+def state_at(run: Run, t: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Recorded states at times t (exact step match within dt/2) and which exist."""
+    k_odom = run.steps(run.odom.t)
+    k = run.steps(t)
+    pos = np.searchsorted(k_odom, k)
+    pos = np.clip(pos, 0, max(len(k_odom) - 1, 0))
+    ok = (k_odom[pos] == k) if len(k_odom) else np.zeros(len(k), dtype=bool)
+    return run.odom.values[pos] if len(k_odom) else np.zeros((len(k), 3)), ok
+
+
+def state_error(p: FloatArray, x: FloatArray) -> FloatArray:
+    """|p - x| per row with the yaw difference taken modulo 2 pi."""
+    d = np.asarray(p, dtype=np.float64) - np.asarray(x, dtype=np.float64)
+    d[..., 2] = wrap_angle(d[..., 2])
+    return np.linalg.norm(d, axis=-1)
+
+
+def realised_errors(run: Run, predictions: Sequence[Series] | None = None,
+                    ) -> list[tuple[FloatArray, FloatArray]]:
+    """e_i(t) = |P_i(t - D_i) - X(t)|: (t, e_i) for every prediction whose target was recorded."""
+    out = []
+    for series in run.predictions if predictions is None else predictions:
+        x, ok = state_at(run, series.t)
+        out.append((series.t[ok], state_error(series.values[ok], x[ok])))
+    return out
+
+
+def estimate_delays(run: Run) -> tuple[float, ...]:
+    """D_i from the recording: predicted time minus the time of the step that made it (median)."""
+    out = []
+    for series in run.predictions:
+        made = _made_at(run, series)
+        ok = np.isfinite(made)
+        d = float(np.median(series.t[ok] - made[ok])) if ok.any() else math.nan
+        out.append(round(d / run.dt) * round(run.dt * NS) / NS if math.isfinite(d) else d)
+    return tuple(out)
+
+
+def _made_at(run: Run, series: Series) -> FloatArray:
+    n = series.t.shape[0]
+    if run.cmd.t.shape[0] == n and run.cmd_alignment != 'receive time':
+        return run.cmd.t
+    if run.odom.t.shape[0] - n in (0, 1):
+        return run.odom.t[:n]
+    idx = np.searchsorted(run.odom.log_ns, series.log_ns, side='right') - 1
+    return np.where(idx >= 0, run.odom.t[np.clip(idx, 0, None)], np.nan)
+
+
+# ----------------------------------------------------------------------------------------------
+# A bag from an offline simulation (the topics and conventions of the stack)
+
+
+class _Msgs:
+    """Builders of the stack's messages with the rosbags typestore (CDR without rclpy)."""
+
+    def __init__(self, typestore: Typestore) -> None:
+        self.ts = typestore
+        self.t = typestore.types
+
+    def time(self, ns: int) -> Any:
+        sec, nsec = divmod(int(ns), NS)
+        return self.t['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec)
+
+    def header(self, ns: int, frame: str) -> Any:
+        return self.t['std_msgs/msg/Header'](stamp=self.time(ns), frame_id=frame)
+
+    def twist(self, u: FloatArray) -> Any:
+        vec = self.t['geometry_msgs/msg/Vector3']
+        return self.t['geometry_msgs/msg/Twist'](linear=vec(x=float(u[1]), y=0.0, z=0.0),
+                                                 angular=vec(x=0.0, y=0.0, z=float(u[0])))
+
+    def odometry(self, ns: int, x: FloatArray, u: FloatArray) -> bytes:
+        t = self.t
+        half = 0.5 * float(x[2])
+        pose = t['geometry_msgs/msg/Pose'](
+            position=t['geometry_msgs/msg/Point'](x=float(x[0]), y=float(x[1]), z=0.0),
+            orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=math.sin(half),
+                                                          w=math.cos(half)))
+        msg = t['nav_msgs/msg/Odometry'](
+            header=self.header(ns, 'odom'), child_frame_id='base_link',
+            pose=t['geometry_msgs/msg/PoseWithCovariance'](pose=pose, covariance=np.zeros(36)),
+            twist=t['geometry_msgs/msg/TwistWithCovariance'](twist=self.twist(u),
+                                                             covariance=np.zeros(36)))
+        return bytes(self.ts.serialize_cdr(msg, 'nav_msgs/msg/Odometry'))
+
+    def twist_stamped(self, ns: int, u: FloatArray) -> bytes:
+        msg = self.t['geometry_msgs/msg/TwistStamped'](header=self.header(ns, 'base_link'),
+                                                       twist=self.twist(u))
+        return bytes(self.ts.serialize_cdr(msg, 'geometry_msgs/msg/TwistStamped'))
+
+    def twist_bytes(self, u: FloatArray) -> bytes:
+        return bytes(self.ts.serialize_cdr(self.twist(u), 'geometry_msgs/msg/Twist'))
+
+    def status(self, row: Sequence[float], labels: Sequence[str]) -> bytes:
+        t = self.t
+        dims = [t['std_msgs/msg/MultiArrayDimension'](label=lab, size=1, stride=1)
+                for lab in labels]
+        msg = t['std_msgs/msg/Float64MultiArray'](
+            layout=t['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=0),
+            data=np.asarray(row, dtype=np.float64))
+        return bytes(self.ts.serialize_cdr(msg, 'std_msgs/msg/Float64MultiArray'))
+
+    def clock(self, ns: int) -> bytes:
+        msg = self.t['rosgraph_msgs/msg/Clock'](clock=self.time(ns))
+        return bytes(self.ts.serialize_cdr(msg, 'rosgraph_msgs/msg/Clock'))
+
+
+def write_simulation_bag(path: Path | str, result: Any, *, stamped_cmd: bool = False,
+                         wall_step_ns: int = 100_000, skip: Sequence[str] = ()) -> Path:
+    """Record an offline closed loop (core SimResult) as the stack would: odom, cmd_vel, ...
+
+    Bag time stamps advance ``wall_step_ns`` per step (a pretend wall clock); topics named in
+    ``skip`` ('/odom', '/cmd_vel', ...) are left out. Returns the bag path.
+    """
+    path = Path(path)
+    rec = BagRecorder(path, fsync=False)
+    b = _Msgs(rec.typestore)
+    dt_ns = round(result.delays.dt * NS)
+    d_ns = [round(s * NS) for s in result.delays.seconds]
+    m = len(d_ns)
+    labels = ['t', 'compute_ms', *[f'e_{i + 1}' for i in range(m)], 'fault_flags']
+    kinds = {'/clock': 'rosgraph_msgs/msg/Clock', '/odom': 'nav_msgs/msg/Odometry',
+             '/cmd_vel': 'geometry_msgs/msg/TwistStamped' if stamped_cmd
+             else 'geometry_msgs/msg/Twist',
+             '/applied_cmd': 'geometry_msgs/msg/TwistStamped',
+             **{f'/prediction_{i + 1}': 'nav_msgs/msg/Odometry' for i in range(m)},
+             '/predictor/status': 'std_msgs/msg/Float64MultiArray'}
+    conns = {t: rec.add_topic(t, ty) for t, ty in kinds.items() if t not in skip}
+    errors = result.prediction_errors()
+    n_steps = result.u.shape[0]
+
+    def put(topic: str, log: int, make: Callable[..., bytes], *args: Any) -> None:
+        if topic in conns:
+            rec.write(conns[topic], log, make(*args))
+
+    cmd_bytes = b.twist_stamped if stamped_cmd else (lambda _ns, u: b.twist_bytes(u))
+    for k in range(n_steps + 1):
+        ns, log = k * dt_ns, 1_000_000_000 + k * wall_step_ns
+        put('/clock', log, b.clock, ns)
+        put('/odom', log + 1, b.odometry, ns, result.x[k],
+            result.applied[k - 1] if k else np.zeros(m))
+        if k == n_steps:
+            break
+        put('/applied_cmd', log + 2, b.twist_stamped, ns, result.applied[k])
+        put('/cmd_vel', log + 3, cmd_bytes, ns, result.u[k])
+        for i in range(m):
+            put(f'/prediction_{i + 1}', log + 4 + i, b.odometry, ns + d_ns[i], result.P[k, i],
+                np.zeros(m))
+        e = [float(errors[i][k - d]) if k >= d else math.nan
+             for i, d in enumerate(result.delays.steps)]
+        put('/predictor/status', log + 4 + m, b.status, [ns / NS, 0.05, *e, 0.0], labels)
+    rec.close()
+    return path
