@@ -1,0 +1,7 @@
+"""``python -m delay_comp_ros.cli``."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

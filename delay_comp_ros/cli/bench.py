@@ -1,0 +1,133 @@
+"""``delay-comp bench``: latency of the predictors and speed of batched simulation, as tables."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import numpy as np
+
+from ..core.delays import CommandHistory
+from ..core.predictors import Predictor
+from ..core.registry import make_predictor
+from ..core.scenario import Scenario
+from ..core.simulate import build, simulate, simulate_batch
+
+PAPER_DX = (0.01, 0.005, 0.001, 0.0005)
+#: paper Table II, ms per prediction (fixed point on a laptop CPU, networks on a GPU)
+PAPER_TABLE_II = {
+    "fixed_point": (8.762, 17.735, 97.676, 218.740),
+    "fno": (30.850, 29.664, 34.653, 31.093),
+    "deeponet": (7.245, 9.704, 10.816, 23.126),
+}
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``bench predictors`` and ``bench batch``."""
+    p = sub.add_parser(
+        "bench", help="benchmarks (tables, not tests)", description="Benchmarks printed as tables."
+    )
+    bsub = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    q = bsub.add_parser(
+        "predictors",
+        help="ms per control step: exact vs fixed_point at the paper's dx",
+        description="Whole control step (all predictors of the cascade and the commands) "
+        "for exact and fixed_point at dx = 0.01, 0.005, 0.001, 0.0005, side by side.",
+    )
+    q.add_argument(
+        "--samples", type=int, default=1000, help="control steps timed per method (default 1000)"
+    )
+    q.add_argument(
+        "--fixed-point-samples",
+        type=int,
+        default=100,
+        help="control steps timed for fixed_point, which is slow (default 100)",
+    )
+    q.add_argument("--system", default="unicycle")
+    q.set_defaults(func=run_predictors)
+    b = bsub.add_parser(
+        "batch",
+        help="batched closed loops (100 x 10 s by default)",
+        description="B closed loops of T seconds with the compiled exact predictor.",
+    )
+    b.add_argument("--trajectories", type=int, default=100)
+    b.add_argument("--T", type=float, default=10.0)
+    b.add_argument("--noise", type=float, default=0.2)
+    b.set_defaults(func=run_batch)
+
+
+def sample_states(scenario: Scenario, count: int) -> list[tuple[int, np.ndarray, CommandHistory]]:
+    """States and command histories taken along a closed-loop run (where predictors are used)."""
+    result = simulate(scenario)
+    _, _, delays, _ = build(scenario)
+    ks = np.linspace(delays.max_steps, result.u.shape[0] - 1, count).astype(int)
+    samples = []
+    for k in ks:
+        hist = CommandHistory(delays, result.u[k - delays.max_steps : k])
+        hist.next_step = int(k)
+        samples.append((int(k), result.x[k], hist))
+    return samples
+
+
+def time_predictor(predictor: Predictor, samples: list[Any]) -> tuple[float, np.ndarray, float]:
+    """Median ms per control step, the predictions, and mean iterations."""
+    predictor.warmup()
+    times, preds, iters = [], [], []
+    for k, x, hist in samples:
+        start = time.perf_counter()
+        _, prediction = predictor.control(x, k, hist)
+        times.append(time.perf_counter() - start)
+        preds.append(prediction.P)
+        iters.append(prediction.iterations)
+    return 1e3 * float(np.median(times)), np.array(preds), float(np.mean(iters))
+
+
+def run_predictors(args: argparse.Namespace) -> int:
+    """Print ms per control step and the fixed point's distance to exact."""
+    scenario = Scenario(system=args.system)
+    system, controller, delays, _ = build(scenario)
+    samples = sample_states(scenario, args.samples)
+    exact = make_predictor("exact", system, controller, delays)
+    ms_exact, p_exact, _ = time_predictor(exact, samples)
+    every = max(len(samples) // max(args.fixed_point_samples, 1), 1)
+    fp_samples = samples[::every]
+    p_exact_fp = p_exact[::every]
+    print(
+        f"{system.name}, delays {delays.seconds} s, dt {delays.dt} s; "
+        f"median ms per whole control step (exact: {len(samples)} steps, "
+        f"fixed_point: {len(fp_samples)} steps)\n"
+    )
+    print(
+        "| method | dx | ms / step (here) | paper Table II ms | exact is x faster "
+        "| max |P - P_exact| | iterations |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    print(f"| exact | dt = {delays.dt} | {ms_exact:.4f} | — | 1 | 0 | — |")
+    for j, dx in enumerate(PAPER_DX):
+        fp = make_predictor("fixed_point", system, controller, delays, dx=dx)
+        ms, p_fp, iters = time_predictor(fp, fp_samples)
+        err = float(np.max(np.abs(p_fp - p_exact_fp)))
+        print(
+            f"| fixed_point | {dx} | {ms:.3f} | {PAPER_TABLE_II['fixed_point'][j]} "
+            f"| {ms / ms_exact:.0f} | {err:.3e} | {iters:.1f} |"
+        )
+    return 0
+
+
+def run_batch(args: argparse.Namespace) -> int:
+    """Print the wall time of B closed loops."""
+    scenario = Scenario(T=args.T)
+    system, controller, delays, _ = build(scenario)
+    rng = np.random.default_rng(0)
+    x0 = 1.0 + rng.uniform(-0.2, 0.2, size=(args.trajectories, system.n))
+    simulate_batch(system, controller, delays, x0[:1], 10, noise=args.noise)  # compile
+    result = simulate_batch(system, controller, delays, x0, scenario.n_steps, noise=args.noise)
+    print("| trajectories | T [s] | dt [s] | steps each | wall [s] | final |X| mean |")
+    print("|---|---|---|---|---|---|")
+    final = np.linalg.norm(result.x[:, -1], axis=-1).mean()
+    print(
+        f"| {args.trajectories} | {args.T} | {delays.dt} | {scenario.n_steps} "
+        f"| {result.wall_time:.2f} | {final:.3e} |"
+    )
+    return 0

@@ -1,0 +1,161 @@
+"""``delay-comp simulate``: one offline closed-loop run with CSV, JSON and PNG outputs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.errors import ConfigError
+from ..core.registry import PREDICTORS, SYSTEMS
+from ..core.scenario import Scenario
+from ..core.simulate import SimResult, simulate
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a list of numbers, e.g. '1,1,1'"
+        ) from None
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments that build a Scenario (shared by several subcommands)."""
+    p.add_argument(
+        "--system", default="unicycle", help=f"plant: {', '.join(SYSTEMS)} (default unicycle)"
+    )
+    p.add_argument(
+        "--controller", default=None, help="delay-free controller (default: the system's)"
+    )
+    p.add_argument("--predictor", default="exact", help=f"{', '.join(PREDICTORS)} (default exact)")
+    p.add_argument("--x0", type=_float_list, default=None, help="initial state, e.g. '1,1,1'")
+    p.add_argument("--T", type=float, default=10.0, help="duration in seconds (default 10)")
+    p.add_argument(
+        "--dt", type=float, default=1e-3, help="control and simulation step in s (default 0.001)"
+    )
+    p.add_argument(
+        "--delays", type=_float_list, default=None, help="D_1..D_m in s, e.g. '0.25,0.6'"
+    )
+    p.add_argument(
+        "--initial-history", type=_float_list, default=None, help="command before t=0, per input"
+    )
+    p.add_argument(
+        "--noise", type=float, default=0.0, help="uniform disturbance amplitude (0 = off)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed of the disturbance")
+    p.add_argument(
+        "--dx", type=float, default=0.01, help="grid spacing of fixed_point (default 0.01)"
+    )
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """Scenario from parsed arguments (raises ConfigError)."""
+    return Scenario(
+        system=args.system,
+        controller=args.controller,
+        predictor=args.predictor,
+        delays=tuple(args.delays) if args.delays else None,
+        dt=args.dt,
+        T=args.T,
+        x0=tuple(args.x0) if args.x0 else None,
+        initial_history=tuple(args.initial_history) if args.initial_history else None,
+        noise=args.noise,
+        seed=args.seed,
+        dx=args.dx,
+    )
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``simulate``."""
+    p = sub.add_parser(
+        "simulate",
+        help="run one closed loop offline",
+        description="Run one closed-loop simulation offline and print its summary.",
+    )
+    add_scenario_arguments(p)
+    p.add_argument("--csv", type=Path, help="write one row per step")
+    p.add_argument("--json", type=Path, help="write the summary")
+    p.add_argument(
+        "--plot", type=Path, help="write a PNG: states, commands, predictions vs shifted truth"
+    )
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.set_defaults(func=run_simulate)
+
+
+def csv_header(
+    result: SimResult, state_names: tuple[str, ...], input_names: tuple[str, ...]
+) -> list[str]:
+    """Column names of the per-step CSV."""
+    cols = ["t", *state_names]
+    for name in input_names:
+        cols += [f"{name}_computed", f"{name}_applied"]
+    for i in range(result.delays.m):
+        cols += [f"P{i + 1}_{s}" for s in state_names]
+    return cols
+
+
+def write_csv(
+    path: Path, result: SimResult, state_names: tuple[str, ...], input_names: tuple[str, ...]
+) -> None:
+    """t, state, per input (computed, applied), then every P_i: one row per step."""
+    n_steps = result.u.shape[0]
+    m = result.delays.m
+    cmd = np.empty((n_steps, 2 * m))
+    cmd[:, 0::2], cmd[:, 1::2] = result.u, result.applied
+    table = np.column_stack([result.t[:-1], result.x[:-1], cmd, result.P.reshape(n_steps, -1)])
+    header = ",".join(csv_header(result, state_names, input_names))
+    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.17g")
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    """Run, print the summary, write the requested outputs."""
+    from ..core.registry import make_system
+
+    scenario = scenario_from_args(args)
+    for path in (args.csv, args.json, args.plot):
+        if path is not None and not path.parent.exists():
+            raise ConfigError(
+                f"output: folder {path.parent} does not exist; create it or choose another path"
+            )
+    result = simulate(scenario)
+    system = make_system(scenario.system)
+    summary: dict[str, Any] = {"scenario": scenario.to_dict(), **result.summary()}
+    if args.csv:
+        write_csv(args.csv, result, system.state_names, system.input_names)
+    if args.json:
+        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+    if args.plot:
+        from ..core.plots import plot_run
+
+        plot_run(
+            result,
+            system.state_names,
+            system.input_names,
+            args.plot,
+            title=f"{scenario.predictor} predictor",
+        )
+    if not args.quiet:
+        print_summary(summary)
+    return 0
+
+
+def print_summary(summary: dict[str, Any]) -> None:
+    """Human-readable summary."""
+    sc = summary["scenario"]
+    print(
+        f"{sc['system']} / {sc['predictor']} predictor, delays {sc['delays']} s, "
+        f"dt {sc['dt']} s, T {sc['T']} s"
+    )
+    print(
+        f"  trajectory L2             {summary['l2']:.6f}   "
+        f"(published convention {summary['l2_published_convention']:.4f})"
+    )
+    print(f"  final |X|                 {summary['final_norm']:.3e}")
+    errs = ", ".join(f"P{i + 1}: {e:.3e}" for i, e in enumerate(summary["max_prediction_error"]))
+    print(f"  max prediction error      {errs}")
+    print(f"  steps / wall time         {summary['steps']} / {summary['wall_time_s']:.3f} s")

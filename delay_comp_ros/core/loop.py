@@ -1,0 +1,92 @@
+"""The one control-step function shared by the offline simulator and the ROS nodes."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .controllers import Controller
+from .delays import CommandHistory, Delays
+from .predictors import Prediction, Predictor
+from .systems import System
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["DelayLine", "DelayedPlant", "Prediction", "PredictorFeedback"]
+
+
+class PredictorFeedback:
+    """Predictor feedback u_i,k = kappa_i(P_i,k, t_k + D_i), keeping its own command history."""
+
+    def __init__(
+        self,
+        system: System,
+        controller: Controller,
+        delays: Delays,
+        predictor: Predictor,
+        initial_history: ArrayLike | None = None,
+    ) -> None:
+        self.system, self.controller, self.delays = system, controller, delays
+        self.predictor = predictor
+        self.history = CommandHistory(delays, initial_history)
+
+    def step(self, x: FloatArray, k: int) -> tuple[FloatArray, Prediction]:
+        """Predict from the state measured at step k, compute u_k and record it as in flight."""
+        u, prediction = self.predictor.control(x, k, self.history)
+        self.history.record(k, u)
+        return u, prediction
+
+
+class DelayLine:
+    """One FIFO per input: a command pushed at step k comes out at step k + d_i."""
+
+    def __init__(self, delays: Delays, initial_history: ArrayLike | None = None) -> None:
+        self.delays = delays
+        self._queue = CommandHistory(delays, initial_history)
+        self._offsets = delays.max_steps - delays.steps_array()
+        self._columns = np.arange(delays.m)
+
+    def push(self, k: int, u: FloatArray) -> FloatArray:
+        """Enqueue the command of step k and return what each input applies on step k."""
+        applied = self._queue.window(k)[self._offsets, self._columns].copy()
+        self._queue.record(k, u)
+        return applied
+
+
+class DelayedPlant:
+    """The plant behind its delay line, with an optional uniform disturbance (SPEC §4).
+
+    X_{k+1} = step(X_k, u_{., k-d}) + w_k dt, w_k ~ U(-noise, noise)^n (seeded).
+    """
+
+    def __init__(
+        self,
+        system: System,
+        delays: Delays,
+        x0: ArrayLike,
+        initial_history: ArrayLike | None = None,
+        noise: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        self.system, self.delays = system, delays
+        self.x = np.array(x0, dtype=np.float64)
+        self.k = 0
+        self.noise = float(noise)
+        self.rng = np.random.default_rng(seed)
+        self.line = DelayLine(delays, initial_history)
+        self.applied = np.zeros(delays.m)
+
+    @property
+    def t(self) -> float:
+        """Time of the current step."""
+        return self.k * self.delays.dt
+
+    def step(self, u: FloatArray) -> FloatArray:
+        """Apply the current step's command (through the delays) and advance one step."""
+        self.applied = self.line.push(self.k, u)
+        x = self.system.step(self.x, self.applied, self.delays.dt)
+        if self.noise > 0.0:
+            x = x + self.rng.uniform(-self.noise, self.noise, size=self.system.n) * self.delays.dt
+        self.x = np.asarray(x, dtype=np.float64)
+        self.k += 1
+        return self.x

@@ -1,0 +1,36 @@
+"""Trajectory metrics (SPEC §5) and realised prediction errors."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: the published code integrates |X|^2 with dx = 0.01 in place of dt
+PUBLISHED_DX = 0.01
+
+
+def trajectory_l2(x: FloatArray, dt: float) -> float:
+    """||X||_L2(0,T) = sqrt(int |X(t)|^2 dt), trapezoidal rule over the samples x (N+1, n)."""
+    sq = np.sum(np.asarray(x) ** 2, axis=-1)
+    return float(np.sqrt(np.trapezoid(sq, dx=dt, axis=-1)))
+
+
+def trajectory_l2_published(x: FloatArray) -> float:
+    """Published convention: sqrt(sum_k |X_k|^2 * 0.01), about sqrt(10) times the correct one."""
+    sq = np.sum(np.asarray(x) ** 2, axis=-1)
+    return float(np.sqrt(np.sum(sq, axis=-1) * PUBLISHED_DX))
+
+
+def prediction_errors(xs: FloatArray, ps: FloatArray, steps: tuple[int, ...]) -> list[FloatArray]:
+    """e_i,k = |P_i,k - X_{k+d_i}| for every k whose target lies inside the run.
+
+    xs (N+1, n) states, ps (N, m, n) predictions; returns one array per predictor.
+    """
+    n_steps = ps.shape[0]
+    errors = []
+    for i, d in enumerate(steps):
+        count = max(min(n_steps, xs.shape[0] - d), 0)
+        errors.append(np.linalg.norm(ps[:count, i] - xs[d : d + count], axis=-1))
+    return errors

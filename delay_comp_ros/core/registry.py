@@ -1,0 +1,63 @@
+"""Systems, controllers and predictors by name."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from .controllers import Chain3Controller, Controller, Pomet
+from .delays import Delays
+from .errors import ConfigError
+from .predictors import ExactPredictor, FixedPointPredictor, Predictor, PublishedPredictor
+from .systems import Chain3, System, Unicycle
+
+SYSTEMS: dict[str, Callable[[], System]] = {"unicycle": Unicycle, "chain3": Chain3}
+CONTROLLERS: dict[str, Callable[[], Controller]] = {"pomet": Pomet, "chain3": Chain3Controller}
+NUMERICAL_PREDICTORS = ("exact", "fixed_point", "published")
+NEURAL_PREDICTORS = ("fno", "deeponet", "deeponet_compact")
+PREDICTORS = NUMERICAL_PREDICTORS + NEURAL_PREDICTORS
+
+
+def _unknown(kind: str, name: str, accepted: tuple[str, ...] | list[str]) -> ConfigError:
+    return ConfigError(f"{kind}: unknown {name!r}; accepted: {', '.join(accepted)}")
+
+
+def make_system(name: str) -> System:
+    """A system by name (``unicycle``, ``chain3``)."""
+    if name not in SYSTEMS:
+        raise _unknown("system", name, list(SYSTEMS))
+    return SYSTEMS[name]()
+
+
+def make_controller(name: str | None, system: System | None = None) -> Controller:
+    """A controller by name; None picks the system's default."""
+    if name is None:
+        if system is None:
+            raise ConfigError("controller: not given and no system to take a default from")
+        name = system.default_controller
+    if name not in CONTROLLERS:
+        raise _unknown("controller", name, list(CONTROLLERS))
+    return CONTROLLERS[name]()
+
+
+def make_predictor(
+    name: str, system: System, controller: Controller, delays: Delays, **options: Any
+) -> Predictor:
+    """A predictor by name.
+
+    Options: ``dx``, ``tol``, ``max_iter`` (fixed_point); the neural predictors take theirs.
+    """
+    if name == "exact":
+        return ExactPredictor(system, controller, delays)
+    if name == "published":
+        return PublishedPredictor(system, controller, delays)
+    if name == "fixed_point":
+        keys = ("dx", "tol", "max_iter")
+        return FixedPointPredictor(
+            system, controller, delays, **{k: options[k] for k in keys if k in options}
+        )
+    if name in NEURAL_PREDICTORS:
+        from .neural.predictor import make_neural_predictor  # torch is imported only when needed
+
+        return make_neural_predictor(name, system, controller, delays, **options)
+    raise _unknown("predictor", name, PREDICTORS)

@@ -1,0 +1,187 @@
+"""Closed-loop simulation, one trajectory (the control-step loop the ROS nodes run) or a batch."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import kernels
+from .controllers import Controller
+from .delays import Delays, initial_history_array
+from .errors import ConfigError
+from .loop import DelayedPlant, PredictorFeedback
+from .metrics import prediction_errors, trajectory_l2, trajectory_l2_published
+from .predictors import Predictor
+from .registry import make_controller, make_predictor, make_system
+from .scenario import Scenario
+from .systems import System
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class SimResult:
+    """A closed-loop run: t (N+1,), x (N+1, n), u and applied (N, m), P (N, m, n)."""
+
+    t: FloatArray
+    x: FloatArray
+    u: FloatArray
+    applied: FloatArray
+    P: FloatArray
+    delays: Delays
+    wall_time: float = 0.0
+    iterations: NDArray[np.int64] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def prediction_errors(self) -> list[FloatArray]:
+        """e_i,k = |P_i,k - X_{k+d_i}| per predictor."""
+        return prediction_errors(self.x, self.P, self.delays.steps)
+
+    def summary(self) -> dict[str, Any]:
+        """SPEC §5 figures of the run."""
+        errors = self.prediction_errors()
+        out: dict[str, Any] = {
+            "l2": trajectory_l2(self.x, self.delays.dt),
+            "l2_published_convention": trajectory_l2_published(self.x),
+            "final_norm": float(np.linalg.norm(self.x[-1])),
+            "max_prediction_error": [float(e.max()) if e.size else 0.0 for e in errors],
+            "steps": int(self.u.shape[0]),
+            "wall_time_s": self.wall_time,
+        }
+        if self.iterations is not None and self.iterations.size:
+            out["fixed_point_iterations_mean"] = float(self.iterations.mean())
+        return out
+
+
+def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
+    """The parts a scenario names."""
+    system = make_system(scenario.system)
+    controller = make_controller(scenario.controller, system)
+    delays = scenario.make_delays()
+    options = {"dx": scenario.dx, **scenario.options}
+    return (
+        system,
+        controller,
+        delays,
+        make_predictor(scenario.predictor, system, controller, delays, **options),
+    )
+
+
+def simulate(
+    scenario: Scenario, predictor: Predictor | None = None, progress: bool = False
+) -> SimResult:
+    """Run the closed loop step by step with PredictorFeedback and DelayedPlant."""
+    system, controller, delays, default_predictor = build(scenario)
+    predictor = predictor or default_predictor
+    fb = PredictorFeedback(system, controller, delays, predictor, scenario.initial_history)
+    plant = DelayedPlant(
+        system, delays, scenario.x0 or (), scenario.initial_history, scenario.noise, scenario.seed
+    )
+    n_steps = scenario.n_steps
+    xs = np.empty((n_steps + 1, system.n))
+    us, applied = np.empty((n_steps, system.m)), np.empty((n_steps, system.m))
+    ps = np.empty((n_steps, system.m, system.n))
+    iters = np.zeros(n_steps, dtype=np.int64)
+    xs[0] = plant.x
+    predictor.warmup()
+    steps: Any = range(n_steps)
+    if progress:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc=f"simulate {scenario.predictor}", unit="step", mininterval=0.5)
+    start = time.perf_counter()
+    for k in steps:
+        u, prediction = fb.step(plant.x, k)
+        xs[k + 1] = plant.step(u)
+        us[k], applied[k], ps[k], iters[k] = u, plant.applied, prediction.P, prediction.iterations
+    wall = time.perf_counter() - start
+    t = np.arange(n_steps + 1, dtype=np.float64) * delays.dt
+    return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None)
+
+
+@dataclass
+class BatchResult:
+    """B closed loops: x (B, N+1, n), u and applied (B, N, m), P (B, N, m, n)."""
+
+    x: FloatArray
+    u: FloatArray
+    applied: FloatArray
+    P: FloatArray
+    delays: Delays
+    wall_time: float
+
+
+def disturbance(
+    n_traj: int, n_steps: int, n: int, amplitude: float, seeds: ArrayLike
+) -> FloatArray:
+    """w_k ~ U(-a, a)^n per trajectory, drawn exactly as DelayedPlant(seed=seeds[b]) draws them."""
+    out = np.zeros((n_traj, n_steps, n))
+    if amplitude > 0:
+        for b, seed in enumerate(np.asarray(seeds).tolist()):
+            out[b] = np.random.default_rng(seed).uniform(-amplitude, amplitude, size=(n_steps, n))
+    return out
+
+
+def simulate_batch(
+    system: System,
+    controller: Controller,
+    delays: Delays,
+    x0: ArrayLike,
+    n_steps: int,
+    noise: float = 0.0,
+    seeds: ArrayLike | None = None,
+    initial_history: ArrayLike | None = None,
+    published: bool = False,
+) -> BatchResult:
+    """B closed loops at once under the compiled exact (or published) predictor.
+
+    Trajectory b uses ``seeds[b]`` (default 0..B-1) for its disturbance, so it equals
+    ``simulate`` with the same seed to round-off.
+    """
+    if system.step_kernel is None or controller.kappa_kernel is None:
+        raise ConfigError(
+            f"system: {system.name!r} has no numba kernels; "
+            "batched runs need step and kappa kernels"
+        )
+    x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
+    n_traj = x0.shape[0]
+    seeds = np.arange(n_traj) if seeds is None else np.asarray(seeds)
+    hist0 = np.broadcast_to(
+        initial_history_array(initial_history, delays), (n_traj, delays.max_steps, delays.m)
+    )
+    w = disturbance(n_traj, n_steps, system.n, noise, seeds)
+    xs = np.empty((n_traj, n_steps + 1, system.n))
+    us, applied = np.empty((n_traj, n_steps, system.m)), np.empty((n_traj, n_steps, system.m))
+    ps = np.empty((n_traj, n_steps, system.m, system.n))
+    k = kernels.build(system.step_kernel, controller.kappa_kernel)
+    mode = kernels.FUTURE_ZERO if published else kernels.FUTURE_KAPPA
+    start = time.perf_counter()
+    k.closed_loop(
+        x0,
+        np.ascontiguousarray(hist0),
+        w,
+        delays.steps_array(),
+        delays.seconds_array(),
+        delays.dt,
+        mode,
+        xs,
+        us,
+        applied,
+        ps,
+    )
+    return BatchResult(xs, us, applied, ps, delays, time.perf_counter() - start)
+
+
+def simulate_delay_free(
+    system: System, controller: Controller, x0: ArrayLike, t0: float, dt: float, n_steps: int
+) -> FloatArray:
+    """The delay-free sampled loop X_{k+1} = step(X_k, kappa(X_k, t_k)) from x0 at t0: (N+1, n)."""
+    xs = np.empty((n_steps + 1, system.n))
+    xs[0] = x0
+    for k in range(n_steps):
+        xs[k + 1] = system.step(xs[k], controller(xs[k], t0 + k * dt), dt)
+    return xs
