@@ -164,6 +164,7 @@ class RecoverResult:
     counts: dict[str, int]
     truncated_bytes: int
     repaired_file: bool
+    metadata_written: bool
 
 
 def _scan_records(data: bytes) -> tuple[int, bool]:
@@ -224,6 +225,7 @@ def recover_bag(path: Path | str) -> RecoverResult:
         raise BagError(f'bag {str(path)!r}: not a directory')
     mcap = _mcap_file(path)
     cut, repaired = _repair_mcap(mcap)
+    rebuild = repaired or not (path / 'metadata.yaml').is_file()
     reader = McapReader(mcap)
     try:
         reader.open()
@@ -234,9 +236,10 @@ def recover_bag(path: Path | str) -> RecoverResult:
     finally:
         reader.close()
     counts = {c.topic: c.msgcount for c in conns}
-    _write_metadata(path, mcap.name, conns, meta.start_time if meta.message_count else 0,
-                    meta.end_time - 1 if meta.message_count else 0)
-    return RecoverResult(path, int(sum(counts.values())), counts, cut, repaired)
+    if rebuild:
+        _write_metadata(path, mcap.name, conns, meta.start_time if meta.message_count else 0,
+                        meta.end_time - 1 if meta.message_count else 0)
+    return RecoverResult(path, int(sum(counts.values())), counts, cut, repaired, rebuild)
 
 
 def _rihs01(typestore: Typestore, conn: Connection) -> str:
@@ -335,8 +338,10 @@ class TopicNames:
 class MissingTopicsError(BagError):
     """The bag lacks topics a command needs; the message lists what is missing and what is there."""
 
-    def __init__(self, path: Path, missing: Sequence[str], found: Mapping[str, str]) -> None:
-        listing = ', '.join(f'{t} [{found[t]}]' for t in sorted(found)) or 'no topics'
+    def __init__(self, path: Path, missing: Sequence[str],
+                 found: Mapping[str, tuple[str, int]]) -> None:
+        listing = ', '.join(f'{t} [{found[t][0]}, {found[t][1]} messages]'
+                            for t in sorted(found)) or 'no topics'
         super().__init__(f'bag {str(path)!r} lacks {", ".join(missing)}; it has: {listing}')
         self.missing = list(missing)
         self.found = dict(found)
@@ -440,28 +445,34 @@ def _iter_mcap(path: Path, topics: Sequence[str]) -> Iterable[tuple[str, int, An
             yield channel.topic, message.log_time, decoded
 
 
-def bag_topics(path: Path | str) -> dict[str, str]:
-    """Topic -> message type of a bag (AnyReader)."""
+def bag_topics(path: Path | str) -> dict[str, tuple[str, int]]:
+    """Topic -> (message type, message count) of a bag (AnyReader)."""
     from rosbags.highlevel import AnyReader
 
     path = Path(path)
+    if not path.exists():
+        raise BagError(f'bag {str(path)!r} does not exist')
     try:
         with AnyReader([path], default_typestore=jazzy_typestore()) as reader:
-            return {c.topic: c.msgtype for c in reader.connections}
+            out: dict[str, tuple[str, int]] = {}
+            for c in reader.connections:
+                n = out.get(c.topic, (c.msgtype, 0))[1]
+                out[c.topic] = (c.msgtype, n + c.msgcount)
+            return out
     except Exception as err:  # rosbags raises its own error classes for unreadable bags
         msg = (f'bag {str(path)!r} cannot be read: {err} '
                '(for a recording whose logger was killed: delay-comp bag recover PATH)')
         raise BagError(msg) from err
 
 
-def _prediction_topics(found: Mapping[str, str], names: TopicNames) -> tuple[str, ...]:
+def _prediction_topics(found: Mapping[str, tuple[str, int]], names: TopicNames) -> tuple[str, ...]:
     if names.predictions:
         return names.predictions
     base = names.odom.rsplit('/', 1)[0]
     pred = {}
     for topic in found:
         head, _, tail = topic.rpartition('/prediction_')
-        if head == base and tail.isdigit():
+        if head == base and tail.isdigit() and found[topic][1]:
             pred[int(tail)] = topic
     return tuple(pred[i] for i in sorted(pred))
 
@@ -476,7 +487,7 @@ def read_run(path: Path | str, names: TopicNames | None = None,
     wanted = {'odom': names.odom, 'cmd': names.cmd, 'applied': names.applied,
               'status': names.status}
     missing = [f'{role} ({wanted[role]})' for role in require
-               if role in wanted and wanted[role] not in found]
+               if role in wanted and found.get(wanted[role], ('', 0))[1] == 0]
     if 'predictions' in require and not preds:
         missing.append(f'predictions ({names.odom.rsplit("/", 1)[0]}/prediction_<i>)')
     if missing:
@@ -504,7 +515,8 @@ def _arr(rows: list[Any], width: int) -> FloatArray:
     return np.asarray(rows, dtype=np.float64).reshape(-1, width) if rows else np.zeros((0, width))
 
 
-def _assemble(path: Path, found: dict[str, str], names: TopicNames, preds: tuple[str, ...],
+def _assemble(path: Path, found: dict[str, tuple[str, int]], names: TopicNames,
+              preds: tuple[str, ...],
               rows: dict[str, list[Any]], stamps: dict[str, list[int]], labels: list[str]) -> Run:
     def logs(topic: str) -> NDArray[np.int64]:
         return np.asarray(stamps[topic], dtype=np.int64)
@@ -522,7 +534,8 @@ def _assemble(path: Path, found: dict[str, str], names: TopicNames, preds: tuple
     applied = Series(ap[:, 0], ap[:, 1:3], logs(names.applied))
     predictions = [_prediction_series(_arr(rows[t], 6), logs(t), odom) for t in preds]
     counts = {t: len(v) for t, v in rows.items()}
-    return Run(path, found, odom, twist, cmd, applied, predictions, status, labels, dt, how,
+    types = {t: ty for t, (ty, _) in found.items()}
+    return Run(path, types, odom, twist, cmd, applied, predictions, status, labels, dt, how,
                counts)
 
 

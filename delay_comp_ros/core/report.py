@@ -252,13 +252,13 @@ def _markdown(fig: dict[str, Any], plots: Sequence[Path]) -> str:
     ])
 
 
-def _json_safe(v: Any) -> Any:
+def json_safe(v: Any) -> Any:
     if isinstance(v, float) and not math.isfinite(v):
         return None
     if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
+        return {k: json_safe(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_json_safe(x) for x in v]
+        return [json_safe(x) for x in v]
     return v
 
 
@@ -273,7 +273,7 @@ def write_report(run: Run, out_dir: Path, delays: Sequence[float] | None = None,
         plots.append(plot_errors(realised_errors(run), out_dir / 'prediction_errors.png'))
     plots.append(plot_timing(run, out_dir / 'timing.png'))
     fig['plots'] = [p.name for p in plots]
-    (out_dir / 'report.json').write_text(json.dumps(_json_safe(fig), indent=2) + '\n')
+    (out_dir / 'report.json').write_text(json.dumps(json_safe(fig), indent=2) + '\n')
     (out_dir / 'report.md').write_text(_markdown(fig, plots))
     return fig, [out_dir / 'report.md', out_dir / 'report.json', *plots]
 
