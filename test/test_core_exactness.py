@@ -108,3 +108,19 @@ def test_fixed_point_tends_to_exact_as_dx_shrinks():
         errors.append(np.max(np.abs(prediction.P - p_exact)))
     assert all(b < a for a, b in zip(errors, errors[1:], strict=False)), errors
     assert errors[-1] < 1e-6
+
+
+def test_delay_mismatch_batch_equals_single_runs():
+    """A plant whose true delays differ from the predictor's: batched and step-by-step agree."""
+    from delay_comp_ros.core.delays import Delays
+
+    scenario = Scenario(T=2.0)
+    system, controller, delays, _ = build(scenario)
+    for true in ((0.2, 0.7), (0.3, 0.5)):
+        plant = Delays(true, 1e-3)
+        batch = simulate_batch(
+            system, controller, delays, [scenario.x0], scenario.n_steps, plant_delays=plant
+        )
+        single = simulate(scenario, plant_delays=plant)
+        assert np.max(np.abs(batch.x[0] - single.x)) <= 1e-12
+        assert max(e.max() for e in single.prediction_errors()) > 1e-3

@@ -96,6 +96,7 @@ def closed_loop(
     noise: Any,
     steps: Any,
     delays_s: Any,
+    plant_steps: Any,
     dt: float,
     mode: int,
     xs: Any,
@@ -107,12 +108,14 @@ def closed_loop(
 ) -> None:
     """B closed loops of N steps under the compiled predictor.
 
-    x0 (B, n); u_init (B, L, m) initial histories; noise (B, N, n) state-derivative disturbance
-    (zeros for none). Outputs: xs (B, N+1, n), us (B, N, m) commands computed, applied (B, N, m),
-    ps (B, N, m, n) predictions.
+    x0 (B, n); u_init (B, L, m) initial histories, L >= the longest delay of either the predictor
+    (steps, delays_s) or the plant (plant_steps, which may differ: a delay mismatch);
+    noise (B, N, n) state-derivative disturbance (zeros for none). Outputs: xs (B, N+1, n),
+    us (B, N, m) commands computed, applied (B, N, m), ps (B, N, m, n) predictions.
     """
     n_traj, n_steps = noise.shape[0], noise.shape[1]
     length, m = u_init.shape[1], u_init.shape[2]
+    lead = length - steps[m - 1]
     for b in prange(n_traj):
         hist = np.empty((length + n_steps, m))
         hist[:length] = u_init[b]
@@ -125,7 +128,7 @@ def closed_loop(
             cascade(
                 x,
                 t,
-                hist[k : k + length],
+                hist[k + lead : k + length],
                 steps,
                 dt,
                 mode,
@@ -138,7 +141,7 @@ def closed_loop(
             commands(ps[b, k], t, delays_s, us[b, k], kappa_fn)
             hist[k + length] = us[b, k]
             for ll in range(m):
-                ua[ll] = hist[k + length - steps[ll], ll]
+                ua[ll] = hist[k + length - plant_steps[ll], ll]
             applied[b, k] = ua
             step_fn(x, ua, dt, x)
             for j in range(x.size):

@@ -72,14 +72,26 @@ def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
 
 
 def simulate(
-    scenario: Scenario, predictor: Predictor | None = None, progress: bool = False
+    scenario: Scenario,
+    predictor: Predictor | None = None,
+    progress: bool = False,
+    plant_delays: Delays | None = None,
 ) -> SimResult:
-    """Run the closed loop step by step with PredictorFeedback and DelayedPlant."""
+    """Run the closed loop step by step with PredictorFeedback and DelayedPlant.
+
+    ``plant_delays`` (default: the scenario's) are the plant's true delays, for mismatch studies;
+    the predictor and the reported prediction errors use the scenario's.
+    """
     system, controller, delays, default_predictor = build(scenario)
     predictor = predictor or default_predictor
     fb = PredictorFeedback(system, controller, delays, predictor, scenario.initial_history)
     plant = DelayedPlant(
-        system, delays, scenario.x0 or (), scenario.initial_history, scenario.noise, scenario.seed
+        system,
+        plant_delays or delays,
+        scenario.x0 or (),
+        scenario.initial_history,
+        scenario.noise,
+        scenario.seed,
     )
     n_steps = scenario.n_steps
     xs = np.empty((n_steps + 1, system.n))
@@ -136,9 +148,11 @@ def simulate_batch(
     seeds: ArrayLike | None = None,
     initial_history: ArrayLike | None = None,
     published: bool = False,
+    plant_delays: Delays | None = None,
 ) -> BatchResult:
     """B closed loops at once under the compiled exact (or published) predictor.
 
+    ``plant_delays`` (default: ``delays``) are the plant's true delays, for mismatch studies.
     Trajectory b uses ``seeds[b]`` (default 0..B-1) for its disturbance, so it equals
     ``simulate`` with the same seed to round-off.
     """
@@ -150,8 +164,10 @@ def simulate_batch(
     x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
     n_traj = x0.shape[0]
     seeds = np.arange(n_traj) if seeds is None else np.asarray(seeds)
+    plant_delays = plant_delays or delays
+    longest = Delays((max(delays.seconds[-1], plant_delays.seconds[-1]),) * delays.m, delays.dt)
     hist0 = np.broadcast_to(
-        initial_history_array(initial_history, delays), (n_traj, delays.max_steps, delays.m)
+        initial_history_array(initial_history, longest), (n_traj, longest.max_steps, delays.m)
     )
     w = disturbance(n_traj, n_steps, system.n, noise, seeds)
     xs = np.empty((n_traj, n_steps + 1, system.n))
@@ -166,6 +182,7 @@ def simulate_batch(
         w,
         delays.steps_array(),
         delays.seconds_array(),
+        plant_delays.steps_array(),
         delays.dt,
         mode,
         xs,
