@@ -317,8 +317,12 @@ class ReplayResult:
 
 
 def _cmd_by_step(run: Run) -> dict[int, FloatArray]:
+    """The command of each step: the first one aligned to it (a later one is a watchdog's)."""
     ok = np.isfinite(run.cmd.t)
-    return dict(zip(run.steps(run.cmd.t[ok]).tolist(), run.cmd.values[ok], strict=True))
+    out: dict[int, FloatArray] = {}
+    for k, u in zip(run.steps(run.cmd.t[ok]).tolist(), run.cmd.values[ok], strict=True):
+        out.setdefault(k, u)
+    return out
 
 
 def replay(run: Run, predictor: str, *, delays: Sequence[float] | None = None,
