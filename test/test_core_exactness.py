@@ -124,3 +124,30 @@ def test_delay_mismatch_batch_equals_single_runs():
         single = simulate(scenario, plant_delays=plant)
         assert np.max(np.abs(batch.x[0] - single.x)) <= 1e-12
         assert max(e.max() for e in single.prediction_errors()) > 1e-3
+
+
+def test_kernels_that_cannot_be_imported_by_name_still_compile():
+    """A step kernel defined inside a function takes the in-memory (uncached) path."""
+    import numba
+
+    from delay_comp_ros.core import kernels
+    from delay_comp_ros.core.systems import unicycle_step_kernel
+
+    @numba.njit
+    def local_step(x, u, dt, out):
+        unicycle_step_kernel(x, u, dt, out)
+
+    class LocalUnicycle(Unicycle):
+        @property
+        def step_kernel(self):
+            return local_step
+
+    assert kernels._reference(local_step) is None
+    assert kernels._reference(unicycle_step_kernel) is not None
+    scenario = Scenario(T=1.0)
+    reference = simulate(scenario)
+    _, controller, delays, _ = build(scenario)
+    local = make_predictor("exact", LocalUnicycle(), controller, delays)
+    assert local.compiled
+    again = simulate(scenario, predictor=local)
+    assert np.max(np.abs(again.x - reference.x)) <= 1e-15

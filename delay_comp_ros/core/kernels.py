@@ -1,178 +1,122 @@
 """Compiled (numba) cascades: the exact predictor, its commands and batched closed loops.
 
-The system's one-step map and the controller's kappa are passed as numba functions, so any
-system that supplies numba kernels gets the compiled path. (numba cannot cache functions that take
-other jitted functions, so each process compiles them once, about 3 s.)
+The kernels (``_cascade_template.py``) are instantiated once per pair of a system's
+``step_kernel`` and a controller's ``kappa_kernel``: any system that supplies numba kernels gets
+the compiled path. When both kernels are importable by name, the instance is written as a module
+under the kernel cache folder (``$DELAY_COMP_KERNEL_CACHE``, default
+``~/.cache/delay_comp_ros/kernels``) so that numba caches the compiled code on disk; otherwise it
+is compiled in memory for the process (about 3 s).
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import os
+import sys
+import tempfile
 from collections.abc import Callable
 from functools import cache
+from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-import numba
-import numpy as np
-from numba import prange
-
-#: how undecided inputs 1..i-1 are filled on window i: along the prediction, or by zero
 FUTURE_KAPPA = 0
 FUTURE_ZERO = 1
+_TEMPLATE = Path(__file__).with_name("_cascade_template.py")
 
 
-@numba.njit
-def cascade(
-    x0: Any,
-    t0: float,
-    hist: Any,
-    steps: Any,
-    dt: float,
-    mode: int,
-    p_out: Any,
-    traj: Any,
-    want_traj: bool,
-    step_fn: Any,
-    kappa_fn: Any,
-) -> None:
-    """P_i for i = 1..m from x0 at t0; hist[L + j - d_l] is input l on prediction step j."""
-    m = steps.size
-    length = hist.shape[0]
-    x = x0.copy()
-    u = np.empty(m)
-    kap = np.zeros(m)
-    if want_traj:
-        traj[0] = x
-    start = 0
-    for i in range(m):
-        for j in range(start, steps[i]):
-            if i > 0 and mode == FUTURE_KAPPA:
-                kappa_fn(x, t0 + j * dt, kap)
-            for ll in range(m):
-                if ll < i:
-                    u[ll] = kap[ll]
-                else:
-                    u[ll] = hist[length + j - steps[ll], ll]
-            step_fn(x, u, dt, x)
-            if want_traj:
-                traj[j + 1] = x
-        p_out[i] = x
-        start = steps[i]
+def _reference(fn: Any) -> str | None:
+    """``module:qualname`` of a numba kernel if it can be imported by that name, else None."""
+    py = getattr(fn, "py_func", fn)
+    module, name = getattr(py, "__module__", None), getattr(py, "__qualname__", "")
+    if not module or module == "__main__" or "<" in name:
+        return None
+    try:
+        found = importlib.import_module(module)
+        for part in name.split("."):
+            found = getattr(found, part)
+    except (ImportError, AttributeError):
+        return None
+    return f"{module}:{name}" if found is fn else None
 
 
-@numba.njit
-def commands(p: Any, t0: float, delays_s: Any, u_out: Any, kappa_fn: Any) -> None:
-    """u_i = kappa_i(P_i, t0 + D_i)."""
-    m = delays_s.size
-    kap = np.empty(m)
-    for i in range(m):
-        kappa_fn(p[i], t0 + delays_s[i], kap)
-        u_out[i] = kap[i]
+def _source_of(fn: Any) -> str:
+    try:
+        return inspect.getsource(getattr(fn, "py_func", fn))
+    except (OSError, TypeError):
+        return repr(fn)
 
 
-@numba.njit
-def control_step(
-    x0: Any,
-    t0: float,
-    hist: Any,
-    steps: Any,
-    delays_s: Any,
-    dt: float,
-    mode: int,
-    p_out: Any,
-    u_out: Any,
-    step_fn: Any,
-    kappa_fn: Any,
-) -> None:
-    """One whole control step: the cascade, then the commands."""
-    dummy = np.empty((1, x0.size))
-    cascade(x0, t0, hist, steps, dt, mode, p_out, dummy, False, step_fn, kappa_fn)
-    commands(p_out, t0, delays_s, u_out, kappa_fn)
+def kernel_cache_dir() -> Path:
+    """A writable folder for generated kernel modules."""
+    default = Path.home() / ".cache" / "delay_comp_ros"
+    base = os.environ.get("DELAY_COMP_KERNEL_CACHE") or str(default)
+    for folder in (Path(base) / "kernels", Path(tempfile.gettempdir()) / "delay_comp_ros_kernels"):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            if os.access(folder, os.W_OK):
+                return folder
+        except OSError:
+            continue
+    raise OSError("no writable folder for compiled kernels; set DELAY_COMP_KERNEL_CACHE")
 
 
-@numba.njit(parallel=True)
-def closed_loop(
-    x0: Any,
-    u_init: Any,
-    noise: Any,
-    steps: Any,
-    delays_s: Any,
-    plant_steps: Any,
-    dt: float,
-    mode: int,
-    xs: Any,
-    us: Any,
-    applied: Any,
-    ps: Any,
-    step_fn: Any,
-    kappa_fn: Any,
-) -> None:
-    """B closed loops of N steps under the compiled predictor.
+def _binding(ref: str, alias: str) -> str:
+    module, name = ref.split(":")
+    head, _, attr = name.rpartition(".")
+    path = f"{module}.{head}" if head else module
+    return f"from {path} import {attr} as {alias}  # noqa: E402\n"
 
-    x0 (B, n); u_init (B, L, m) initial histories, L >= the longest delay of either the predictor
-    (steps, delays_s) or the plant (plant_steps, which may differ: a delay mismatch);
-    noise (B, N, n) state-derivative disturbance (zeros for none). Outputs: xs (B, N+1, n),
-    us (B, N, m) commands computed, applied (B, N, m), ps (B, N, m, n) predictions.
-    """
-    n_traj, n_steps = noise.shape[0], noise.shape[1]
-    length, m = u_init.shape[1], u_init.shape[2]
-    lead = length - steps[m - 1]
-    for b in prange(n_traj):
-        hist = np.empty((length + n_steps, m))
-        hist[:length] = u_init[b]
-        x = x0[b].copy()
-        xs[b, 0] = x
-        ua = np.empty(m)
-        dummy = np.empty((1, x.size))
-        for k in range(n_steps):
-            t = k * dt
-            cascade(
-                x,
-                t,
-                hist[k + lead : k + length],
-                steps,
-                dt,
-                mode,
-                ps[b, k],
-                dummy,
-                False,
-                step_fn,
-                kappa_fn,
-            )
-            commands(ps[b, k], t, delays_s, us[b, k], kappa_fn)
-            hist[k + length] = us[b, k]
-            for ll in range(m):
-                ua[ll] = hist[k + length - plant_steps[ll], ll]
-            applied[b, k] = ua
-            step_fn(x, ua, dt, x)
-            for j in range(x.size):
-                x[j] += noise[b, k, j] * dt
-            xs[b, k + 1] = x
+
+def _instantiate(step_fn: Any, kappa_fn: Any) -> ModuleType:
+    source = _TEMPLATE.read_text()
+    refs = (_reference(step_fn), _reference(kappa_fn))
+    # the kernels' own source is part of the name: numba's cache does not track dependencies
+    deps = "".join(_source_of(fn) for fn in (step_fn, kappa_fn))
+    digest = hashlib.sha1((source + repr(refs) + deps).encode()).hexdigest()[:16]
+    name = f"delay_comp_cascade_{digest}"
+    if refs[0] is None or refs[1] is None:
+        module = ModuleType(name)
+        code = compile(source.replace("CACHE = True", "CACHE = False"), name, "exec")
+        exec(code, module.__dict__)
+        module.__dict__.update(step_fn=step_fn, kappa_fn=kappa_fn)
+        return module
+    path = kernel_cache_dir() / f"{name}.py"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(source + "\n" + _binding(refs[0], "step_fn") + _binding(refs[1], "kappa_fn"))
+        tmp.replace(path)
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # numba's disk cache re-imports the module by name
+    spec.loader.exec_module(module)
+    return module
 
 
 class Kernels:
-    """The compiled cascade bound to one system's step kernel and one controller's kappa kernel."""
+    """The compiled cascade bound to one system's step kernel and one controller's kappa kernel.
+
+    ``cascade``, ``commands``, ``control_step`` and ``closed_loop``: see _cascade_template.py.
+    """
 
     def __init__(self, step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> None:
-        self.step_fn, self.kappa_fn = step_fn, kappa_fn
+        module = _instantiate(step_fn, kappa_fn)
+        self.cascade: Callable[..., None] = module.cascade
+        self.commands: Callable[..., None] = module.commands
+        self.control_step: Callable[..., None] = module.control_step
+        self.closed_loop: Callable[..., None] = module.closed_loop
 
-    def cascade(self, *args: Any) -> None:
-        """See :func:`cascade`."""
-        cascade(*args, self.step_fn, self.kappa_fn)
 
-    def commands(self, *args: Any) -> None:
-        """See :func:`commands`."""
-        commands(*args, self.kappa_fn)
-
-    def control_step(self, *args: Any) -> None:
-        """See :func:`control_step`."""
-        control_step(*args, self.step_fn, self.kappa_fn)
-
-    def closed_loop(self, *args: Any) -> None:
-        """See :func:`closed_loop`."""
-        closed_loop(*args, self.step_fn, self.kappa_fn)  # type: ignore[call-arg]
+def cascade(*args: Any) -> None:
+    """``cascade(..., step_fn, kappa_fn)``: the cascade of the pair given last."""
+    build(args[-2], args[-1]).cascade(*args[:-2])
 
 
 @cache
 def build(step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> Kernels:
-    """The compiled kernels for one system/controller pair (compiled on first call)."""
+    """The compiled kernels for one system/controller pair (compiled or loaded on first call)."""
     return Kernels(step_fn, kappa_fn)

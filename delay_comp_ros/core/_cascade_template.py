@@ -1,0 +1,142 @@
+"""Template of the compiled cascade kernels (not imported directly).
+
+``kernels.build`` copies this source into a module of its own for each pair of a system's step
+kernel and a controller's kappa kernel, bound as the globals ``step_fn`` and ``kappa_fn``, so
+numba compiles them in and can cache the result on disk.
+"""
+
+from typing import Any
+
+import numba
+import numpy as np
+from numba import prange
+
+#: how undecided inputs 1..i-1 are filled on window i: along the prediction, or by zero
+FUTURE_KAPPA = 0
+FUTURE_ZERO = 1
+#: whether numba caches the compiled code (False when the kernels are not importable by name)
+CACHE = True
+#: the system's one-step map and the controller's kappa, bound by kernels.build
+step_fn: Any = None
+kappa_fn: Any = None
+
+
+@numba.njit(cache=CACHE)
+def cascade(
+    x0: Any,
+    t0: float,
+    hist: Any,
+    steps: Any,
+    dt: float,
+    mode: int,
+    p_out: Any,
+    traj: Any,
+    want_traj: bool,
+) -> None:
+    """P_i for i = 1..m from x0 at t0; hist[L + j - d_l] is input l on prediction step j."""
+    m = steps.size
+    length = hist.shape[0]
+    x = x0.copy()
+    u = np.empty(m)
+    kap = np.zeros(m)
+    if want_traj:
+        traj[0] = x
+    start = 0
+    for i in range(m):
+        for j in range(start, steps[i]):
+            if i > 0 and mode == FUTURE_KAPPA:
+                kappa_fn(x, t0 + j * dt, kap)
+            for ll in range(m):
+                if ll < i:
+                    u[ll] = kap[ll]
+                else:
+                    u[ll] = hist[length + j - steps[ll], ll]
+            step_fn(x, u, dt, x)
+            if want_traj:
+                traj[j + 1] = x
+        p_out[i] = x
+        start = steps[i]
+
+
+@numba.njit(cache=CACHE)
+def commands(p: Any, t0: float, delays_s: Any, u_out: Any) -> None:
+    """u_i = kappa_i(P_i, t0 + D_i)."""
+    m = delays_s.size
+    kap = np.empty(m)
+    for i in range(m):
+        kappa_fn(p[i], t0 + delays_s[i], kap)
+        u_out[i] = kap[i]
+
+
+@numba.njit(cache=CACHE)
+def control_step(
+    x0: Any,
+    t0: float,
+    hist: Any,
+    steps: Any,
+    delays_s: Any,
+    dt: float,
+    mode: int,
+    p_out: Any,
+    u_out: Any,
+) -> None:
+    """One whole control step: the cascade, then the commands."""
+    dummy = np.empty((1, x0.size))
+    cascade(x0, t0, hist, steps, dt, mode, p_out, dummy, False)
+    commands(p_out, t0, delays_s, u_out)
+
+
+@numba.njit(cache=CACHE, parallel=True)
+def closed_loop(
+    x0: Any,
+    u_init: Any,
+    noise: Any,
+    steps: Any,
+    delays_s: Any,
+    plant_steps: Any,
+    dt: float,
+    mode: int,
+    xs: Any,
+    us: Any,
+    applied: Any,
+    ps: Any,
+) -> None:
+    """B closed loops of N steps under the compiled predictor.
+
+    x0 (B, n); u_init (B, L, m) initial histories, L >= the longest delay of either the predictor
+    (steps, delays_s) or the plant (plant_steps, which may differ: a delay mismatch);
+    noise (B, N, n) state-derivative disturbance (zeros for none). Outputs: xs (B, N+1, n),
+    us (B, N, m) commands computed, applied (B, N, m), ps (B, N, m, n) predictions.
+    """
+    n_traj, n_steps = noise.shape[0], noise.shape[1]
+    length, m = u_init.shape[1], u_init.shape[2]
+    lead = length - steps[m - 1]
+    for b in prange(n_traj):
+        hist = np.empty((length + n_steps, m))
+        hist[:length] = u_init[b]
+        x = x0[b].copy()
+        xs[b, 0] = x
+        ua = np.empty(m)
+        dummy = np.empty((1, x.size))
+        for k in range(n_steps):
+            t = k * dt
+            cascade(
+                x,
+                t,
+                hist[k + lead : k + length],
+                steps,
+                dt,
+                mode,
+                ps[b, k],
+                dummy,
+                False,
+            )
+            commands(ps[b, k], t, delays_s, us[b, k])
+            hist[k + length] = us[b, k]
+            for ll in range(m):
+                ua[ll] = hist[k + length - plant_steps[ll], ll]
+            applied[b, k] = ua
+            step_fn(x, ua, dt, x)
+            for j in range(x.size):
+                x[j] += noise[b, k, j] * dt
+            xs[b, k + 1] = x
