@@ -69,9 +69,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser('bag', help='bag utilities (recover)')
     bag_sub = p.add_subparsers(dest='bag_command', metavar='ACTION', required=True)
     r = bag_sub.add_parser('recover', help='make a bag whose logger was killed readable',
-                           description='Cut the MCAP file after its last complete record, close '
-                           'it with a footer and rebuild metadata.yaml. Messages flushed before '
-                           'the kill are kept.')
+                           description='Copy the complete chunks of the MCAP file (all that '
+                           'was flushed before the kill) into an indexed MCAP file and rebuild '
+                           'metadata.yaml; a complete bag is left as it is.')
     r.add_argument('path', type=Path, help='bag folder')
     r.set_defaults(func=run_recover)
 
@@ -147,10 +147,11 @@ def run_recover(args: argparse.Namespace) -> int:
         res = recover_bag(args.path)
     except BagError as err:
         return _error('bag recover', err)
-    state = (f'repaired ({res.truncated_bytes} bytes of an unfinished record cut)'
-             if res.repaired_file else 'complete')
-    meta = 'rebuilt' if res.metadata_written else 'kept'
+    if res.rewritten:
+        state = (f'rewritten from its complete chunks ({res.dropped_bytes} bytes of unfinished '
+                 'records dropped), metadata.yaml rebuilt')
+    else:
+        state = 'complete, left as it was'
     counts = ', '.join(f'{t}={n}' for t, n in sorted(res.counts.items()))
-    print(f'{res.path}: MCAP file {state}, metadata.yaml {meta}; {res.messages} messages '
-          f'({counts})')
+    print(f'{res.path}: MCAP file {state}; {res.messages} messages ({counts})')
     return 0

@@ -14,8 +14,8 @@ import math
 import os
 import struct
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from contextlib import suppress
 from dataclasses import dataclass, field
-from io import StringIO
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.errors import WriterError
-from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -140,7 +139,9 @@ class BagRecorder:
         try:
             self._writer.close()
         except OSError as err:
-            self._writer.abort()
+            with suppress(OSError):
+                self._writer.abort()
+            self._writer.storage = None
             raise BagError(f'closing bag {str(self.path)!r} failed: {_reason(err)}') from err
         self.flushed = self.written
 
@@ -162,138 +163,165 @@ class RecoverResult:
     path: Path
     messages: int
     counts: dict[str, int]
-    truncated_bytes: int
-    repaired_file: bool
+    dropped_bytes: int
+    rewritten: bool
     metadata_written: bool
 
 
-def _scan_records(data: bytes) -> tuple[int, bool]:
-    """Offset after the last complete top-level record, and whether a footer was found."""
-    pos = len(MCAP_MAGIC)
-    good = pos
+@dataclass
+class _Scan:
+    """The complete records of an MCAP file whose writer stopped without a summary."""
+
+    schemas: dict[int, tuple[str, str, str]] = field(default_factory=dict)  # name, enc, data
+    channels: dict[int, tuple[str, int]] = field(default_factory=dict)      # topic, schema id
+    end: int = 0            # offset after the last complete record
+    footer: bool = False    # a DataEnd or Footer record was reached
+
+
+def _records(data: bytes | memoryview, pos: int) -> Iterable[tuple[int, int, int]]:
+    """(opcode, body start, body end) of each complete record from ``pos`` on."""
     while pos + 9 <= len(data):
         op = data[pos]
         (size,) = struct.unpack_from('<Q', data, pos + 1)
         end = pos + 9 + size
-        if end > len(data) or op == 0:
-            break
-        if op == _OP_FOOTER:
-            return len(data), True
-        if op == _OP_CHUNK and not _chunk_ok(data, pos + 9, size):
-            break
-        good = pos = end
-    return good, False
+        if op == 0 or end > len(data):
+            return
+        yield op, pos + 9, end
+        pos = end
 
 
-def _chunk_ok(data: bytes, start: int, size: int) -> bool:
-    """A chunk record is complete: its compressed payload fits in the record."""
-    if size < 40:
-        return False
-    (clen,) = struct.unpack_from('<I', data, start + 28)
-    if start + 32 + clen + 8 > start + size:
-        return False
-    (psize,) = struct.unpack_from('<Q', data, start + 32 + clen)
-    return start + 40 + clen + psize == start + size
+def _chunk_body(data: bytes | memoryview, start: int, end: int) -> bytes | None:
+    """The records inside a chunk, or None if the chunk is damaged."""
+    from rosbags.rosbag2.storage_mcap import decompress
+
+    try:
+        _, _, usize, crc = struct.unpack_from('<QQQI', data, start)
+        (clen,) = struct.unpack_from('<I', data, start + 28)
+        compression = bytes(data[start + 32:start + 32 + clen]).decode()
+        (psize,) = struct.unpack_from('<Q', data, start + 32 + clen)
+        payload = bytes(data[start + 40 + clen:start + 40 + clen + psize])
+        if start + 40 + clen + psize != end:
+            return None
+        return bytes(decompress(payload, compression, usize, crc))
+    except Exception:  # truncated, unknown compression or checksum mismatch
+        return None
 
 
-def _repair_mcap(mcap: Path) -> tuple[int, bool]:
-    """Cut a footer-less MCAP file after its last complete record and close it properly."""
-    data = mcap.read_bytes()
+def _strings(body: bytes | memoryview, pos: int, count: int) -> tuple[list[str], int]:
+    out = []
+    for _ in range(count):
+        (n,) = struct.unpack_from('<I', body, pos)
+        out.append(bytes(body[pos + 4:pos + 4 + n]).decode())
+        pos += 4 + n
+    return out, pos
+
+
+def _inner(scan: _Scan, data: bytes | memoryview, start: int, end: int,
+           ) -> Iterable[tuple[int, int, bytes]]:
+    """Register schemas and channels; yield (channel id, log time, CDR) of the messages."""
+    for op, b0, b1 in _records(data[:end], start):
+        body = data[b0:b1]
+        if op == 0x03:
+            (sid,) = struct.unpack_from('<H', body, 0)
+            (name, enc), pos = _strings(body, 2, 2)
+            (n,) = struct.unpack_from('<I', body, pos)
+            scan.schemas[sid] = (name, enc, bytes(body[pos + 4:pos + 4 + n]).decode())
+        elif op == 0x04:
+            cid, sid = struct.unpack_from('<HH', body, 0)
+            (topic,), _ = _strings(body, 4, 1)
+            scan.channels[cid] = (topic, sid)
+        elif op == 0x05:
+            cid, _, log_time = struct.unpack_from('<HIQ', body, 0)
+            yield cid, log_time, bytes(body[22:])
+
+
+def _scan_messages(scan: _Scan, data: bytes) -> Iterable[tuple[int, int, bytes]]:
+    """Messages of every complete chunk (and top-level message) in file order."""
+    view = memoryview(data)
     if not data.startswith(MCAP_MAGIC) or len(data) < 9 or data[8] != _OP_HEADER:
-        msg = f'{str(mcap)!r} is not an MCAP file (no MCAP header)'
-        raise BagError(msg)
-    good, has_footer = _scan_records(data)
-    if has_footer and data.endswith(MCAP_MAGIC):
-        return 0, False
-    tail = bytes([_OP_DATA_END]) + struct.pack('<QI', 4, 0)
-    tail += bytes([_OP_FOOTER]) + struct.pack('<QQQI', 20, 0, 0, 0) + MCAP_MAGIC
-    with mcap.open('r+b') as fh:
-        fh.truncate(good)
-        fh.seek(good)
-        fh.write(tail)
-        fh.flush()
-        os.fsync(fh.fileno())
-    return len(data) - good, True
+        raise BagError('not an MCAP file (no MCAP header)')
+    scan.end = len(MCAP_MAGIC)
+    for op, b0, b1 in _records(view, len(MCAP_MAGIC)):
+        if op in (_OP_FOOTER, _OP_DATA_END):
+            scan.footer = True  # the writer finished its data section
+            scan.end = b1
+            return
+        if op == _OP_CHUNK:
+            body = _chunk_body(view, b0, b1)
+            if body is None:
+                return
+            yield from _inner(scan, body, 0, len(body))
+        elif op in (0x03, 0x04, 0x05):
+            yield from _inner(scan, view, b0 - 9, b1)
+        scan.end = b1
+
+
+def _write_recovered(scan: _Scan, data: bytes, out: Path) -> dict[str, int]:
+    """Copy the messages found into a new bag at ``out``; returns the counts per topic."""
+    typestore = jazzy_typestore()
+    writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_custom_data('recovered_by', 'delay-comp bag recover')
+    writer.open()
+    conns: dict[int, Connection] = {}
+    counts: dict[str, int] = {}
+    try:
+        for cid, log_time, raw in _scan_messages(scan, data):
+            if cid not in conns:
+                topic, sid = scan.channels[cid]
+                msgtype, _, msgdef = scan.schemas[sid]
+                conns[cid] = writer.add_connection(topic, msgtype, msgdef=msgdef,
+                                                   rihs01=_rihs01(typestore, msgtype, msgdef))
+                counts[topic] = 0
+            writer.write(conns[cid], log_time, raw)
+            counts[conns[cid].topic] += 1
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    return counts
+
+
+def _rihs01(typestore: Typestore, msgtype: str, msgdef: str) -> str:
+    try:
+        if msgtype not in typestore.types:
+            typestore.register(get_types_from_msg(msgdef, msgtype))
+        return str(typestore.hash_rihs01(msgtype))
+    except Exception:  # an unparsable definition: a placeholder hash (rosbag2 only displays it)
+        return 'RIHS01_' + '0' * 64
 
 
 def recover_bag(path: Path | str) -> RecoverResult:
-    """Make a bag readable after its writer was killed: repair the MCAP, rebuild metadata.yaml."""
-    from rosbags.rosbag2.storage_mcap import McapReader
+    """Make a bag readable after its writer was killed.
+
+    The complete chunks of the MCAP file (everything flushed) are copied in order into a new,
+    indexed MCAP file with metadata.yaml, which then replaces the damaged one. A bag that is
+    already complete is left alone (only a missing metadata.yaml is rebuilt).
+    """
+    import shutil
 
     path = Path(path)
     if not path.is_dir():
         raise BagError(f'bag {str(path)!r}: not a directory')
     mcap = _mcap_file(path)
-    cut, repaired = _repair_mcap(mcap)
-    rebuild = repaired or not (path / 'metadata.yaml').is_file()
-    reader = McapReader(mcap)
+    data = mcap.read_bytes()
+    scan = _Scan()
     try:
-        reader.open()
-        conns = list(reader.connections)
-        meta = reader.metadata
-    except Exception as err:  # rosbags raises several error types on damaged files
-        raise BagError(f'{str(mcap)!r} cannot be read after repair: {err}') from err
-    finally:
-        reader.close()
-    counts = {c.topic: c.msgcount for c in conns}
-    if rebuild:
-        _write_metadata(path, mcap.name, conns, meta.start_time if meta.message_count else 0,
-                        meta.end_time - 1 if meta.message_count else 0)
-    return RecoverResult(path, int(sum(counts.values())), counts, cut, repaired, rebuild)
-
-
-def _rihs01(typestore: Typestore, conn: Connection) -> str:
-    try:
-        if conn.msgtype not in typestore.types:
-            typestore.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
-        return str(typestore.hash_rihs01(conn.msgtype))
-    except Exception:  # an unparsable definition leaves the hash empty, as rosbag2 allows
-        return ''
-
-
-def _write_metadata(
-    path: Path, fname: str, conns: Sequence[Connection], start: int, end: int,
-) -> None:
-    from ruamel.yaml import YAML
-
-    typestore = jazzy_typestore()
-    count = int(sum(c.msgcount for c in conns))
-    duration = max(0, end - start)
-    span = {'starting_time': {'nanoseconds_since_epoch': start},
-            'duration': {'nanoseconds': duration}}
-    info: dict[str, Any] = {
-        'version': 9,
-        'storage_identifier': 'mcap',
-        'relative_file_paths': [fname],
-        **span,
-        'message_count': count,
-        'topics_with_message_count': [
-            {
-                'topic_metadata': {
-                    'name': c.topic,
-                    'type': c.msgtype,
-                    'serialization_format': 'cdr',
-                    'offered_qos_profiles': dump_qos_v9(
-                        list(getattr(c.ext, 'offered_qos_profiles', []))),
-                    'type_description_hash': _rihs01(typestore, c),
-                },
-                'message_count': int(c.msgcount),
-            }
-            for c in conns
-        ],
-        'compression_format': '',
-        'compression_mode': '',
-        'files': [{'path': fname, **span, 'message_count': count}],
-        'custom_data': {'recovered': 'true'},
-        'ros_distro': 'rosbags',
-    }
-    yaml = YAML(typ='safe')
-    yaml.default_flow_style = False
-    out = StringIO()
-    yaml.dump({'rosbag2_bagfile_information': info}, out)
-    tmp = path / 'metadata.yaml.tmp'
-    tmp.write_text(out.getvalue())
-    tmp.replace(path / 'metadata.yaml')
+        for _ in _scan_messages(scan, data):
+            pass
+    except BagError as err:
+        raise BagError(f'{str(mcap)!r}: {err}') from err
+    if scan.footer and (path / 'metadata.yaml').is_file():
+        counts = {t: n for t, (_, n) in bag_topics(path).items()}
+        return RecoverResult(path, sum(counts.values()), counts, 0, False, False)
+    tmp = path / '.recovering'
+    shutil.rmtree(tmp, ignore_errors=True)
+    counts = _write_recovered(scan, data, tmp)
+    (tmp / f'{tmp.name}.mcap').replace(mcap)
+    (tmp / 'metadata.yaml').write_text(
+        (tmp / 'metadata.yaml').read_text().replace(f'{tmp.name}.mcap', mcap.name))
+    (tmp / 'metadata.yaml').replace(path / 'metadata.yaml')
+    tmp.rmdir()
+    return RecoverResult(path, sum(counts.values()), counts, len(data) - scan.end, True, True)
 
 
 # ----------------------------------------------------------------------------------------------
