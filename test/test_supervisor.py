@@ -1,0 +1,190 @@
+"""SupervisedPredictor (issue 6 item 3) with real predictors in a real closed loop.
+
+The primary that goes wrong is the core's ``published`` predictor: its P_2 misses X(t + D_2) by
+about 0.5 on the paper's scenario (SPEC §3), so its realised error is large. The training region
+is taken from real closed loops of the training distribution ((1, 1, 1) +/- 0.2, SPEC §4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
+from delay_comp_ros.core.predictors import Predictor
+from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import simulate
+from delay_comp_ros.core.supervisor import (
+    FALLBACK,
+    PRIMARY,
+    SupervisedPredictor,
+    SupervisorConfig,
+    SupervisorEvent,
+    TrainingRegion,
+)
+
+SYSTEM = make_system("unicycle")
+CONTROLLER = make_controller("pomet", SYSTEM)
+DELAYS = Delays((0.25, 0.6), 1e-3)
+D2 = DELAYS.steps[1]
+INF = math.inf
+
+
+def predictor(name: str) -> Predictor:
+    return make_predictor(name, SYSTEM, CONTROLLER, DELAYS)
+
+
+@pytest.fixture(scope="module")
+def region() -> TrainingRegion:
+    """States, predictions and commands of 3 closed loops from (1, 1, 1) +/- 0.2 (exact)."""
+    rng = np.random.default_rng(0)
+    states, commands = [], []
+    for x0 in 1.0 + rng.uniform(-0.2, 0.2, (3, 3)):
+        run = simulate(Scenario(T=6.0, x0=tuple(x0)))
+        states += [run.x, run.P.reshape(-1, 3)]
+        commands.append(run.u)
+    x, u = np.concatenate(states), np.concatenate(commands)
+    ranges = [
+        {
+            "state_min": x.min(0).tolist(),
+            "state_max": x.max(0).tolist(),
+            "field_min": u[:, i:].min(0).tolist() + [-1.0, -1.0],  # + time features
+            "field_max": u[:, i:].max(0).tolist() + [1.0, 1.0],
+        }
+        for i in range(2)
+    ]
+    return TrainingRegion.from_ranges(ranges, 2)
+
+
+@dataclass
+class Run:
+    """What a supervised closed loop did at every step."""
+
+    u: list[np.ndarray] = field(default_factory=list)
+    u_fallback: list[np.ndarray] = field(default_factory=list)
+    u_primary: list[np.ndarray] = field(default_factory=list)
+    active: list[str] = field(default_factory=list)
+    events: list[SupervisorEvent] = field(default_factory=list)
+    x: list[np.ndarray] = field(default_factory=list)
+
+
+def run_loop(
+    sp: SupervisedPredictor, x0: tuple[float, ...], n_steps: int, reset_at: tuple[int, ...] = ()
+) -> Run:
+    """Closed loop through PredictorFeedback; records both predictors' commands on the same
+    history at every step, beside what the supervised predictor returned."""
+    fb = PredictorFeedback(SYSTEM, CONTROLLER, DELAYS, sp)
+    plant = DelayedPlant(SYSTEM, DELAYS, x0)
+    run = Run()
+    for k in range(n_steps):
+        if k in reset_at:
+            sp.reset()
+        x = plant.x.copy()
+        run.u_fallback.append(sp.fallback.control(x, k, fb.history)[0])
+        run.u_primary.append(sp.primary.control(x, k, fb.history)[0])
+        u, _ = fb.step(x, k)
+        run.u.append(u.copy())
+        run.active.append(sp.active)
+        run.events += sp.pop_events()
+        run.x.append(x)
+        plant.step(u)
+    run.x.append(plant.x.copy())
+    return run
+
+
+def test_error_bound_switch_within_the_step_and_exact_commands_after() -> None:
+    sp = SupervisedPredictor(
+        predictor("published"), predictor("exact"), SupervisorConfig(0.05, 50, quiet_period=0)
+    )
+    run = run_loop(sp, (1.0, 1.0, 1.0), 3000)
+    assert [(e.step, e.to, e.reason) for e in run.events] == [(D2, FALLBACK, "error_bound")]
+    assert run.events[0].values["e_2_mean"] > 0.3  # the published P_2 defect (SPEC §3)
+    # before the switch the published commands drive; from step d_2 on (the first step at which
+    # e_2 can be measured) the exact predictor's do, including on that very step
+    assert all(np.array_equal(u, p) for u, p in zip(run.u[:D2], run.u_primary[:D2], strict=True))
+    assert not np.array_equal(run.u_primary[D2], run.u_fallback[D2])
+    assert all(np.array_equal(u, f) for u, f in zip(run.u[D2:], run.u_fallback[D2:], strict=True))
+    assert run.active[D2 - 1] == PRIMARY and set(run.active[D2:]) == {FALLBACK}
+    norms = np.linalg.norm(np.array(run.x), axis=1)
+    assert np.isfinite(norms).all() and norms[-1] < 0.35 * norms[0]
+    # e_1 of the published predictor is exact (window 1 has no undecided input)
+    assert sp.error_means(2999)[0] < 1e-9
+
+
+def test_out_of_range_switch_at_first_step_and_back_after_quiet_period(
+    region: TrainingRegion,
+) -> None:
+    cfg = SupervisorConfig(error_bound=INF, quiet_period=0.2, range_margin=0.1)
+    sp = SupervisedPredictor(predictor("published"), predictor("exact"), cfg, region)
+    run = run_loop(sp, (0.5, 1.5, -1.0), 4000)
+    first, back = run.events[0], run.events[1]
+    assert (first.step, first.to, first.reason) == (0, FALLBACK, "out_of_range")
+    assert "y = 1.5" in first.detail and first.values == {"y": 1.5}
+    assert np.array_equal(run.u[0], run.u_fallback[0])
+    assert (back.to, back.reason) == (PRIMARY, "quiet_period")
+    # commands equal the exact predictor's for the whole fallback stretch
+    stretch = range(0, back.step)
+    assert all(np.array_equal(run.u[k], run.u_fallback[k]) for k in stretch)
+    assert all(np.array_equal(run.u[k], run.u_primary[k]) for k in range(back.step, 4000)
+               if run.active[k] == PRIMARY)
+    # the quiet period is counted from the last violation: the primary was in range for 200 steps
+    last_violation = max(k for k in stretch if _outside(sp, run, k))
+    assert back.step - last_violation == 200
+    norms = np.linalg.norm(np.array(run.x), axis=1)
+    assert np.isfinite(norms).all() and norms[-1] < 0.2 * norms[0]
+
+
+def _outside(sp: SupervisedPredictor, run: Run, k: int) -> bool:
+    assert sp.region is not None
+    return sp.region.states[0].first_outside(run.x[k]) is not None
+
+
+def test_reset_switches_back_and_quiet_period_zero_never_does(region: TrainingRegion) -> None:
+    cfg = SupervisorConfig(error_bound=INF, quiet_period=0.0)
+    sp = SupervisedPredictor(predictor("published"), predictor("exact"), cfg, region)
+    run = run_loop(sp, (0.5, 1.5, -1.0), 4000, reset_at=(1, 3500))
+    summary = [(e.step, e.to, e.reason) for e in run.events]
+    # a reset while the primary is still out of range hands control straight back (same step)
+    assert summary == [
+        (0, FALLBACK, "out_of_range"),
+        (1, PRIMARY, "reset"),
+        (1, FALLBACK, "out_of_range"),
+        (3500, PRIMARY, "reset"),
+    ]
+    assert run.active[1] == FALLBACK and np.array_equal(run.u[1], run.u_fallback[1])
+    assert set(run.active[1:3500]) == {FALLBACK}  # in range long before, but no quiet period
+    assert set(run.active[3500:]) == {PRIMARY}
+    assert all(np.array_equal(run.u[k], run.u_primary[k]) for k in range(3500, 4000))
+
+
+def test_no_shadow_counts_quiet_period_from_the_switch() -> None:
+    cfg = SupervisorConfig(0.05, 10, quiet_period=0.1, shadow=False)
+    sp = SupervisedPredictor(predictor("published"), predictor("exact"), cfg)
+    run = run_loop(sp, (1.0, 1.0, 1.0), 800)
+    summary = [(e.step, e.to, e.reason) for e in run.events]
+    assert summary[:2] == [(D2, FALLBACK, "error_bound"), (D2 + 100, PRIMARY, "quiet_period")]
+
+
+def test_events_text_and_config_validation() -> None:
+    event = SupervisorEvent(5, 0.005, FALLBACK, "nonfinite", "P_2 = [nan, 0, 0]", {"e_2": 1.0})
+    assert event.text() == (
+        "supervisor: step 5 (t=0.0050 s): switched to fallback (nonfinite: P_2 = [nan, 0, 0])"
+        " [e_2=1]"
+    )
+    for kwargs, name in (
+        ({"error_bound": -1.0}, "error_bound"),
+        ({"error_bound": math.nan}, "error_bound"),
+        ({"window": 0}, "window"),
+        ({"quiet_period": math.inf}, "quiet_period"),
+        ({"range_margin": -0.1}, "range_margin"),
+    ):
+        with pytest.raises(ConfigError, match=rf"^supervisor\.{name}: "):
+            SupervisorConfig(**kwargs).validate()  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="training ranges of P_1"):
+        TrainingRegion.from_ranges([{"state_min": [0.0]}, {}], 2)
