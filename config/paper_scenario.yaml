@@ -17,7 +17,7 @@ simulator_node:
     odom_frame: odom
     base_frame: base_link
     lockstep_timeout: 1.0       # s (wall) to wait for the command of the current step
-    hold_policy: zero           # on a lockstep miss or a rejected command: zero | hold_last
+    hold_policy: hold_last      # on a lockstep miss: hold_last (what the predictor assumes) | zero
     wait_for_subscribers: 1     # odom subscribers to wait for before step 0
     startup_timeout: 30.0       # s (wall) to wait for them
 predictor_node:

@@ -13,8 +13,11 @@ Conventions (README, "Nodes and topics"):
 from __future__ import annotations
 
 import math
+import struct
 import sys
+import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
@@ -30,8 +33,9 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
 from delay_comp_ros.core.errors import ConfigError
 
@@ -109,6 +113,65 @@ def fill_odometry(msg: Odometry, ns: int, x: FloatArray, twist: FloatArray | Non
     if twist is not None:
         msg.twist.twist.angular.z = float(twist[0])
         msg.twist.twist.linear.x = float(twist[1])
+
+
+@dataclass(slots=True)
+class OdomSample:
+    """The fields of an Odometry message the predictor uses."""
+
+    stamp_ns: int
+    frame_id: str
+    child_frame_id: str
+    pose: tuple[float, ...]  # position x, y, z, orientation x, y, z, w
+    twist: tuple[float, ...]  # linear x, y, z, angular x, y, z
+
+    def finite(self) -> bool:
+        return all(map(math.isfinite, self.pose)) and all(map(math.isfinite, self.twist))
+
+    def state(self, previous_theta: float | None) -> FloatArray:
+        """(x, y, theta), theta unwrapped against previous_theta."""
+        px, py, _, qx, qy, qz, qw = self.pose
+        yaw = quaternion_yaw(qx, qy, qz, qw)
+        if previous_theta is not None and math.isfinite(previous_theta):
+            yaw = unwrap(yaw, previous_theta)
+        return np.array((px, py, yaw))
+
+
+def odom_sample(msg: Odometry) -> OdomSample:
+    """OdomSample of a deserialised Odometry."""
+    p, q, t = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+    return OdomSample(
+        stamp_ns(msg.header.stamp), msg.header.frame_id, msg.child_frame_id,
+        (p.x, p.y, p.z, q.x, q.y, q.z, q.w),
+        (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z),
+    )  # fmt: skip
+
+
+_CDR_LE = b"\x00\x01"
+
+
+def _cdr_string(buf: bytes, off: int) -> tuple[str, int]:
+    off = (off + 3) & ~3
+    (size,) = struct.unpack_from("<I", buf, 4 + off)
+    start = 4 + off + 4
+    return bytes(buf[start : start + max(size - 1, 0)]).decode("utf-8", "replace"), off + 4 + size
+
+
+def parse_odometry_cdr(data: bytes) -> OdomSample:
+    """OdomSample straight from the CDR bytes of an Odometry (about 10x faster than
+    deserialising the message with its two covariance arrays); other encodings fall back to
+    rclpy's deserialisation."""
+    if bytes(data[:2]) != _CDR_LE:
+        from rclpy.serialization import deserialize_message
+
+        return odom_sample(deserialize_message(bytes(data), Odometry))
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    frame, off = _cdr_string(data, 8)
+    child, off = _cdr_string(data, off)
+    off = (off + 7) & ~7
+    pose = struct.unpack_from("<7d", data, 4 + off)
+    twist = struct.unpack_from("<6d", data, 4 + off + 56 + 36 * 8)
+    return OdomSample(sec * NS + nanosec, frame, child, pose, twist)
 
 
 def odometry_state(msg: Odometry, previous_theta: float | None) -> FloatArray:
@@ -274,7 +337,71 @@ def set_result(reason: str | None) -> SetParametersResult:
 
 
 # ---------------------------------------------------------------------------------------------
-# main()
+# executors and main()
+
+
+class SubscriptionWaiter:
+    """Waits for one subscription with a bare rcl wait set and takes its messages directly.
+
+    The per-step path of the nodes uses this instead of an executor's spin_once (which builds a
+    wait set of every entity of the node in Python on each call: about 0.15-0.25 ms). The node's
+    other entities (timers, parameter services) are still served by a SingleThreadedExecutor:
+    call ``service()`` regularly. SIGINT wakes the wait (the rclpy signal guard condition).
+    """
+
+    def __init__(self, node: Node, sub: Subscription, executor: SingleThreadedExecutor) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.signals import SignalHandlerGuardCondition
+
+        self.sub, self.executor = sub, executor
+        self._gc = SignalHandlerGuardCondition(context=node.context)
+        self._ws = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
+        self._next_service = 0.0
+
+    def take(self, timeout_s: float) -> Any | None:
+        """The next message, or None after timeout_s (or on a signal / shutdown)."""
+        ws = self._ws
+        ws.clear_entities()
+        ws.add_subscription(self.sub.handle)
+        ws.add_guard_condition(self._gc.handle)
+        ws.wait(max(int(timeout_s * 1e9), 0))
+        if ws.get_ready_entities("subscription"):
+            info = self.sub.handle.take_message(self.sub.msg_type, self.sub.raw)
+            if info is not None:
+                return info[0]
+        return None
+
+    def service(self, period_s: float = 0.01) -> None:
+        """Run the executor once (timers, parameters) if period_s has passed since the last."""
+        now = time.monotonic()
+        if now >= self._next_service:
+            self._next_service = now + period_s
+            self.executor.spin_once(timeout_sec=0.0)
+
+    def destroy(self) -> None:
+        self._gc.destroy()
+
+
+def spin_waiting(
+    node: Node,
+    sub: Subscription,
+    handle: Callable[[Any], None],
+    until: Callable[[], bool] = lambda: False,
+) -> None:
+    """Spin a node whose hot path is one subscription: messages go to ``handle``."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    waiter = SubscriptionWaiter(node, sub, executor)
+    try:
+        while node.context.ok() and not until():
+            msg = waiter.take(0.01)
+            if msg is not None:
+                handle(msg)
+            waiter.service()
+    finally:
+        waiter.destroy()
+        executor.remove_node(node)
+        executor.shutdown()
 
 
 def run_node(
@@ -284,9 +411,9 @@ def run_node(
 ) -> int:
     """The Jazzy main() pattern: init, build, spin, clean shutdown on Ctrl-C / SIGTERM.
 
-    ``spin`` defaults to rclpy.spin (a SingleThreadedExecutor). A NodeConfigError (or a core
-    ConfigError) prints one line and returns exit code 2. The node's ``exit_code`` attribute, if
-    any, is returned otherwise.
+    ``spin`` defaults to rclpy.spin (a SingleThreadedExecutor). A
+    NodeConfigError (or a core ConfigError) prints one line and returns exit code 2. The node's
+    ``exit_code`` attribute, if any, is returned otherwise.
     """
     rclpy.init(args=sys.argv if args is None else args)
     node: Node | None = None

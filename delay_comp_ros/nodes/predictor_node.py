@@ -23,6 +23,7 @@ since that is what the plant then applies), and the node resumes when sane data 
 from __future__ import annotations
 
 import math
+import sys
 import time
 from typing import Any
 
@@ -52,6 +53,7 @@ from delay_comp_ros.core.registry import (
 
 from .common import (
     NodeConfigError,
+    OdomSample,
     check_range,
     config_call,
     declare,
@@ -60,12 +62,12 @@ from .common import (
     fill_odometry,
     fill_twist,
     make_odometry,
-    odometry_finite,
-    odometry_state,
+    odom_sample,
+    parse_odometry_cdr,
     run_node,
     set_result,
     set_stamp,
-    stamp_ns,
+    spin_waiting,
 )
 
 QOS_DEPTH = 1000
@@ -283,28 +285,30 @@ class PredictorNode(Node):
             MultiArrayDimension(label=",".join(labels), size=len(labels), stride=len(labels))
         ]
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.odom_sub = self.create_subscription(Odometry, "odom", self._on_odom, qos)
+        self.odom_sub = self.create_subscription(Odometry, "odom", self._on_odom, qos, raw=True)
 
     # -- the control step --------------------------------------------------------------------
-    def _odom_fault(self, msg: Odometry) -> str | None:
-        if not odometry_finite(msg):
+    def _odom_fault(self, odom: OdomSample) -> str | None:
+        if not odom.finite():
             return "nonfinite"
-        if msg.header.frame_id != self.odom_frame or msg.child_frame_id != self.base_frame:
+        if odom.frame_id != self.odom_frame or odom.child_frame_id != self.base_frame:
             return "wrong_frame"
-        if self.last_ns is not None and stamp_ns(msg.header.stamp) <= self.last_ns:
+        if self.last_ns is not None and odom.stamp_ns <= self.last_ns:
             return "stamp_not_advancing"
         return None
 
-    def _on_odom(self, msg: Odometry) -> None:
+    def _on_odom(self, msg: bytes | Odometry) -> None:
+        """One control step (raw CDR from the subscription, or a deserialised message)."""
         start = time.perf_counter()
-        fault = self._odom_fault(msg)
+        odom = odom_sample(msg) if isinstance(msg, Odometry) else parse_odometry_cdr(msg)
+        fault = self._odom_fault(odom)
         if fault is not None:
             self.counters[f"odom_{fault}"] += 1
             self.get_logger().warn(
                 f"odom rejected: {fault.replace('_', ' ')}", throttle_duration_sec=1.0
             )
             return
-        ns = stamp_ns(msg.header.stamp)
+        ns = odom.stamp_ns
         k = (ns + self.dt_ns // 2) // self.dt_ns
         flags = 0
         if self.last_k is not None and k > self.last_k + 1:
@@ -316,7 +320,7 @@ class PredictorNode(Node):
             flags |= FLAG_RESUMED
             if history.next_step < k:
                 history.record(history.next_step, np.zeros(self.system.m))
-        x = odometry_state(msg, self.theta)
+        x = odom.state(self.theta)
         u, prediction = self.fb.predictor.control(x, k, history)
         u, safety = self._safe(u)
         history.record(k, u)
@@ -366,9 +370,7 @@ class PredictorNode(Node):
                 fill_odometry(self._pred_msgs[i], ns + self.delay_ns[i], p[i])
                 self.pred_pubs[i].publish(self._pred_msgs[i])
 
-    def _status_row(
-        self, ns: int, k: int, x: np.ndarray, flags: int, start: float
-    ) -> None:
+    def _status_row(self, ns: int, k: int, x: np.ndarray, flags: int, start: float) -> None:
         slot = k % self._ring
         for i in range(self.system.m):
             if self._pred_k[i, slot] == k:
@@ -432,8 +434,27 @@ class PredictorNode(Node):
         self.diag_pub.publish(msg)
 
 
+def _report(node: PredictorNode) -> None:
+    c = node.counters
+    print(
+        f"predictor_node stopped: {c['steps']} steps, cpu {time.process_time():.3f} s, "
+        f"max e = {node.max_error.tolist()}, counters {c}",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def spin(node: Node) -> None:
+    """Odometry messages straight to the control step; timers and parameters in between."""
+    assert isinstance(node, PredictorNode)
+    try:
+        spin_waiting(node, node.odom_sub, node._on_odom)
+    finally:
+        _report(node)
+
+
 def main(args: list[str] | None = None) -> int:
-    return run_node(PredictorNode, args)
+    return run_node(PredictorNode, args, spin)
 
 
 if __name__ == "__main__":

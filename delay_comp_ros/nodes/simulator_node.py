@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -47,6 +48,7 @@ from delay_comp_ros.core.registry import SYSTEMS, make_system
 from .common import (
     EXIT_RUNTIME,
     NodeConfigError,
+    SubscriptionWaiter,
     config_call,
     declare,
     describe,
@@ -320,13 +322,13 @@ class SimulatorNode(Node):
         )
 
 
-def _linger(executor: SingleThreadedExecutor, seconds: float) -> None:
+def _linger(executor: Any, seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=0.02)
 
 
-def _wait_for_peers(node: SimulatorNode, executor: SingleThreadedExecutor) -> bool:
+def _wait_for_peers(node: SimulatorNode, executor: Any) -> bool:
     deadline = time.monotonic() + node.startup_timeout
     while not node.peers_ready():
         if time.monotonic() > deadline:
@@ -365,7 +367,8 @@ def spin(node: Node) -> None:
         wall = time.monotonic() - start
         node.get_logger().info(
             f"episode done: {node.plant.k} steps in {wall:.3f} s wall "
-            f"({node.plant.k / max(wall, 1e-9):.0f} steps/s), counters {node.counters}, "
+            f"({node.plant.k / max(wall, 1e-9):.0f} steps/s, cpu {time.process_time():.3f} s), "
+            f"counters {node.counters}, "
             f"final |X| = {float(np.linalg.norm(node.plant.x)):.6g}"
         )
         node._publish_diagnostics()
@@ -375,8 +378,16 @@ def spin(node: Node) -> None:
         executor.shutdown()
 
 
-def _lockstep(node: SimulatorNode, executor: SingleThreadedExecutor) -> None:
-    while not node.done:
+def _lockstep(node: SimulatorNode, executor: Any) -> None:
+    waiter = SubscriptionWaiter(node, node.cmd_sub, executor)
+    try:
+        _lockstep_loop(node, waiter)
+    finally:
+        waiter.destroy()
+
+
+def _lockstep_loop(node: SimulatorNode, waiter: SubscriptionWaiter) -> None:
+    while not node.done and node.context.ok():
         deadline = time.monotonic() + node.lockstep_timeout
         while not node.cmd_ready:
             remaining = deadline - time.monotonic()
@@ -388,7 +399,10 @@ def _lockstep(node: SimulatorNode, executor: SingleThreadedExecutor) -> None:
                     throttle_duration_sec=1.0,
                 )
                 break
-            executor.spin_once(timeout_sec=remaining)
+            msg = waiter.take(min(remaining, 0.01))
+            if msg is not None:
+                node._on_cmd(msg)
+            waiter.service()
         node.advance(node.cmd_ready)
 
 

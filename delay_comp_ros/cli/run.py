@@ -1,0 +1,471 @@
+"""``delay-comp run``: bring up logger, predictor and simulator as separate processes.
+
+The three nodes run with the same parameter file (``--ros-args --params-file``); options given
+here override it. The logger starts first (when its module is installed), then the predictor,
+then the simulator, which waits for its subscribers before step 0. The episode ends when the
+simulator exits (t >= T); the predictor and the logger are then stopped with SIGINT (SIGTERM,
+then SIGKILL if they hang), and a summary of the recorded bag is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib.util
+import json
+import math
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.errors import ConfigError
+
+NODES_PKG = "delay_comp_ros.nodes"
+MODES = ("lockstep", "realtime")
+EPISODE_DONE = re.compile(r"episode done: (\d+) steps in ([0-9.]+) s wall")
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``run``."""
+    p = sub.add_parser(
+        "run",
+        help="run the ROS stack (simulator, predictor, logger) for one episode",
+        description="Start logger_node, predictor_node and simulator_node as separate processes "
+        "with one parameter file, wait for the episode to end, stop them cleanly and print a "
+        "summary of the recorded bag.",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=default_config(),
+        help="parameter file with simulator_node, predictor_node and logger_node "
+        "sections (default: the paper scenario)",
+    )
+    p.add_argument("--mode", choices=MODES, help="simulator mode (default: from the file)")
+    p.add_argument("--T", type=float, help="episode length in s (default: from the file)")
+    p.add_argument("--predictor", help="predictor name (default: from the file)")
+    p.add_argument(
+        "--bag-dir",
+        type=Path,
+        default=Path("runs/bags"),
+        help="folder for the bag of this run (default runs/bags)",
+    )
+    p.add_argument("--bag-name", default="", help="bag folder name (default: a UTC time stamp)")
+    p.add_argument("--no-logger", action="store_true", help="do not record a bag")
+    p.add_argument("--json", type=Path, help="write the summary as JSON")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=0.0,
+        help="wall seconds before the run is abandoned (default: from T and mode)",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NODE:NAME:=VALUE",
+        help="extra parameter override, e.g. predictor_node:odom_timeout:=1.0",
+    )
+    p.add_argument("--keep-logs", action="store_true", help="keep the nodes' output files")
+    p.set_defaults(func=run_stack)
+
+
+def default_config() -> Path:
+    """config/paper_scenario.yaml of the source tree or of the installed share folder."""
+    here = Path(__file__).resolve().parents[2] / "config" / "paper_scenario.yaml"
+    if here.exists():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return (
+            Path(get_package_share_directory("delay_comp_ros")) / "config" / "paper_scenario.yaml"
+        )
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the relative path
+        return Path("config/paper_scenario.yaml")
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration
+
+
+def load_config(path: Path) -> dict[str, dict[str, Any]]:
+    """The ros__parameters of each node section of a parameter file."""
+    import yaml
+
+    if not path.is_file():
+        raise ConfigError(
+            f"--config: {path} does not exist; give a parameter file such as "
+            "config/paper_scenario.yaml"
+        )
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"--config: {path} is not valid YAML: {err}".splitlines()[0]) from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"--config: {path} must map node names to sections")
+    out: dict[str, dict[str, Any]] = {}
+    for node, section in data.items():
+        params = (section or {}).get("ros__parameters", {}) if isinstance(section, dict) else None
+        if not isinstance(params, dict):
+            raise ConfigError(f"--config: section {node!r} has no ros__parameters mapping")
+        out[str(node).lstrip("/")] = params
+    for node in ("simulator_node", "predictor_node"):
+        if node not in out:
+            raise ConfigError(f"--config: {path} has no {node} section")
+    return out
+
+
+def _ros_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, list | tuple):
+        return "[" + ",".join(_ros_value(v) for v in value) + "]"
+    return str(value)
+
+
+def _parse_param(text: str) -> tuple[str, str, str]:
+    node, sep, rest = text.partition(":")
+    name, sep2, value = rest.partition(":=")
+    if not (sep and sep2 and node and name):
+        raise ConfigError(
+            f"--param: {text!r} not accepted; expected NODE:NAME:=VALUE, e.g. "
+            "predictor_node:odom_timeout:=1.0"
+        )
+    return node, name, value
+
+
+@dataclass
+class Plan:
+    """What to start: parameter overrides per node, episode length, timeouts."""
+
+    config: Path
+    params: dict[str, dict[str, Any]]
+    overrides: dict[str, dict[str, str]] = field(default_factory=dict)
+    logger: bool = True
+    bag_path: Path | None = None
+
+    @property
+    def sim(self) -> dict[str, Any]:
+        return self.params["simulator_node"]
+
+    def value(self, node: str, name: str, default: Any) -> Any:
+        if name in self.overrides.get(node, {}):
+            return self.overrides[node][name]
+        return self.params.get(node, {}).get(name, default)
+
+
+def make_plan(args: argparse.Namespace) -> Plan:
+    """Validate the options against the file and collect the overrides."""
+    params = load_config(args.config)
+    plan = Plan(args.config, params)
+    ov: dict[str, dict[str, str]] = {"simulator_node": {}, "predictor_node": {}, "logger_node": {}}
+    if args.mode:
+        ov["simulator_node"]["mode"] = args.mode
+    if args.T is not None:
+        if not math.isfinite(args.T) or args.T <= 0:
+            raise ConfigError(f"--T: {args.T!r} not accepted; give a positive duration in seconds")
+        ov["simulator_node"]["T"] = _ros_value(float(args.T))
+    elif float(plan.sim.get("T", 10.0)) <= 0:
+        raise ConfigError("--T: the file's simulator_node T is 0 (no end); give --T for a run")
+    if args.predictor:
+        ov["predictor_node"]["predictor"] = args.predictor
+    plan.logger = (
+        not args.no_logger and importlib.util.find_spec(f"{NODES_PKG}.logger_node") is not None
+    )
+    if plan.logger:
+        name = args.bag_name or "run_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%fZ")
+        plan.bag_path = args.bag_dir.resolve() / name
+        ov["logger_node"]["output_dir"] = str(args.bag_dir.resolve())
+        ov["logger_node"]["bag_name"] = name
+        waiting = int(plan.sim.get("wait_for_subscribers", 1))
+        ov["simulator_node"]["wait_for_subscribers"] = str(max(waiting, 2))
+    for text in args.param:
+        node, name, value = _parse_param(text)
+        ov.setdefault(node, {})[name] = value
+    plan.overrides = ov
+    return plan
+
+
+# ---------------------------------------------------------------------------------------------
+# processes
+
+
+class NodeProcess:
+    """One node as a child process, its output in a file."""
+
+    def __init__(self, exe: str, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
+        self.exe, self.log_path = exe, log_path
+        with log_path.open("wb") as log:
+            self.proc = subprocess.Popen(
+                cmd,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=env,
+                start_new_session=True,
+            )
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+    def tail(self, n: int = 15) -> str:
+        return "\n".join(f"  {self.exe}| {line}" for line in self.output().splitlines()[-n:])
+
+    def wait_for(self, pattern: re.Pattern[str], timeout: float) -> re.Match[str] | None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            match = pattern.search(self.output())
+            if match or self.proc.poll() is not None:
+                return match or pattern.search(self.output())
+            time.sleep(0.01)
+        return None
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL; the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if self.proc.poll() is not None:
+                break
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(5)
+        return int(self.proc.returncode)
+
+
+def ros_env() -> dict[str, str]:
+    """The environment for the nodes: defaults for what the caller has not set."""
+    env = dict(os.environ)
+    if not env.get("AMENT_PREFIX_PATH"):
+        env["AMENT_PREFIX_PATH"] = sys.prefix
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", str(random.Random().randint(1, 100)))
+    if not env.get("ROS_LOG_DIR"):
+        env["ROS_LOG_DIR"] = tempfile.mkdtemp(prefix="delay_comp_ros_log_")
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    return env
+
+
+def node_command(exe: str, plan: Plan) -> list[str]:
+    cmd = [
+        sys.executable,
+        "-m",
+        f"{NODES_PKG}.{exe}",
+        "--ros-args",
+        "--params-file",
+        str(plan.config.resolve()),
+    ]
+    for name, value in plan.overrides.get(exe, {}).items():
+        cmd += ["-p", f"{name}:={value}"]
+    return cmd
+
+
+def episode_timeout(plan: Plan, given: float) -> float:
+    if given > 0:
+        return given
+    length = float(plan.value("simulator_node", "T", 10.0))
+    mode = plan.value("simulator_node", "mode", "lockstep")
+    return 60.0 + (2.0 * length if mode == "realtime" else 10.0 * length)
+
+
+# ---------------------------------------------------------------------------------------------
+# the run
+
+
+def run_stack(args: argparse.Namespace) -> int:
+    """Start the nodes, wait for the episode, stop them, print the summary."""
+    plan = make_plan(args)
+    env = ros_env()
+    log_dir = Path(tempfile.mkdtemp(prefix="delay_comp_run_"))
+    procs: dict[str, NodeProcess] = {}
+    print(
+        f"delay-comp run: {plan.config} (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
+        f"node output in {log_dir})",
+        flush=True,
+    )
+    result: dict[str, Any] = {}
+    code = 0
+    try:
+        code = _run_nodes(plan, env, log_dir, procs, args, result)
+    finally:
+        for exe in ("predictor_node", "logger_node", "simulator_node"):
+            if exe in procs:
+                rc = procs[exe].stop()
+                result.setdefault("exit_codes", {})[exe] = rc
+    if code == 0:
+        for exe, rc in result.get("exit_codes", {}).items():
+            if rc != 0:
+                print(
+                    f"delay-comp run: {exe} exited with {rc}:\n{procs[exe].tail()}", file=sys.stderr
+                )
+                code = 1
+    if code == 0:
+        result.update(summarise(plan, result))
+        print_summary(result)
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=2, default=str) + "\n")
+    if not args.keep_logs and code == 0:
+        for proc in procs.values():
+            proc.log_path.unlink(missing_ok=True)
+        _rmdir(log_dir)
+    return code
+
+
+def _rmdir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        path.rmdir()
+
+
+def _start(
+    exe: str, plan: Plan, env: dict[str, str], log_dir: Path, procs: dict[str, NodeProcess]
+) -> NodeProcess:
+    proc = NodeProcess(exe, node_command(exe, plan), log_dir / f"{exe}.log", env)
+    procs[exe] = proc
+    return proc
+
+
+def _fail(message: str, proc: NodeProcess) -> int:
+    print(f"delay-comp run: {message}\n{proc.tail()}", file=sys.stderr)
+    return 2 if proc.proc.poll() == 2 else 1
+
+
+def _run_nodes(
+    plan: Plan,
+    env: dict[str, str],
+    log_dir: Path,
+    procs: dict[str, NodeProcess],
+    args: argparse.Namespace,
+    result: dict[str, Any],
+) -> int:
+    startup = 60.0
+    if plan.logger:
+        logger = _start("logger_node", plan, env, log_dir, procs)
+        if not logger.wait_for(re.compile(r"recording \d+ topics"), startup):
+            return _fail("logger_node did not start", logger)
+    predictor = _start("predictor_node", plan, env, log_dir, procs)
+    if not predictor.wait_for(re.compile(r"predictor_node ready"), startup):
+        return _fail("predictor_node did not start", predictor)
+    sim = _start("simulator_node", plan, env, log_dir, procs)
+    done = sim.wait_for(EPISODE_DONE, episode_timeout(plan, args.timeout))
+    if done is None:
+        return _fail("the episode did not end in time (or the simulator failed)", sim)
+    # Stop the predictor at once (before its odometry timeout sends a zero command), let the
+    # simulator finish its linger and exit, then stop the logger.
+    procs.pop("predictor_node").stop()
+    try:
+        sim_rc = sim.proc.wait(30)
+    except subprocess.TimeoutExpired:
+        sim_rc = sim.stop()
+    result["exit_codes"] = {"simulator_node": sim_rc, "predictor_node": predictor.proc.returncode}
+    steps, wall = int(done.group(1)), float(done.group(2))
+    result.update(steps=steps, wall_s=wall, steps_per_s=steps / max(wall, 1e-9))
+    result["final_norm_log"] = _final_norm(sim.output())
+    if sim_rc != 0:
+        return _fail(f"simulator_node exited with {sim_rc}", sim)
+    if plan.logger:
+        procs["logger_node"].stop()
+        result["bag"] = str(plan.bag_path)
+    return 0
+
+
+def _final_norm(text: str) -> float | None:
+    match = re.search(r"final \|X\| = ([0-9.eE+-]+|nan|inf)", text)
+    return float(match.group(1)) if match else None
+
+
+# ---------------------------------------------------------------------------------------------
+# summary
+
+
+def read_bag_topics(path: Path, topics: list[str]) -> dict[str, list[Any]]:
+    """Deserialised messages of some topics of a bag, in log order (rosbags AnyReader)."""
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list[Any]] = {t: [] for t in topics}
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic.lstrip("/") in out]
+        for conn, _, raw in reader.messages(connections=conns):
+            out[conn.topic.lstrip("/")].append(reader.deserialize(raw, conn.msgtype))
+    return out
+
+
+def odom_states(msgs: list[Any]) -> np.ndarray:
+    """(N, 3) unwrapped states (x, y, theta) of deserialised Odometry messages."""
+    xs = np.empty((len(msgs), 3))
+    theta = None
+    for i, msg in enumerate(msgs):
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        if theta is not None:
+            yaw += 2.0 * math.pi * round((theta - yaw) / (2.0 * math.pi))
+        xs[i] = (p.x, p.y, yaw)
+        theta = yaw
+    return xs
+
+
+def summarise(plan: Plan, result: dict[str, Any]) -> dict[str, Any]:
+    """Final |X|, trajectory L2, max realised prediction error from the bag."""
+    from ..core.metrics import trajectory_l2
+
+    out: dict[str, Any] = {}
+    if plan.bag_path is None or not plan.bag_path.exists():
+        out["final_norm"] = result.get("final_norm_log")
+        return out
+    data = read_bag_topics(plan.bag_path, ["odom", "predictor/status"])
+    xs = odom_states(data["odom"])
+    dt = float(plan.value("simulator_node", "dt", 1e-3))
+    out.update(
+        odom_messages=len(xs),
+        final_norm=float(np.linalg.norm(xs[-1])) if len(xs) else None,
+        l2=trajectory_l2(xs, dt) if len(xs) > 1 else None,
+    )
+    rows = [np.asarray(msg.data) for msg in data["predictor/status"]]
+    if rows:
+        table = np.vstack(rows)
+        errors = table[:, 2:-1]
+        out["max_prediction_error"] = [
+            float(np.nanmax(col)) if np.isfinite(col).any() else None for col in errors.T
+        ]
+        out["compute_ms_mean"] = float(table[:, 1].mean())
+        out["status_messages"] = len(rows)
+    return out
+
+
+def print_summary(result: dict[str, Any]) -> None:
+    """Human-readable summary of a run."""
+    print("episode summary")
+    print(
+        f"  steps                     {result.get('steps')}  ({result.get('steps_per_s', 0):.0f} "
+        f"steps/s, {result.get('wall_s', 0):.3f} s wall)"
+    )
+    if result.get("final_norm") is not None:
+        print(f"  final |X|                 {result['final_norm']:.6e}")
+    if result.get("l2") is not None:
+        print(f"  trajectory L2             {result['l2']:.6f}")
+    if result.get("max_prediction_error"):
+        errs = ", ".join(
+            f"e_{i + 1}: {e:.3e}" if e is not None else f"e_{i + 1}: n/a"
+            for i, e in enumerate(result["max_prediction_error"])
+        )
+        print(f"  max realised pred. error  {errs}")
+    if result.get("compute_ms_mean") is not None:
+        print(f"  predictor compute         {result['compute_ms_mean']:.4f} ms/step (mean)")
+    print(f"  bag                       {result.get('bag', '(not recorded)')}")
