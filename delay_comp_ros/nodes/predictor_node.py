@@ -69,6 +69,7 @@ from .common import (
     set_stamp,
     spin_waiting,
 )
+from .supervision import Supervision
 
 QOS_DEPTH = 1000
 #: fault_flags bits in predictor/status (README, "Faults and safety")
@@ -158,6 +159,7 @@ class PredictorNode(Node):
             "exact",
             describe("predictor, settable live", choices=list(PREDICTORS)),
         )
+        self.supervision = Supervision(self)
         self.predictor = config_call(
             lambda: self._make_predictor(self.predictor_name, self.dx), "predictor"
         )
@@ -203,11 +205,13 @@ class PredictorNode(Node):
             options["model_paths"] = paths
         predictor = make_predictor(name, self.system, self.controller, self.delays, **options)
         predictor.warmup()
-        return predictor
+        return self.supervision.wrap(predictor)
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         """Validate live changes; a new predictor is built before it is accepted."""
         values = {p.name: p.value for p in params}
+        if reason := self.supervision.check(values):
+            return set_result(reason)
         for key in LIMIT_NAMES:
             if key in values and (reason := check_range(key, float(values[key]), 0.0, 1e9)):
                 return set_result(reason)
@@ -237,6 +241,7 @@ class PredictorNode(Node):
         self.base_frame = str(values.get("base_frame", self.base_frame))
         self.odom_timeout = float(values.get("odom_timeout", self.odom_timeout))
         self.publish_predictions = bool(values.get("publish_predictions", self.publish_predictions))
+        self.predictor = self.fb.predictor = self.supervision.update(values, self.fb.predictor)
         return set_result(None)
 
     # -- state and I/O ---------------------------------------------------------------------
@@ -325,7 +330,7 @@ class PredictorNode(Node):
         u, safety = self._safe(u)
         history.record(k, u)
         self._publish_step(ns, k, x, u, prediction.P)
-        flags |= safety
+        flags |= safety | self.supervision.step_flags(self.fb.predictor)
         self.last_k, self.last_ns, self.theta = k, ns, float(x[2])
         self.last_sane_wall = time.monotonic()
         self.timed_out = False
@@ -420,6 +425,7 @@ class PredictorNode(Node):
         mean = stats["compute_sum"] / max(stats["compute_n"], 1)
         values: dict[str, object] = {
             "predictor": self.predictor_name,
+            **self.supervision.values(self.fb.predictor),
             **c,
             "compute_ms_mean": f"{mean:.4f}",
             "compute_ms_max": f"{stats['compute_max']:.4f}",
