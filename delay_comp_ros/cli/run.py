@@ -10,6 +10,7 @@ then SIGKILL if they hang), and a summary of the recorded bag is printed.
 from __future__ import annotations
 
 import argparse
+import ast
 import contextlib
 import importlib.util
 import json
@@ -356,11 +357,12 @@ def _run_nodes(
     result: dict[str, Any],
 ) -> int:
     startup = 60.0
-    if plan.logger:
-        logger = _start("logger_node", plan, env, log_dir, procs)
-        if not logger.wait_for(re.compile(r"recording \d+ topics"), startup):
-            return _fail("logger_node did not start", logger)
+    # Logger and predictor start together (their imports dominate start-up); the simulator
+    # starts once both are up and waits for its subscribers before step 0.
+    logger = _start("logger_node", plan, env, log_dir, procs) if plan.logger else None
     predictor = _start("predictor_node", plan, env, log_dir, procs)
+    if logger is not None and not logger.wait_for(re.compile(r"recording \d+ topics"), startup):
+        return _fail("logger_node did not start", logger)
     if not predictor.wait_for(re.compile(r"predictor_node ready"), startup):
         return _fail("predictor_node did not start", predictor)
     sim = _start("simulator_node", plan, env, log_dir, procs)
@@ -369,7 +371,7 @@ def _run_nodes(
         return _fail("the episode did not end in time (or the simulator failed)", sim)
     # Stop the predictor at once (before its odometry timeout sends a zero command), let the
     # simulator finish its linger and exit, then stop the logger.
-    procs.pop("predictor_node").stop()
+    predictor.stop()
     try:
         sim_rc = sim.proc.wait(30)
     except subprocess.TimeoutExpired:
@@ -378,12 +380,24 @@ def _run_nodes(
     steps, wall = int(done.group(1)), float(done.group(2))
     result.update(steps=steps, wall_s=wall, steps_per_s=steps / max(wall, 1e-9))
     result["final_norm_log"] = _final_norm(sim.output())
+    result["simulator_counters"] = _counters(sim.output(), "counters")
     if sim_rc != 0:
         return _fail(f"simulator_node exited with {sim_rc}", sim)
     if plan.logger:
         procs["logger_node"].stop()
         result["bag"] = str(plan.bag_path)
     return 0
+
+
+def _counters(text: str, key: str) -> dict[str, int]:
+    match = re.search(key + r" (\{[^}]*\})", text)
+    if not match:
+        return {}
+    try:
+        value = ast.literal_eval(match.group(1))
+    except (ValueError, SyntaxError):
+        return {}
+    return value if isinstance(value, dict) else {}
 
 
 def _final_norm(text: str) -> float | None:

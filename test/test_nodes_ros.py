@@ -1,0 +1,169 @@
+"""The ROS stack with real processes over real DDS: lockstep exactness, realtime, parameters."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import Child
+
+from delay_comp_ros.cli.run import odom_states, read_bag_topics
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import simulate
+
+pytestmark = pytest.mark.ros
+DELAY_COMP = [sys.executable, "-m", "delay_comp_ros.cli"]
+
+
+def run_stack(
+    spawn: Callable[..., Child], tmp_path: Path, *args: str, timeout: float = 120.0
+) -> dict:
+    """`delay-comp run ... --json` as a child process; the parsed summary."""
+    out = tmp_path / "summary.json"
+    child = spawn([*DELAY_COMP, "run", "--json", str(out), *args], name="run")
+    rc = child.wait(timeout)
+    assert rc == 0, child.tail(60)
+    return json.loads(out.read_text())
+
+
+def test_lockstep_reproduces_offline_simulation(
+    spawn: Callable[..., Child], tmp_path: Path
+) -> None:
+    summary = run_stack(spawn, tmp_path, "--T", "2", "--bag-dir", str(tmp_path / "bags"))
+    bag = Path(summary["bag"])
+    data = read_bag_topics(bag, ["odom", "cmd_vel", "applied_cmd", "clock", "predictor/status"])
+    reference = simulate(Scenario(T=2.0, x0=(1.0, 1.0, 1.0)))
+    n = reference.u.shape[0]
+    assert summary["steps"] == n == 2000
+    assert len(data["odom"]) == n + 1 and len(data["clock"]) == n + 1
+    assert len(data["applied_cmd"]) == n
+    assert len(data["cmd_vel"]) == len(data["predictor/status"]) == n + 1
+    xs = odom_states(data["odom"])
+    assert np.abs(xs - reference.x).max() <= 1e-9
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in data["odom"]]
+    assert stamps == [k * 1_000_000 for k in range(n + 1)]
+    u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"][:n]])
+    assert np.abs(u - reference.u).max() <= 1e-9
+    applied = np.array([[m.twist.angular.z, m.twist.linear.x] for m in data["applied_cmd"]])
+    assert np.abs(applied - reference.applied).max() <= 1e-9
+    assert max(summary["max_prediction_error"]) <= 1e-9
+    assert summary["simulator_counters"]["misses"] == 0
+    assert summary["final_norm"] == pytest.approx(np.linalg.norm(reference.x[-1]), abs=1e-9)
+
+
+def test_realtime_drives_state_down(spawn: Callable[..., Child], tmp_path: Path) -> None:
+    summary = run_stack(
+        spawn,
+        tmp_path,
+        "--mode",
+        "realtime",
+        "--T",
+        "3",
+        "--no-logger",
+        "--param",
+        "simulator_node:dt:=0.01",
+        "--param",
+        "predictor_node:dt:=0.01",
+    )
+    assert summary["steps"] == 300
+    assert 80.0 <= summary["steps_per_s"] <= 110.0, summary
+    assert summary["final_norm"] < 0.6 * np.sqrt(3.0), summary
+    assert summary["simulator_counters"]["late"] <= 30, summary
+
+
+def test_parameter_file_is_honoured(
+    spawn: Callable[..., Child], tmp_path: Path, repo_root: Path
+) -> None:
+    text = (repo_root / "config" / "paper_scenario.yaml").read_text()
+    text = text.replace("x0: [1.0, 1.0, 1.0]", "x0: [0.5, -0.3, 0.2]")
+    text = text.replace("delays: [0.25, 0.6]", "delays: [0.1, 0.2]")
+    assert text.count("[0.1, 0.2]") == 2 and "[0.5, -0.3, 0.2]" in text
+    config = tmp_path / "scenario.yaml"
+    config.write_text(text)
+    summary = run_stack(spawn, tmp_path, "--config", str(config), "--T", "0.5", "--no-logger")
+    reference = simulate(Scenario(T=0.5, x0=(0.5, -0.3, 0.2), delays=(0.1, 0.2)))
+    assert summary["steps"] == 500
+    assert summary["final_norm"] == pytest.approx(np.linalg.norm(reference.x[-1]), rel=1e-5)
+    default = simulate(Scenario(T=0.5, x0=(0.5, -0.3, 0.2)))
+    assert abs(np.linalg.norm(default.x[-1]) - summary["final_norm"]) > 1e-3
+
+
+@pytest.mark.parametrize(
+    ("exe", "override", "name"),
+    [
+        ("predictor_node", "odom_timeout:=-1.0", "odom_timeout"),
+        ("predictor_node", "predictor:=magic", "predictor"),
+        ("simulator_node", "dt:=5.0", "dt"),
+        ("simulator_node", "delays:=[0.25,0.6005]", "delays"),
+        ("simulator_node", "x0:=[1.0,2.0]", "x0"),
+    ],
+)
+def test_bad_parameter_is_rejected_naming_it(
+    spawn: Callable[..., Child],
+    node_cmd: Callable[..., list[str]],
+    exe: str,
+    override: str,
+    name: str,
+) -> None:
+    child = spawn(node_cmd(exe, "--ros-args", "-p", override), name=exe)
+    assert child.wait(60) == 2, child.tail()
+    lines = [line for line in child.output().splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and f"parameter '{name}'" in lines[0], child.output()
+    assert "Traceback" not in child.output()
+
+
+def test_live_parameters_are_validated(
+    spawn: Callable[..., Child],
+    node_cmd: Callable[..., list[str]],
+    ros_env: dict[str, str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    child = spawn(node_cmd("predictor_node"), name="predictor")
+    child.wait_for(r"predictor_node ready", timeout=60)
+    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH"):
+        monkeypatch.setenv(key, ros_env[key])
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    try:
+        node = rclpy.create_node("parameter_probe", context=context)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        client = AsyncParameterClient(node, "predictor_node")
+        assert client.wait_for_services(timeout_sec=30.0)
+
+        def set_one(name: str, value: object) -> tuple[bool, str]:
+            future = client.set_parameters([Parameter(name, value=value)])
+            executor.spin_until_future_complete(future, timeout_sec=30.0)
+            result = future.result().results[0]
+            return result.successful, result.reason
+
+        ok, reason = set_one("predictor", "magic")
+        assert not ok and "parameter 'predictor'" in reason and "exact" in reason
+        ok, reason = set_one("max_v", -1.0)
+        assert not ok and "max_v" in reason
+        ok, reason = set_one("dt", 0.01)
+        assert not ok and "read-only" in reason
+        ok, reason = set_one("predictor", "fixed_point")
+        assert ok, reason
+        ok, reason = set_one("max_v", 0.5)
+        assert ok, reason
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    child.wait_for(r"predictor switched to fixed_point", timeout=10)
+    assert child.stop(10) == 0, child.tail()
+
+
+def test_spawn_cleans_up_children(spawn: Callable[..., Child]) -> None:
+    child = spawn([sys.executable, "-c", "import time; time.sleep(60)"], name="sleeper")
+    assert child.alive
+    assert child.stop(timeout=2) != 0
+    assert not child.alive
