@@ -436,6 +436,12 @@ def unwrap_yaw(yaw: FloatArray, start: float | None = None) -> FloatArray:
     return out
 
 
+def status_labels(msg: Any) -> list[str]:
+    """Column labels of a status row: one dimension 't,compute_ms,...' or one per column."""
+    dims = [str(d.label) for d in msg.layout.dim]
+    return dims[0].split(',') if len(dims) == 1 else dims
+
+
 def _stamp_s(stamp: Any) -> float:
     return (int(stamp.sec) * NS + int(stamp.nanosec)) / NS
 
@@ -526,7 +532,7 @@ def read_run(path: Path | str, names: TopicNames | None = None,
     for topic, log_ns, msg in iter_messages(path, [t for t in rows if t in found], backend):
         stamps[topic].append(log_ns)
         if topic == names.status:
-            labels = labels or [d.label for d in msg.layout.dim]
+            labels = labels or status_labels(msg)
             rows[topic].append([float(v) for v in msg.data])
         elif topic in (names.odom, *preds):
             rows[topic].append((_stamp_s(msg.header.stamp), *_pose_row(msg),
@@ -696,8 +702,8 @@ class _Msgs:
 
     def status(self, row: Sequence[float], labels: Sequence[str]) -> bytes:
         t = self.t
-        dims = [t['std_msgs/msg/MultiArrayDimension'](label=lab, size=1, stride=1)
-                for lab in labels]
+        dims = [t['std_msgs/msg/MultiArrayDimension'](label=','.join(labels), size=len(labels),
+                                                      stride=len(labels))]
         msg = t['std_msgs/msg/Float64MultiArray'](
             layout=t['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=0),
             data=np.asarray(row, dtype=np.float64))
