@@ -39,6 +39,8 @@ from rclpy.subscription import Subscription
 
 from delay_comp_ros.core.errors import ConfigError
 
+from .validation import check_ros_args, type_hint
+
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
 NS = 1_000_000_000
@@ -291,8 +293,11 @@ def declare(node: Node, name: str, default: Any, descriptor: ParameterDescriptor
         value = node.declare_parameter(name, default, descriptor).value
     except ParameterException as err:
         given = _override_text(node, name)
+        override = getattr(node, "_parameter_overrides", {}).get(name)
+        hint = type_hint(override.value, default) if override is not None else ""
         raise NodeConfigError(
-            f"parameter '{name}': {given} not accepted; expected {_accepted(default, descriptor)}"
+            f"parameter '{name}': {given} not accepted; expected "
+            f"{_accepted(default, descriptor)}{hint}"
         ) from err
     choices = _choices(descriptor)
     if choices and value not in choices:
@@ -415,7 +420,11 @@ def run_node(
     NodeConfigError (or a core ConfigError) prints one line and returns exit code 2. The node's
     ``exit_code`` attribute, if any, is returned otherwise.
     """
-    rclpy.init(args=sys.argv if args is None else args)
+    args = sys.argv if args is None else args
+    if reason := check_ros_args(args):
+        print(f"error: {reason}", file=sys.stderr, flush=True)
+        return EXIT_CONFIG
+    rclpy.init(args=args)
     node: Node | None = None
     code = EXIT_OK
     try:

@@ -70,6 +70,7 @@ from .common import (
     spin_waiting,
 )
 from .supervision import Supervision
+from .validation import warn_unknown_parameters
 
 QOS_DEPTH = 1000
 #: fault_flags bits in predictor/status (README, "Faults and safety")
@@ -105,6 +106,7 @@ class PredictorNode(Node):
         self._diag_timer = self.create_timer(
             self.diagnostics_period, self._publish_diagnostics, clock=steady
         )
+        warn_unknown_parameters(self)
         self.get_logger().info(
             f"predictor_node ready: predictor={self.predictor_name}, system={self.system.name}, "
             f"dt={self.delays.dt:g} s, delays={list(self.delays.seconds)} s"

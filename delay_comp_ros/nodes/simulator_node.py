@@ -62,6 +62,7 @@ from .common import (
     step_of,
     twist_vector,
 )
+from .validation import warn_unknown_parameters
 
 MODES = ("lockstep", "realtime")
 HOLD_POLICIES = ("hold_last", "zero")
@@ -95,6 +96,7 @@ class SimulatorNode(Node):
         self._diag_timer = self.create_timer(
             self.diagnostics_period, self._publish_diagnostics, clock=steady
         )
+        warn_unknown_parameters(self)
         self._rt_timer = None
         if self.mode == "realtime":
             self._rt_timer = self.create_timer(self.delays.dt, self._realtime_tick, clock=steady)
