@@ -20,6 +20,8 @@ SUBCOMMAND_MODULES = (
     "run",
     "report",
     "neural",
+    "reproduce",
+    "study",
 )
 
 
