@@ -61,9 +61,11 @@ lint: venv
 test: lint
 	@$(call with_ros_env,$(VPY) -m pytest $(PYTEST_ARGS))
 
+# The paper scenario through the ROS stack: logger, predictor and simulator as three processes,
+# lockstep, from (1, 1, 1), 10 s at dt = 1 ms, exact predictor, no noise; bag under runs/bags.
 demo: venv
-	@$(call with_ros_env,$(VENV)/bin/delay-comp simulate --system unicycle --predictor exact \
-	  --x0 1,1,1 --T 10 --dt 0.001 --delays 0.25,0.6 $(DEMO_ARGS))
+	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
+	  --mode lockstep --T 10 --bag-dir runs/bags $(DEMO_ARGS))
 
 bench: venv
 	@$(call with_ros_env,$(VENV)/bin/delay-comp bench predictors)

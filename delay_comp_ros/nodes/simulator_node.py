@@ -243,14 +243,15 @@ class SimulatorNode(Node):
         self.cmd_ready = True
 
     def publish_state(self) -> None:
-        """Publish /clock and odom for the current step (X_k at t_k)."""
+        """Publish odom and /clock for the current step (X_k at t_k); odom first, since the
+        predictor's answer to it is what the lockstep loop waits for."""
         ns = self.plant.k * self.dt_ns
-        if self.publish_clock:
-            set_stamp(self._clock_msg.clock, ns)
-            self.clock_pub.publish(self._clock_msg)
         fill_odometry(self._odom, ns, self.plant.x, self._applied_prev)
         self.cmd_ready = False
         self.odom_pub.publish(self._odom)
+        if self.publish_clock:
+            set_stamp(self._clock_msg.clock, ns)
+            self.clock_pub.publish(self._clock_msg)
 
     def advance(self, got_command: bool) -> None:
         """Step the plant with the command of this step (or the hold policy), publish X_{k+1}."""
@@ -258,14 +259,13 @@ class SimulatorNode(Node):
             self.command[:] = 0.0
         k = self.plant.k
         self.plant.step(self.command)
-        applied = self.plant.applied
-        set_stamp(self._applied.header.stamp, k * self.dt_ns)
-        fill_twist(self._applied.twist, applied)
-        self.applied_pub.publish(self._applied)
-        self._applied_prev = applied
+        self._applied_prev = applied = self.plant.applied
         if self.n_steps and self.plant.k >= self.n_steps:
             self.done = True
         self.publish_state()
+        set_stamp(self._applied.header.stamp, k * self.dt_ns)
+        fill_twist(self._applied.twist, applied)
+        self.applied_pub.publish(self._applied)
 
     # -- realtime ----------------------------------------------------------------------------
     def start_realtime(self) -> None:
