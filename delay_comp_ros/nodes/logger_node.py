@@ -23,6 +23,7 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidTopicNameException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -90,10 +91,13 @@ class LoggerNode(Node):
 
     def __init__(self) -> None:
         super().__init__('logger_node')
-        self._declare()
+        try:
+            self._declare()
+        except (ParameterException, InvalidTopicNameException) as err:
+            raise LoggerError(str(err), EXIT_CONFIG) from err
         gp = self.get_parameter
         self.flush_period = float(gp('flush_period').value)
-        entries = [parse_topic_entry(e) for e in gp('topics').value]
+        self._pending = self._topics(gp('topics').value)
         self.qos = self._make_qos(int(gp('qos_depth').value), str(gp('reliability').value))
         self.path = self._bag_path(str(gp('output_dir').value), str(gp('bag_name').value))
         try:
@@ -104,10 +108,6 @@ class LoggerNode(Node):
         self._subs: dict[str, Any] = {}
         self._polled = _PolledGroup()
         self._takers: list[tuple[Any, Any, Any]] = []
-        self._pending: dict[str, str | None] = {}
-        for name, msgtype in entries:
-            full = self.resolve_topic_name(name)
-            self._pending[full] = msgtype
         self.poll_period = float(gp('poll_period').value)
         self.discovery_period = float(gp('discovery_period').value)
         self._resolve()
@@ -134,6 +134,24 @@ class LoggerNode(Node):
         d('discovery_period', 0.1, _descr(
             'seconds between graph queries for topics of unknown type',
             floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)]))
+
+    def _topics(self, entries: list[str]) -> dict[str, str | None]:
+        """Resolved topic name -> configured type (None: discover); types checked at once."""
+        out: dict[str, str | None] = {}
+        for entry in entries:
+            name, msgtype = parse_topic_entry(entry)
+            try:
+                full = self.resolve_topic_name(name)
+            except Exception as err:  # rclpy raises RCLError for an invalid name
+                msg = f"parameter 'topics': {name!r} is not a valid topic name ({err})"
+                raise LoggerError(msg, EXIT_CONFIG) from err
+            if msgtype is not None:
+                try:
+                    import_msg_class(msgtype)
+                except LoggerError as err:
+                    raise LoggerError(f"parameter 'topics': {err}", EXIT_CONFIG) from err
+            out[full] = msgtype
+        return out
 
     @staticmethod
     def _make_qos(depth: int, reliability: str) -> QoSProfile:

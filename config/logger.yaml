@@ -1,0 +1,26 @@
+# logger_node: records the stack's topics as raw CDR into a rosbag2 bag with MCAP storage.
+#   logger_node --ros-args --params-file config/logger.yaml
+# One bag folder per run: <output_dir>/<bag_name, or the UTC start time>. Time stamps are the
+# reception times (system clock). SIGINT / SIGTERM finalise the bag; after a SIGKILL or a crash,
+# `delay-comp bag recover <bag>` keeps everything flushed before it.
+logger_node:
+  ros__parameters:
+    output_dir: runs/bags
+    bag_name: ""              # empty: UTC time stamp, e.g. 20261214T005403_123456Z
+    # 'name' (type discovered from the graph) or 'name:pkg/msg/Type' (subscribed at once, so the
+    # first messages are not missed). Relative names follow the node's namespace.
+    topics:
+      - /clock:rosgraph_msgs/msg/Clock
+      - odom:nav_msgs/msg/Odometry
+      - cmd_vel                # Twist or TwistStamped (the simulator's use_stamped_cmd)
+      - applied_cmd:geometry_msgs/msg/TwistStamped
+      - prediction_1:nav_msgs/msg/Odometry
+      - prediction_2:nav_msgs/msg/Odometry
+      - /diagnostics:diagnostic_msgs/msg/DiagnosticArray
+      - predictor/status:std_msgs/msg/Float64MultiArray
+    flush_period: 1.0         # s between flushes to disk (0.01 .. 60)
+    fsync: true               # fsync the bag file at every flush
+    qos_depth: 10000          # subscription history: messages held between two polls
+    reliability: reliable     # reliable | best_effort (must match the publishers)
+    poll_period: 0.005        # s between takes of the queued messages (0.0005 .. 1)
+    discovery_period: 0.1     # s between graph queries for topics given without a type
