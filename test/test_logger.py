@@ -159,3 +159,16 @@ def test_failing_write_is_reported_and_ends_the_node(tmp_path, spawn, node_cmd, 
     assert res.rewritten and res.messages >= max(flushed, default=0)
     print(f'failing write reported; last flush {max(flushed, default=0)} messages, '
           f'recovered {res.messages}')
+
+
+@pytest.mark.parametrize(('param', 'named'), [
+    ('flush_period:=100.0', 'flush_period'),
+    ("topics:=['odom:nav_msgs/msg/NoSuchType']", "parameter 'topics'"),
+    ('reliability:=sometimes', "parameter 'reliability'"),
+])
+def test_bad_parameter_is_refused_with_its_name(tmp_path, spawn, node_cmd, param, named):
+    child = spawn(node_cmd('logger_node', '--ros-args', '-p', f'output_dir:={tmp_path / "b"}',
+                           '-p', param), name='logger')
+    assert child.wait(20) == 2
+    assert named in child.output() and 'Traceback' not in child.output(), child.output()
+    assert not (tmp_path / 'b').exists() or not any((tmp_path / 'b').iterdir())
