@@ -30,7 +30,7 @@ setup(
     zip_safe=False,
     maintainer="delay_comp_ros maintainers",
     maintainer_email="maintainers@delay-comp-ros.invalid",
-    description="Predictor feedback for distinct input delays: core, ROS 2 nodes, neural predictors.",
+    description="Predictor feedback for distinct input delays: core, ROS 2 nodes, neural nets",
     license="Apache-2.0",
     python_requires=">=3.10",
     tests_require=["pytest"],
