@@ -165,6 +165,7 @@ def test_failing_write_is_reported_and_ends_the_node(tmp_path, spawn, node_cmd, 
     ('flush_period:=100.0', 'flush_period'),
     ("topics:=['odom:nav_msgs/msg/NoSuchType']", "parameter 'topics'"),
     ('reliability:=sometimes', "parameter 'reliability'"),
+    ('min_free_mb:=1e7', 'MB free, less than min_free_mb'),  # a full output_dir
 ])
 def test_bad_parameter_is_refused_with_its_name(tmp_path, spawn, node_cmd, param, named):
     child = spawn(node_cmd('logger_node', '--ros-args', '-p', f'output_dir:={tmp_path / "b"}',

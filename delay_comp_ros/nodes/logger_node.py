@@ -12,6 +12,7 @@ node with exit code 1; a bag that cannot be created ends it with exit code 2.
 from __future__ import annotations
 
 import importlib
+import shutil
 import signal
 import sys
 import time
@@ -75,6 +76,15 @@ def _descr(text: str, read_only: bool = True, **ranges: Any) -> ParameterDescrip
     return ParameterDescriptor(description=text, read_only=read_only, **ranges)
 
 
+def _check_free(folder: Path, min_mb: float) -> None:
+    """LoggerError when ``folder`` has less than ``min_mb`` MB free."""
+    free_mb = shutil.disk_usage(folder).free / 1e6
+    if free_mb < min_mb:
+        msg = (f"parameter 'output_dir': {str(folder)!r} has {free_mb:.1f} MB free, less than "
+               f"min_free_mb = {min_mb:g}")
+        raise LoggerError(msg, EXIT_CONFIG)
+
+
 class _PolledGroup(CallbackGroup):
     """Keeps the recorded subscriptions out of the executor's wait set: they are polled."""
 
@@ -100,6 +110,7 @@ class LoggerNode(Node):
         self._pending = self._topics(gp('topics').value)
         self.qos = self._make_qos(int(gp('qos_depth').value), str(gp('reliability').value))
         self.path = self._bag_path(str(gp('output_dir').value), str(gp('bag_name').value))
+        _check_free(self.path.parent, float(gp('min_free_mb').value))
         try:
             self.recorder = BagRecorder(self.path, fsync=bool(gp('fsync').value))
         except BagError as err:
@@ -124,6 +135,9 @@ class LoggerNode(Node):
         d('flush_period', 1.0, _descr('seconds between flushes to disk', floating_point_range=[
             FloatingPointRange(from_value=0.01, to_value=60.0)]))
         d('fsync', True, _descr('fsync the bag file at every flush'))
+        d('min_free_mb', 10.0, _descr('refuse to start with less free space in output_dir (MB)',
+                                      floating_point_range=[
+                                          FloatingPointRange(from_value=0.0, to_value=1e7)]))
         d('qos_depth', 10000, _descr('subscription history depth', integer_range=[
             IntegerRange(from_value=1, to_value=1000000)]))
         d('reliability', 'reliable',
