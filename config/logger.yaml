@@ -20,6 +20,7 @@ logger_node:
       - predictor/status:std_msgs/msg/Float64MultiArray
     flush_period: 1.0         # s between flushes to disk (0.01 .. 60)
     fsync: true               # fsync the bag file at every flush
+    min_free_mb: 10.0         # refuse to start with less free space in output_dir
     qos_depth: 10000          # subscription history: messages held between two polls
     reliability: reliable     # reliable | best_effort (must match the publishers)
     poll_period: 0.005        # s between takes of the queued messages (0.0005 .. 1)
