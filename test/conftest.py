@@ -15,6 +15,11 @@ Fixtures (all function scoped unless noted):
   SIGKILL of its process group, each after a bounded wait), and the Fast DDS shared-memory files
   (``/dev/shm/fastrtps_*``, ``/dev/shm/sem.fastrtps_*``) that appeared during the test and are
   held open by no process are removed.
+* ``ros_probe``: an in-process rclpy node on the test's domain (its own Context), for
+  publishing into and listening to the nodes under test: ``probe.node`` (an rclpy Node),
+  ``probe.spin(seconds)``, ``probe.spin_until(predicate, timeout)`` (True if the predicate held),
+  ``probe.collect(msg_type, topic)`` (a list that fills with received messages). Shut down at
+  teardown.
 * ``node_cmd``: ``node_cmd("predictor_node", "--ros-args", ...)`` builds the command line that
   runs a node of this package with the test interpreter (``python -m
   delay_comp_ros.nodes.<exe>``), so the tests do not depend on where console scripts landed.
@@ -186,6 +191,61 @@ def node_cmd() -> Callable[..., list[str]]:
         return [sys.executable, "-m", f"delay_comp_ros.nodes.{exe}", *args]
 
     return build
+
+
+class RosProbe:
+    """An rclpy node in the test process (see ``ros_probe``)."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(env["ROS_DOMAIN_ID"]))
+        self.node = rclpy.create_node(f"probe_{os.getpid()}", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(end - time.monotonic(), 0.0)))
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+        return True
+
+    def collect(self, msg_type: type, topic: str, depth: int = 1000) -> list:
+        received: list = []
+        self.node.create_subscription(msg_type, topic, received.append, depth)
+        return received
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def ros_probe(ros_env: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> Iterator[RosProbe]:
+    for key in (
+        "ROS_DOMAIN_ID",
+        "ROS_AUTOMATIC_DISCOVERY_RANGE",
+        "AMENT_PREFIX_PATH",
+        "ROS_LOG_DIR",
+    ):
+        monkeypatch.setenv(key, ros_env[key])
+    probe = RosProbe(ros_env)
+    try:
+        yield probe
+    finally:
+        probe.close()
 
 
 @pytest.fixture
