@@ -1,0 +1,233 @@
+"""`delay-comp dataset | train | evaluate-models`: the neural predictor operators (SPEC §4, §5)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+COMMANDS = ("dataset", "train", "evaluate-models")
+
+
+class UsageError(Exception):
+    """Bad input: printed as one line, exit code 2."""
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.replace(",", " ").split())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give numbers separated by commas") from None
+
+
+def _kv(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"{text!r}: give key=value, e.g. width=64")
+    key, value = text.split("=", 1)
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def register(sub: Any) -> None:
+    """Register the three subcommands on an argparse subparsers object."""
+    p = sub.add_parser(
+        "dataset",
+        help="generate training data for the predictor operators (SPEC §4)",
+        description="Closed loops under the exact predictor, sampled into one "
+        "p{i}.npz file per predictor P_i.",
+    )
+    p.add_argument(
+        "--out", default="data/unicycle", help="output directory (default: data/unicycle)"
+    )
+    p.add_argument("--system", default="unicycle")
+    p.add_argument("--controller", default=None, help="default: the system's")
+    p.add_argument(
+        "--delays",
+        type=_floats,
+        default=None,
+        help="seconds, e.g. 0.25,0.6 (default: the system's)",
+    )
+    p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--T", type=float, default=10.0, help="seconds per trajectory (default 10)")
+    p.add_argument("--trajectories", type=int, default=100)
+    p.add_argument(
+        "--x0-center", type=_floats, default=None, help="default: (1, 1, 1) or the system's x0"
+    )
+    p.add_argument("--x0-halfwidth", type=float, default=0.2)
+    p.add_argument(
+        "--noise", type=float, default=0.2, help="uniform disturbance amplitude on dX/dt (0 = off)"
+    )
+    p.add_argument(
+        "--fraction", type=float, default=0.2, help="fraction of steps sampled (default 0.2)"
+    )
+    p.add_argument("--nx", type=int, default=101, help="model grid points per window (default 101)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_dataset)
+
+    p = sub.add_parser(
+        "train",
+        help="train one predictor operator on a p{i}.npz file",
+        description="Defaults are the paper's recipe (AdamW 1e-3, wd 1e-4, "
+        "ExponentialLR 0.93, batch 32, 30 epochs, MSE).",
+    )
+    p.add_argument("--data", required=True, help="a p{i}.npz written by `delay-comp dataset`")
+    p.add_argument("--kind", default="fno", help="fno, deeponet or deeponet_compact")
+    p.add_argument("--out", required=True, help="checkpoint path (.pt)")
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--gamma", type=float, default=0.93)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--epoch-fraction",
+        type=float,
+        default=1.0,
+        help="fraction of the training split drawn anew for each epoch (default 1 = all)",
+    )
+    p.add_argument(
+        "--model-opt",
+        type=_kv,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="model constructor option, e.g. width=64 (repeatable)",
+    )
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser(
+        "evaluate-models",
+        help="SPEC §5 Table I: closed-loop test of the predictors",
+        description="Closed loops from held-out seeds for each predictor; trajectory "
+        "L2 (correct and published convention), realised prediction "
+        "errors, parameters, training errors, beside the paper's figures.",
+    )
+    p.add_argument("--predictors", default="exact,fixed_point,fno,deeponet,deeponet_compact")
+    p.add_argument("--trajectories", type=int, default=25)
+    p.add_argument("--seed", type=int, default=1000, help="held-out seed (datasets use 0)")
+    p.add_argument("--T", type=float, default=10.0)
+    p.add_argument(
+        "--noise", type=float, default=0.0, help="disturbance amplitude in the test loops"
+    )
+    p.add_argument("--models-dir", default=None, help="default: the shipped delay_comp_ros/models")
+    p.add_argument("--json", default=None, help="also write the table as JSON here")
+    p.add_argument("--threads", type=int, default=1)
+    p.set_defaults(func=cmd_evaluate)
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from ..core.neural.dataset import DatasetConfig, generate_and_save
+    from ..core.registry import make_controller, make_system
+
+    system = make_system(args.system)
+    controller = args.controller or system.default_controller
+    make_controller(controller, system)
+    cfg = DatasetConfig(
+        system=args.system,
+        controller=controller,
+        delays=tuple(args.delays or system.default_delays),
+        dt=args.dt,
+        T=args.T,
+        trajectories=args.trajectories,
+        x0_center=tuple(args.x0_center or system.default_x0),
+        x0_halfwidth=args.x0_halfwidth,
+        noise=args.noise,
+        sample_fraction=args.fraction,
+        nx=args.nx,
+        seed=args.seed,
+    )
+    paths, wall = generate_and_save(cfg, args.out, progress=not args.no_progress)
+    for path in paths:
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    print(f"dataset: {cfg.trajectories} trajectories, wall time {wall:.1f} s")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from ..core.neural.checkpoint import save_checkpoint
+    from ..core.neural.dataset import load
+    from ..core.neural.train import TrainConfig, ranges, train
+
+    data = load(args.data)
+    cfg = TrainConfig(
+        kind=args.kind,
+        epochs=args.epochs,
+        batch=args.batch,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        gamma=args.gamma,
+        seed=args.seed,
+        threads=args.threads,
+        epoch_fraction=args.epoch_fraction,
+        model=dict(args.model_opt),
+    )
+    model, record = train(data, cfg, progress=not args.no_progress)
+    dc = data.config
+    meta = {
+        "system": dc["system"],
+        "controller": dc["controller"],
+        "delays": list(dc["delays"]),
+        "dt": dc["dt"],
+        "predictor_index": dc["predictor_index"],
+        "n_predictors": len(dc["delays"]),
+        "phi": float(data.phi[0]),
+        "time_features": int(
+            data.fields.shape[2] - (len(dc["delays"]) - dc["predictor_index"] + 1)
+        ),
+        "ranges": ranges(data.subset("train")),
+        "training": record,
+        "data": {**dc, "path": str(args.data), "size": len(data)},
+    }
+    out = save_checkpoint(args.out, model, meta)
+    e = record["errors"]
+    print(
+        f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {args.kind} P_{dc['predictor_index']}, "
+        f"{model.parameter_count()} parameters, {record['wall_time_s']:.0f} s; "
+        f"mse train {e['train_mse']:.3e} val {e['val_mse']:.3e} "
+        f"test {e.get('test_mse', float('nan')):.3e}; "
+        f"rel L2 val {e['val_rel_l2']:.3e}"
+    )
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from ..core.neural.evaluate import evaluate_models, format_table
+
+    names = [s.strip() for s in args.predictors.split(",") if s.strip()]
+    rows = evaluate_models(
+        names, args.trajectories, args.seed, args.T, args.noise, args.models_dir, args.threads
+    )
+    print(format_table(rows))
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point when run on its own: python -m delay_comp_ros.cli.neural <command> ..."""
+    parser = argparse.ArgumentParser(prog="delay-comp")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return run(args, parser)
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """Run a parsed command; bad input exits 2 with one line."""
+    from ..core.errors import ConfigError
+
+    try:
+        return int(args.func(args))
+    except (ConfigError, UsageError) as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,331 @@
+"""Training data for the predictor operators (SPEC §4).
+
+Closed loops under the exact predictor (``simulate_batch``, compiled, all trajectories at once),
+initial states uniform in x0 +/- halfwidth, a uniform disturbance on the state derivative, zero
+initial history. A fraction of the steps of each trajectory is sampled; for each sampled step k
+the exact cascade is re-run from the measured X_k and the history of commands (so the targets
+are the predictor operator's outputs, not the disturbed future), and one sample per predictor
+P_i is written: Q, the in-flight inputs U_i..U_m on the model grid (zero-order hold), the time
+features along the window (i >= 2), phi, and P_i on the grid (linear between dt points).
+
+File format (``numpy.savez``, one file per predictor, ``p{i}.npz`` with i from 1):
+    q (S, n) float64, fields (S, NX, c) float32, phi (S,) float64, t0 (S,) float64 (time of the
+    window start), target (S, NX, n) float32, traj (S,) int64, step (S,) int64, split (S,) int8
+    (0 train, 1 val, 2 test, by trajectory), config: JSON string of the generating configuration.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+from numba import prange
+from numpy.typing import NDArray
+
+from .. import kernels
+from ..controllers import Controller
+from ..delays import Delays
+from ..errors import ConfigError
+from ..registry import make_controller, make_system
+from ..simulate import simulate_batch
+from ..systems import System
+
+FloatArray = NDArray[np.float64]
+SPLITS = {"train": 0, "val": 1, "test": 2}
+
+
+@dataclass
+class DatasetConfig:
+    """What generates a dataset; stored as JSON inside every file."""
+
+    system: str = "unicycle"
+    controller: str = "pomet"
+    delays: tuple[float, ...] = (0.25, 0.6)
+    dt: float = 1e-3
+    T: float = 10.0
+    trajectories: int = 100
+    x0_center: tuple[float, ...] = (1.0, 1.0, 1.0)
+    x0_halfwidth: float = 0.2
+    noise: float = 0.2
+    sample_fraction: float = 0.2
+    nx: int = 101
+    seed: int = 0
+    split: tuple[float, float, float] = (0.7, 0.15, 0.15)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the first bad field."""
+        checks = [
+            ("trajectories", self.trajectories >= 1, "an integer >= 1"),
+            ("T", self.T > 0, "a positive number of seconds"),
+            ("noise", self.noise >= 0, "a number >= 0 (0 = off)"),
+            ("sample_fraction", 0 < self.sample_fraction <= 1, "a number in (0, 1]"),
+            ("nx", self.nx >= 8, "an integer >= 8"),
+            ("x0_halfwidth", self.x0_halfwidth >= 0, "a number >= 0"),
+            (
+                "split",
+                len(self.split) == 3 and abs(sum(self.split) - 1) < 1e-9 and min(self.split) >= 0,
+                "three fractions summing to 1",
+            ),
+        ]
+        for name, ok, accepted in checks:
+            if not ok:
+                raise ConfigError(f"{name}: {getattr(self, name)!r} not accepted; give {accepted}")
+
+
+@numba.njit(parallel=True)
+def _pairs(
+    xs: Any,
+    us: Any,
+    hist0: Any,
+    traj: Any,
+    step: Any,
+    steps: Any,
+    dt: float,
+    mode: int,
+    nx: int,
+    q_out: Any,
+    f_out: Any,
+    p_out: Any,
+    cascade: Any,
+) -> None:
+    """Operator samples for every (traj[r], step[r]) and every window i (see module doc).
+
+    q_out (m, S, n); f_out (m, S, nx, m) (channels i..m-1 used); p_out (m, S, nx, n);
+    cascade: the compiled exact cascade of the system/controller pair (``kernels.build``).
+    """
+    m, length, n = steps.size, hist0.shape[0], xs.shape[2]
+    for r in prange(traj.size):
+        b, k = traj[r], step[r]
+        hist = np.empty((length, m))
+        for row in range(length):
+            src = k - length + row
+            for ll in range(m):
+                hist[row, ll] = us[b, src, ll] if src >= 0 else hist0[row + k, ll]
+        path = np.empty((length + 1, n))
+        p = np.empty((m, n))
+        cascade(xs[b, k].copy(), k * dt, hist, steps, dt, mode, p, path, True)
+        lo = 0
+        for i in range(m):
+            hi = steps[i]
+            for j in range(n):
+                q_out[i, r, j] = path[lo, j]
+            for g in range(nx):
+                pos = lo + (hi - lo) * (g / (nx - 1))
+                left = min(max(int(np.floor(pos + 1e-9)), lo), max(hi - 1, lo))
+                a = pos - left
+                for j in range(n):
+                    p_out[i, r, g, j] = (1.0 - a) * path[left, j] + a * path[left + 1, j]
+                for ll in range(i, m):
+                    f_out[i, r, g, ll] = hist[length + left - steps[ll], ll]
+            lo = hi
+
+
+def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
+    """Simulate and sample; one dict of arrays per predictor (the file contents)."""
+    cfg.validate()
+    system = make_system(cfg.system)
+    controller = make_controller(cfg.controller, system)
+    delays = Delays(tuple(cfg.delays), cfg.dt)
+    if system.step_kernel is None or controller.kappa_kernel is None:
+        raise ConfigError(
+            f"system: {cfg.system!r} has no numba kernels; dataset generation needs them"
+        )
+    if len(cfg.x0_center) != system.n:
+        raise ConfigError(
+            f"x0_center: {list(cfg.x0_center)} needs {system.n} values for {cfg.system!r}"
+        )
+    rng = np.random.default_rng(cfg.seed)
+    n_traj, n_steps = cfg.trajectories, round(cfg.T / cfg.dt)
+    x0 = np.asarray(cfg.x0_center) + rng.uniform(
+        -cfg.x0_halfwidth, cfg.x0_halfwidth, (n_traj, system.n)
+    )
+    seeds = rng.integers(0, 2**31 - 1, n_traj)
+    per = max(1, round(cfg.sample_fraction * n_steps))
+    step = np.concatenate([np.sort(rng.choice(n_steps, per, replace=False)) for _ in range(n_traj)])
+    traj = np.repeat(np.arange(n_traj), per)
+    split_of_traj = _split_trajectories(n_traj, cfg.split, rng)
+    bar = _bar(progress, n_traj)
+    xs_all = np.empty((n_traj, n_steps + 1, system.n))
+    us_all = np.empty((n_traj, n_steps, system.m))
+    chunk = max(1, min(n_traj, 20))
+    for a in range(0, n_traj, chunk):  # chunks only to show progress
+        res = simulate_batch(
+            system, controller, delays, x0[a : a + chunk], n_steps, cfg.noise, seeds[a : a + chunk]
+        )
+        xs_all[a : a + chunk], us_all[a : a + chunk] = res.x, res.u
+        bar.update(min(chunk, n_traj - a))
+    bar.close()
+    if not np.all(np.isfinite(xs_all)):
+        raise ConfigError(
+            "dataset: a simulated trajectory is not finite; lower noise or check delays"
+        )
+    return _assemble(cfg, system, controller, delays, xs_all, us_all, traj, step, split_of_traj)
+
+
+def _assemble(
+    cfg: DatasetConfig,
+    system: System,
+    controller: Controller,
+    delays: Delays,
+    xs: FloatArray,
+    us: FloatArray,
+    traj: NDArray[np.int64],
+    step: NDArray[np.int64],
+    split_of_traj: NDArray[np.int8],
+) -> list[dict[str, Any]]:
+    m, n, nx, n_s = system.m, system.n, cfg.nx, traj.size
+    q = np.empty((m, n_s, n))
+    f = np.zeros((m, n_s, nx, m), dtype=np.float32)
+    p = np.empty((m, n_s, nx, n), dtype=np.float32)
+    kern = kernels.build(system.step_kernel, controller.kappa_kernel)
+    hist0 = np.zeros((delays.max_steps, m))
+    _pairs(
+        xs,
+        us,
+        hist0,
+        traj,
+        step,
+        delays.steps_array(),
+        delays.dt,
+        kernels.FUTURE_KAPPA,
+        nx,
+        q,
+        f,
+        p,
+        kern.cascade,
+    )
+    s = np.linspace(0.0, 1.0, nx)
+    out = []
+    for i in range(m):
+        lo = delays.steps[i - 1] if i > 0 else 0
+        phi = (delays.steps[i] - lo) * delays.dt
+        t0 = (step + lo) * delays.dt
+        fields = f[i, :, :, i:]
+        if i > 0 and controller.n_time_features:
+            tf = controller.time_features(t0[:, None] + s[None, :] * phi).astype(np.float32)
+            fields = np.concatenate([fields, tf], axis=2)
+        out.append(
+            {
+                "q": q[i],
+                "fields": np.ascontiguousarray(fields),
+                "phi": np.full(n_s, phi),
+                "t0": t0,
+                "target": p[i],
+                "traj": traj,
+                "step": step,
+                "split": split_of_traj[traj],
+                "config": json.dumps(
+                    {**asdict(cfg), "predictor_index": i + 1, "window_steps": [lo, delays.steps[i]]}
+                ),
+            }
+        )
+    return out
+
+
+def _split_trajectories(
+    n_traj: int, split: tuple[float, float, float], rng: np.random.Generator
+) -> NDArray[np.int8]:
+    """Split label per trajectory (train/val/test by whole trajectories, shuffled)."""
+    n_val = int(round(split[1] * n_traj))
+    n_test = int(round(split[2] * n_traj))
+    labels = np.zeros(n_traj, dtype=np.int8)
+    order = rng.permutation(n_traj)
+    labels[order[n_traj - n_val - n_test : n_traj - n_test]] = 1
+    labels[order[n_traj - n_test :]] = 2
+    return labels
+
+
+def _bar(progress: bool, total: int) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        desc="closed loops",
+        unit="traj",
+        disable=not progress,
+        file=sys.stderr,
+        mininterval=0.5,
+    )
+
+
+def save(
+    parts: list[dict[str, Any]], out_dir: str | Path, extra: dict[str, Any] | None = None
+) -> list[Path]:
+    """Write p{i}.npz files under out_dir; extra goes into each file's config JSON."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i, part in enumerate(parts, start=1):
+        arrays = dict(part)
+        if extra:
+            arrays["config"] = json.dumps({**json.loads(part["config"]), **extra})
+        path = out / f"p{i}.npz"
+        np.savez(path, **arrays)
+        paths.append(path)
+    return paths
+
+
+@dataclass
+class OperatorData:
+    """One predictor's samples, loaded."""
+
+    q: FloatArray
+    fields: NDArray[np.float32]
+    phi: FloatArray
+    t0: FloatArray
+    target: NDArray[np.float32]
+    traj: NDArray[np.int64]
+    step: NDArray[np.int64]
+    split: NDArray[np.int8]
+    config: dict[str, Any]
+
+    def subset(self, name: str) -> OperatorData:
+        """The train, val or test part."""
+        mask = self.split == SPLITS[name]
+        return OperatorData(
+            self.q[mask],
+            self.fields[mask],
+            self.phi[mask],
+            self.t0[mask],
+            self.target[mask],
+            self.traj[mask],
+            self.step[mask],
+            self.split[mask],
+            self.config,
+        )
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+
+def load(path: str | Path) -> OperatorData:
+    """Read a p{i}.npz file (ConfigError naming the file if it is not one)."""
+    keys = ("q", "fields", "phi", "t0", "target", "traj", "step", "split")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in keys}
+            config = json.loads(str(z["config"]))
+    except (OSError, KeyError, ValueError) as exc:
+        raise ConfigError(
+            f"data: {str(path)!r} is not a dataset file written by `delay-comp dataset` "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
+    return OperatorData(**arrays, config=config)
+
+
+def generate_and_save(
+    cfg: DatasetConfig, out_dir: str | Path, progress: bool = True
+) -> tuple[list[Path], float]:
+    """Generate, save; returns the files and the wall time in seconds."""
+    start = time.perf_counter()
+    parts = generate(cfg, progress)
+    wall = time.perf_counter() - start
+    paths = save(parts, out_dir, {"wall_time_s": round(wall, 2), "command": " ".join(sys.argv)})
+    return paths, wall

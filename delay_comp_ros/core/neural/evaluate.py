@@ -1,0 +1,232 @@
+"""SPEC §5 Table I: closed-loop test of the predictors on held-out initial states.
+
+All trajectories of one predictor run at once: ``exact`` through the compiled ``simulate_batch``,
+the neural predictors through a batched loop that makes the same calls as PredictorFeedback and
+DelayedPlant (checked against simulate_batch in the tests), ``fixed_point`` through ``simulate``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..controllers import Controller
+from ..delays import Delays
+from ..errors import ConfigError
+from ..metrics import prediction_errors, trajectory_l2, trajectory_l2_published
+from ..registry import PREDICTORS, make_controller, make_system
+from ..scenario import Scenario
+from ..simulate import disturbance, simulate, simulate_batch
+from ..systems import System
+
+FloatArray = NDArray[np.float64]
+BatchPredict = Callable[[FloatArray, int, FloatArray], FloatArray]
+
+#: Table I of the paper (published convention for the trajectory L2; MSE in units of 1e-6)
+PAPER: dict[str, dict[str, Any]] = {
+    "fixed_point": {"params": None, "train": None, "val": None, "l2_pub": 5.131},
+    "fno": {"params": 42211, "train": 0.33, "val": 0.25, "l2_pub": 5.144},
+    "deeponet": {"params": 1124824, "train": 3.00, "val": 2.46, "l2_pub": 4.874},
+}
+DIVERGED_NORM = 50.0
+
+
+def test_initial_states(
+    n_traj: int, seed: int, center: tuple[float, ...] = (1.0, 1.0, 1.0), halfwidth: float = 0.2
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """x0 uniform in center +/- halfwidth and the disturbance seeds, from a held-out seed."""
+    rng = np.random.default_rng(seed)
+    x0 = np.asarray(center) + rng.uniform(-halfwidth, halfwidth, (n_traj, len(center)))
+    return x0, rng.integers(0, 2**31 - 1, n_traj)
+
+
+def closed_loop_batch(
+    system: System,
+    controller: Controller,
+    delays: Delays,
+    x0: FloatArray,
+    n_steps: int,
+    predict: BatchPredict,
+    noise: float = 0.0,
+    seeds: NDArray[np.int64] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """B closed loops with a batched predictor: xs (B, N+1, n), ps (B, N, m, n).
+
+    predict(x (B, n), k, hist (B, d_m, m)) -> P (B, m, n); u_i = kappa_i(P_i, t_k + D_i); the
+    plant applies u_{i, k - d_i} (zero initial history) and X += w_k dt.
+    """
+    b, n, m, length = x0.shape[0], system.n, delays.m, delays.max_steps
+    seeds = np.arange(b) if seeds is None else seeds
+    w = disturbance(b, n_steps, n, noise, seeds)
+    hist = np.zeros((b, length + n_steps, m))
+    xs = np.empty((b, n_steps + 1, n))
+    ps = np.empty((b, n_steps, m, n))
+    x = np.array(x0, dtype=np.float64)
+    xs[:, 0] = x
+    d = delays.seconds_array()
+    steps = delays.steps_array()
+    cols = np.arange(m)
+    for k in range(n_steps):
+        p = predict(x, k, hist[:, k : k + length])
+        ps[:, k] = p
+        u = np.diagonal(controller(p, k * delays.dt + d), axis1=-2, axis2=-1)
+        hist[:, k + length] = u
+        applied = hist[:, k + length - steps, cols]
+        x = system.step(x, applied, delays.dt) + w[:, k] * delays.dt
+        xs[:, k + 1] = x
+    return xs, ps
+
+
+def _row(
+    name: str, xs: FloatArray, ps: FloatArray, delays: Delays, wall: float, extra: dict[str, Any]
+) -> dict[str, Any]:
+    l2 = [trajectory_l2(x, delays.dt) for x in xs]
+    l2p = [trajectory_l2_published(x) for x in xs]
+    errs = [prediction_errors(x, p, delays.steps) for x, p in zip(xs, ps, strict=True)]
+    finite = np.isfinite(xs).all(axis=(1, 2))
+    big = np.nanmax(np.linalg.norm(np.nan_to_num(xs, nan=np.inf), axis=-1), axis=1) > DIVERGED_NORM
+    row = {
+        "predictor": name,
+        "l2_mean": float(np.mean(l2)),
+        "l2_published_mean": float(np.mean(l2p)),
+        "final_norm_max": float(np.max(np.linalg.norm(xs[:, -1], axis=-1))),
+        "diverged": int(np.sum(~finite | big)),
+        "trajectories": int(xs.shape[0]),
+        "wall_s": wall,
+    }
+    for i in range(delays.m):
+        e = np.concatenate([er[i] for er in errs])
+        row[f"e{i + 1}_mean"] = float(e.mean())
+        row[f"e{i + 1}_max"] = float(e.max())
+    row.update(extra)
+    return row
+
+
+def evaluate_models(
+    names: list[str],
+    n_traj: int = 25,
+    seed: int = 1000,
+    T: float = 10.0,  # noqa: N803
+    noise: float = 0.0,
+    models_dir: str | None = None,
+    threads: int = 1,
+    system_name: str = "unicycle",
+) -> list[dict[str, Any]]:
+    """One row of figures per predictor (see format_table)."""
+    import torch
+
+    torch.set_num_threads(threads)
+    for name in names:
+        if name not in PREDICTORS:
+            raise ConfigError(f"predictors: unknown {name!r}; accepted: {', '.join(PREDICTORS)}")
+    if n_traj < 1 or T <= 0:
+        raise ConfigError("trajectories/T: give at least one trajectory and a positive T")
+    system = make_system(system_name)
+    controller = make_controller(None, system)
+    delays = Delays(system.default_delays, 1e-3)
+    x0, seeds = test_initial_states(n_traj, seed, system.default_x0)
+    n_steps = round(T / delays.dt)
+    rows = []
+    for name in names:
+        start = time.perf_counter()
+        extra: dict[str, Any] = {}
+        if name in ("exact", "published"):
+            res = simulate_batch(
+                system, controller, delays, x0, n_steps, noise, seeds, published=name == "published"
+            )
+            xs, ps = res.x, res.P
+        elif name == "fixed_point":
+            xs, ps = _fixed_point(x0, seeds, T, noise)
+        else:
+            from .predictor import NeuralPredictor, default_model_paths
+
+            paths = default_model_paths(name, delays.m)
+            if models_dir:
+                paths = [Path(models_dir) / p.name for p in paths]
+            pred = NeuralPredictor(system, controller, delays, kind=name, model_paths=list(paths))
+
+            def batch_predict(x: FloatArray, k: int, h: FloatArray, pr: Any = pred) -> FloatArray:
+                return pr.predict_batch(x, k, h)[0]
+
+            xs, ps = closed_loop_batch(
+                system,
+                controller,
+                delays,
+                x0,
+                n_steps,
+                batch_predict,
+                noise,
+                seeds,
+            )
+            errors = [c["training"]["errors"] for c in pred.checkpoints]
+            extra = {
+                "params": [int(c["parameter_count"]) for c in pred.checkpoints],
+                "train_mse": [e["train_mse"] for e in errors],
+                "val_mse": [e["val_mse"] for e in errors],
+                "test_mse": [e.get("test_mse") for e in errors],
+            }
+        rows.append(_row(name, xs, ps, delays, time.perf_counter() - start, extra))
+    exact = next((r for r in rows if r["predictor"] == "exact"), None)
+    for r in rows:
+        if exact is not None:
+            r["l2_vs_exact_pct"] = 100.0 * (r["l2_mean"] / exact["l2_mean"] - 1.0)
+    return rows
+
+
+def _fixed_point(
+    x0: FloatArray, seeds: NDArray[np.int64], T: float, noise: float  # noqa: N803
+) -> tuple[FloatArray, FloatArray]:
+    """fixed_point (dx = 0.01) through the step-by-step simulate, one trajectory at a time."""
+    xs, ps = [], []
+    for x, seed in zip(x0, seeds, strict=True):
+        sc = Scenario(
+            predictor="fixed_point",
+            x0=tuple(float(v) for v in x),
+            T=T,
+            noise=noise,
+            seed=int(seed),
+            dx=0.01,
+        )
+        res = simulate(sc)
+        xs.append(res.x)
+        ps.append(res.P)
+    return np.stack(xs), np.stack(ps)
+
+
+def _fmt(v: Any, scale: float = 1.0, digits: int = 3) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, list):
+        return "/".join(_fmt(x, scale, digits) for x in v)
+    if isinstance(v, int):
+        return f"{v:,}"
+    return f"{v * scale:.{digits}f}"
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table: ours beside the paper's Table I (MSE in 1e-6, per predictor P_1/P_2)."""
+    head = (
+        "| predictor | params (P1/P2) | paper params | train MSE e-6 | paper | val MSE e-6 | paper "
+        "| test MSE e-6 | L2 | vs exact % | L2 published conv. | paper | e1 mean/max | e2 mean/max "
+        "| diverged | wall s |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        paper = PAPER.get(r["predictor"], {})
+        lines.append(
+            f"| {r['predictor']} | {_fmt(r.get('params'))} | {_fmt(paper.get('params'))} "
+            f"| {_fmt(r.get('train_mse'), 1e6, 3)} | {_fmt(paper.get('train'), 1.0, 2)} "
+            f"| {_fmt(r.get('val_mse'), 1e6, 3)} | {_fmt(paper.get('val'), 1.0, 2)} "
+            f"| {_fmt(r.get('test_mse'), 1e6, 3)} | {r['l2_mean']:.4f} "
+            f"| {r.get('l2_vs_exact_pct', 0.0):+.2f} "
+            f"| {r['l2_published_mean']:.3f} | {_fmt(paper.get('l2_pub'))} "
+            f"| {r['e1_mean']:.2e}/{r['e1_max']:.2e} "
+            f"| {r.get('e2_mean', 0):.2e}/{r.get('e2_max', 0):.2e} "
+            f"| {r['diverged']}/{r['trajectories']} | {r['wall_s']:.1f} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,168 @@
+"""NeuralPredictor: the learned cascade behind the Predictor interface of ``exact``.
+
+P_1 from the measured X_k and the commands in flight, then P_i from P_{i-1}(1) (continuity
+enforced: the next window starts exactly where the previous one ends), each window's inputs
+sampled from the command history onto the model grid by zero-order hold (see ``grids``), the
+time channels along the window for i >= 2. Only P_i(1) is computed unless windows are asked.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from ..controllers import Controller
+from ..delays import CommandHistory, Delays
+from ..errors import ConfigError
+from ..predictors import Prediction, Predictor
+from ..systems import System
+from . import grids
+from .checkpoint import load_checkpoint
+from .models import KINDS, FastInference, OperatorModel, fast_inference
+
+FloatArray = NDArray[np.float64]
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+
+
+def default_model_paths(kind: str, m: int) -> list[Path]:
+    """The shipped checkpoints of ``kind``: delay_comp_ros/models/{kind}_p{i}.pt."""
+    return [MODELS_DIR / f"{kind}_p{i}.pt" for i in range(1, m + 1)]
+
+
+class NeuralPredictor(Predictor):
+    """m learned operators in cascade (one checkpoint per predictor P_i)."""
+
+    def __init__(
+        self,
+        system: System,
+        controller: Controller,
+        delays: Delays,
+        kind: str = "fno",
+        model_paths: list[str | Path] | None = None,
+        nx: int | None = None,
+        models: list[tuple[OperatorModel, dict[str, Any]]] | None = None,
+    ) -> None:
+        """Load one checkpoint per predictor (default: the shipped ones), or take ``models``
+        as (model, checkpoint-like dict) pairs already in memory; nx: grid (default the model's)."""
+        super().__init__(system, controller, delays)
+        if kind not in KINDS:
+            raise ConfigError(
+                f"predictor: {kind!r} is not a neural predictor; accepted: {', '.join(KINDS)}"
+            )
+        self.name = kind
+        paths = (
+            [Path(p) for p in model_paths] if model_paths else default_model_paths(kind, delays.m)
+        )
+        if len(models or paths) != delays.m:
+            raise ConfigError(
+                f"model_paths: {len(models or paths)} given; {delays.m} needed, one per "
+                f"predictor P_i"
+            )
+        if models is None:
+            models = [
+                load_checkpoint(
+                    path,
+                    kind=kind,
+                    system=system.name,
+                    controller=controller.name,
+                    delays=delays.seconds,
+                    predictor_index=i + 1,
+                    nx=nx,
+                )
+                for i, path in enumerate(paths)
+            ]
+        self.models: list[OperatorModel] = [mdl for mdl, _ in models]
+        self.checkpoints: list[dict[str, Any]] = [ck for _, ck in models]
+        self.paths = paths
+        self.nx = nx or self.models[0].nx
+        self._setup()
+
+    def _setup(self) -> None:
+        steps, dt, nx = self.delays.steps, self.delays.dt, self.nx
+        self.fast: list[FastInference] = [fast_inference(mdl, nx) for mdl in self.models]
+        self.rows = [grids.history_rows(steps, i, nx) for i in range(self.delays.m)]
+        self.cols = [np.arange(i, self.delays.m) for i in range(self.delays.m)]
+        self.bounds = [grids.window_bounds(steps, i) for i in range(self.delays.m)]
+        self.phi = [(hi - lo) * dt for lo, hi in self.bounds]
+        self.phi_t = [torch.tensor([p], dtype=torch.float32) for p in self.phi]
+        self.s = np.linspace(0.0, 1.0, nx)
+        self.n_tf = [int(c.get("time_features", 0)) for c in self.checkpoints]
+        for i, mdl in enumerate(self.models):
+            want = (self.delays.m - i) + self.n_tf[i]
+            if mdl.c != want:
+                raise ConfigError(
+                    f"model: {str(self.paths[i])!r} reads {mdl.c} input channels, "
+                    f"P_{i + 1} of this system gives {want}"
+                )
+
+    @property
+    def ranges(self) -> list[dict[str, list[float]]]:
+        """Training ranges (states, input fields) of each predictor's model, for supervision."""
+        return [dict(c["ranges"]) for c in self.checkpoints]
+
+    def parameter_count(self) -> int:
+        """Parameters of all the cascade's models."""
+        return sum(int(c["parameter_count"]) for c in self.checkpoints)
+
+    def fields(self, i: int, t0: float, hist: FloatArray) -> FloatArray:
+        """Model input fields of window i, (B, NX, c), from histories (B, d_m, m)."""
+        f = hist[:, self.rows[i], self.cols[i]]
+        if self.n_tf[i]:
+            lo = self.bounds[i][0]
+            tf = self.controller.time_features(t0 + lo * self.delays.dt + self.s * self.phi[i])
+            f = np.concatenate([f, np.broadcast_to(tf, (f.shape[0], *tf.shape))], axis=2)
+        return f
+
+    @torch.inference_mode()
+    def predict_batch(
+        self, x: FloatArray, k: int, hist: FloatArray, windows: bool = False
+    ) -> tuple[FloatArray, list[FloatArray] | None]:
+        """P (B, m, n) for states x (B, n) at step k and histories (B, d_m, m); windows on the
+        dt grid (B, d_i - d_{i-1} + 1, n) per predictor if asked."""
+        t0 = k * self.delays.dt
+        q = torch.from_numpy(np.asarray(x, dtype=np.float32).reshape(-1, self.system.n))
+        b = q.shape[0]
+        p = np.empty((b, self.delays.m, self.system.n))
+        wins: list[FloatArray] = []
+        q64 = np.asarray(x, dtype=np.float64).reshape(b, -1)
+        for i, fast in enumerate(self.fast):
+            f = torch.from_numpy(np.ascontiguousarray(self.fields(i, t0, hist), dtype=np.float32))
+            phi = self.phi_t[i].expand(b)
+            out = fast(q, f, phi, endpoint=not windows)
+            if windows:
+                lo, hi = self.bounds[i]
+                traj = grids.grid_to_steps(out.numpy().astype(np.float64), hi - lo + 1)
+                traj[:, 0] = q64
+                wins.append(traj)
+                end = out[:, -1]
+            else:
+                end = out
+            p[:, i] = end.numpy()
+            q64 = p[:, i]
+            q = end
+        return p, (wins if windows else None)
+
+    def predict(
+        self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
+    ) -> Prediction:
+        hist = history.window(k)[None]
+        p, wins = self.predict_batch(np.asarray(x, dtype=np.float64)[None], k, hist, windows)
+        return Prediction(p[0], [w[0] for w in wins] if wins is not None else None)
+
+
+def make_neural_predictor(
+    name: str, system: System, controller: Controller, delays: Delays, **options: Any
+) -> NeuralPredictor:
+    """Registry hook: options ``model_paths`` (one per P_i) and ``nx`` (grid); others ignored."""
+    return NeuralPredictor(
+        system,
+        controller,
+        delays,
+        kind=name,
+        model_paths=options.get("model_paths"),
+        nx=options.get("nx"),
+    )

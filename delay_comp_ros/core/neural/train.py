@@ -1,0 +1,238 @@
+"""Supervised training of one predictor operator (SPEC §4) and its evaluation.
+
+Default recipe = the paper's: AdamW (lr 1e-3, weight decay 1e-4), ExponentialLR (gamma 0.93,
+stepped per epoch), batch 32, 30 epochs, MSE over grid points and state components. The split
+is the dataset's (70/15/15 by trajectory); the weights with the best validation MSE are kept.
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..errors import ConfigError
+from .dataset import OperatorData
+from .models import KINDS, OperatorModel, build_model
+
+
+@dataclass
+class TrainConfig:
+    """Hyper-parameters; defaults are the paper's recipe."""
+
+    kind: str = "fno"
+    epochs: int = 30
+    batch: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    gamma: float = 0.93
+    seed: int = 0
+    threads: int = 2
+    #: fraction of the training split drawn (anew, without replacement) for each epoch; 1 = all
+    epoch_fraction: float = 1.0
+    model: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the first bad field."""
+        checks = [
+            ("kind", self.kind in KINDS, f"one of {', '.join(KINDS)}"),
+            ("epochs", self.epochs >= 1, "an integer >= 1"),
+            ("batch", self.batch >= 1, "an integer >= 1"),
+            ("lr", self.lr > 0, "a positive number"),
+            ("weight_decay", self.weight_decay >= 0, "a number >= 0"),
+            ("gamma", 0 < self.gamma <= 1, "a number in (0, 1]"),
+            ("threads", self.threads >= 1, "an integer >= 1"),
+            ("epoch_fraction", 0 < self.epoch_fraction <= 1, "a number in (0, 1]"),
+        ]
+        for name, ok, accepted in checks:
+            if not ok:
+                raise ConfigError(f"{name}: {getattr(self, name)!r} not accepted; give {accepted}")
+
+
+@dataclass
+class Tensors:
+    """One split as float32 tensors."""
+
+    q: Tensor
+    fields: Tensor
+    phi: Tensor
+    target: Tensor
+
+    @classmethod
+    def of(cls, data: OperatorData) -> Tensors:
+        return cls(
+            torch.as_tensor(data.q, dtype=torch.float32),
+            torch.as_tensor(data.fields, dtype=torch.float32),
+            torch.as_tensor(data.phi, dtype=torch.float32),
+            torch.as_tensor(data.target, dtype=torch.float32),
+        )
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+
+def normalisation(data: Tensors) -> dict[str, Tensor]:
+    """Input means/stds and the output scale (rms of (P(s) - Q)/s at s = 1) from training data."""
+
+    def std(x: Tensor, dims: tuple[int, ...]) -> Tensor:
+        s = x.std(dim=dims)
+        return torch.where(s > 1e-6, s, torch.ones_like(s))
+
+    flat = data.fields.reshape(-1, data.fields.shape[-1])
+    dev = data.target[:, -1] - data.q
+    scale = dev.pow(2).mean(0).sqrt()
+    return {
+        "q_mean": data.q.mean(0),
+        "q_std": std(data.q, (0,)),
+        "f_mean": flat.mean(0),
+        "f_std": std(flat, (0,)),
+        "phi_mean": data.phi.mean().reshape(1),
+        "phi_std": std(data.phi.reshape(-1, 1), (0,)),
+        "out_scale": torch.where(scale > 1e-9, scale, torch.ones_like(scale)),
+    }
+
+
+def ranges(data: OperatorData) -> dict[str, list[float]]:
+    """Training ranges of the states (Q and targets) and of the in-flight inputs (supervision)."""
+    states = np.concatenate([data.q, data.target.reshape(-1, data.target.shape[-1])], 0)
+    return {
+        "state_min": states.min(0).tolist(),
+        "state_max": states.max(0).tolist(),
+        "field_min": data.fields.reshape(-1, data.fields.shape[-1]).min(0).tolist(),
+        "field_max": data.fields.reshape(-1, data.fields.shape[-1]).max(0).tolist(),
+    }
+
+
+@torch.no_grad()
+def evaluate(model: OperatorModel, data: Tensors, batch: int = 1024) -> dict[str, float]:
+    """MSE over samples, grid points and state components (the paper's unit), and relative L2
+    of P - Q (sqrt of the summed squared error over summed squared (P - Q))."""
+    model.eval()
+    sq, ref, count = 0.0, 0.0, 0
+    for a in range(0, len(data), batch):
+        q, f, phi, y = (
+            data.q[a : a + batch],
+            data.fields[a : a + batch],
+            data.phi[a : a + batch],
+            data.target[a : a + batch],
+        )
+        err = model(q, f, phi) - y
+        sq += float(err.double().pow(2).sum())
+        ref += float((y - q.unsqueeze(1)).double().pow(2).sum())
+        count += err.numel()
+    return {"mse": sq / max(count, 1), "rel_l2": (sq / ref) ** 0.5 if ref > 0 else float("nan")}
+
+
+def train(
+    data: OperatorData,
+    cfg: TrainConfig,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> tuple[OperatorModel, dict[str, Any]]:
+    """Train on data's train split, select on val; returns the best model and the record."""
+    cfg.validate()
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    say = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    tr, va, te = (Tensors.of(data.subset(s)) for s in ("train", "val", "test"))
+    if len(tr) == 0 or len(va) == 0:
+        raise ConfigError(
+            "data: the train or validation split is empty; generate more trajectories"
+        )
+    n, c, nx = tr.q.shape[1], tr.fields.shape[2], tr.fields.shape[1]
+    model = build_model(cfg.kind, {"n": n, "c": c, "nx": nx, **cfg.model})
+    model.set_normalisation(normalisation(tr))
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.gamma)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    best, best_state, best_epoch = float("inf"), copy.deepcopy(model.state_dict()), 0
+    epochs: list[dict[str, float]] = []
+    start = time.perf_counter()
+    for epoch in range(1, cfg.epochs + 1):
+        t_ep = time.perf_counter()
+        train_mse = _epoch(
+            model, tr, opt, cfg.batch, gen, progress, epoch, cfg.epochs, cfg.epoch_fraction
+        )
+        val = evaluate(model, va)
+        epochs.append(
+            {
+                "epoch": epoch,
+                "train_mse": train_mse,
+                "val_mse": val["mse"],
+                "lr": opt.param_groups[0]["lr"],
+                "seconds": time.perf_counter() - t_ep,
+            }
+        )
+        sched.step()
+        if val["mse"] < best:
+            best, best_epoch = val["mse"], epoch
+            best_state = copy.deepcopy(model.state_dict())
+        say(
+            f"epoch {epoch}/{cfg.epochs}  train mse {train_mse:.3e}  val mse {val['mse']:.3e}  "
+            f"lr {epochs[-1]['lr']:.2e}  {epochs[-1]['seconds']:.1f} s"
+        )
+    model.load_state_dict(best_state)
+    wall = time.perf_counter() - start
+    errors = {
+        f"{name}_{k}": v
+        for name, part in (("train", tr), ("val", va), ("test", te))
+        if len(part)
+        for k, v in evaluate(model, part).items()
+    }
+    record = {
+        "config": asdict(cfg),
+        "epochs": epochs,
+        "best_epoch": best_epoch,
+        "wall_time_s": wall,
+        "errors": errors,
+        "samples": {"train": len(tr), "val": len(va), "test": len(te)},
+        "command": " ".join(sys.argv),
+        "torch": str(torch.__version__),
+    }
+    return model, record
+
+
+def _epoch(
+    model: OperatorModel,
+    tr: Tensors,
+    opt: torch.optim.Optimizer,
+    batch: int,
+    gen: torch.Generator,
+    progress: bool,
+    epoch: int,
+    total: int,
+    fraction: float = 1.0,
+) -> float:
+    """One pass in shuffled mini-batches (over a random fraction); returns the mean training MSE."""
+    from tqdm import tqdm
+
+    model.train()
+    perm = torch.randperm(len(tr), generator=gen)[: max(1, round(fraction * len(tr)))]
+    acc, seen = 0.0, 0
+    bar = tqdm(
+        range(0, perm.numel(), batch),
+        desc=f"epoch {epoch}/{total}",
+        unit="batch",
+        disable=not progress,
+        file=sys.stderr,
+        mininterval=1.0,
+        leave=False,
+    )
+    for a in bar:
+        idx = perm[a : a + batch]
+        loss = torch.nn.functional.mse_loss(
+            model(tr.q[idx], tr.fields[idx], tr.phi[idx]), tr.target[idx]
+        )
+        opt.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]
+        opt.step()
+        acc += float(loss.detach()) * idx.numel()
+        seen += idx.numel()
+    return acc / max(seen, 1)
