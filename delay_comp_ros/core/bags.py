@@ -410,8 +410,10 @@ class Run:
         return len(self.predictions) or self.cmd.values.shape[1]
 
     def steps(self, t: FloatArray) -> NDArray[np.int64]:
-        """Step indices k = round(t / dt)."""
-        return np.rint(np.asarray(t) / self.dt).astype(np.int64)
+        """Step indices k = round(t / dt); -1 where t is NaN."""
+        t = np.asarray(t, dtype=np.float64)
+        ok = np.isfinite(t)
+        return np.where(ok, np.rint(np.where(ok, t, 0.0) / self.dt), -1).astype(np.int64)
 
 
 def wrap_angle(a: FloatArray) -> FloatArray:
@@ -582,19 +584,35 @@ def _status_series(rows: list[list[float]], log_ns: NDArray[np.int64]) -> Series
     return Series(t, values, log_ns)
 
 
+#: how much later than a command its odometry may be received (the two arrive by different
+#: readers, so a command can be stamped a little before the odometry it answers)
+RECEIVE_SKEW_NS = 5_000_000
+
+
 def _align_cmd(c: FloatArray, log_ns: NDArray[np.int64], odom: Series,
                status: Series) -> tuple[Series, str]:
-    """Step times of the commands: their stamps, else the status rows, else the odometry."""
+    """Step times of the commands: their stamps, else the status rows, else the odometry.
+
+    Unstamped commands pair in order with the status rows when there is one of each per step;
+    otherwise each command belongs to the latest odometry received before it, moved on to the
+    next step when that one is taken and the next odometry arrived within RECEIVE_SKEW_NS; a
+    command that belongs to no step (a watchdog's zero command) gets t = NaN.
+    """
     if c.shape[0] and np.all(np.isfinite(c[:, 0])):
         return Series(c[:, 0], c[:, 1:3], log_ns), 'stamp'
     n = c.shape[0]
     if n and status.t.shape[0] == n:
         return Series(status.t.copy(), c[:, 1:3], log_ns), 'status rows'
-    if n and n <= odom.t.shape[0] and odom.t.shape[0] - n <= 1:
-        return Series(odom.t[:n].copy(), c[:, 1:3], log_ns), 'odometry sequence'
-    # otherwise: the latest odometry received before each command
-    idx = np.searchsorted(odom.log_ns, log_ns, side='right') - 1
-    t = np.where(idx >= 0, odom.t[np.clip(idx, 0, None)], np.nan) if n else np.zeros(0)
+    t = np.full(n, np.nan)
+    logs = odom.log_ns
+    taken = -1
+    for i, lc in enumerate(log_ns.tolist()):
+        j = int(np.searchsorted(logs, lc, side='right')) - 1
+        if j <= taken:
+            nxt = taken + 1
+            j = nxt if nxt < logs.size and logs[nxt] - lc <= RECEIVE_SKEW_NS else -1
+        if j >= 0:
+            t[i], taken = odom.t[j], j
     return Series(t, c[:, 1:3], log_ns), 'receive time'
 
 
@@ -649,6 +667,9 @@ def _made_at(run: Run, series: Series) -> FloatArray:
     n = series.t.shape[0]
     if run.cmd.t.shape[0] == n and run.cmd_alignment != 'receive time':
         return run.cmd.t
+    ok = np.isfinite(run.cmd.t)
+    if int(ok.sum()) == n:
+        return run.cmd.t[ok]
     if run.odom.t.shape[0] - n in (0, 1):
         return run.odom.t[:n]
     idx = np.searchsorted(run.odom.log_ns, series.log_ns, side='right') - 1
@@ -715,11 +736,14 @@ class _Msgs:
 
 
 def write_simulation_bag(path: Path | str, result: Any, *, stamped_cmd: bool = False,
-                         wall_step_ns: int = 100_000, skip: Sequence[str] = ()) -> Path:
+                         wall_step_ns: int = 100_000, skip: Sequence[str] = (),
+                         cmd_skew_ns: int = 2, trailing_zero_cmd: bool = False) -> Path:
     """Record an offline closed loop (core SimResult) as the stack would: odom, cmd_vel, ...
 
-    Bag time stamps advance ``wall_step_ns`` per step (a pretend wall clock); topics named in
-    ``skip`` ('/odom', '/cmd_vel', ...) are left out. Returns the bag path.
+    Bag time stamps advance ``wall_step_ns`` per step (a pretend wall clock); a command is
+    received ``cmd_skew_ns`` after its odometry (negative: before it, as two readers may);
+    ``trailing_zero_cmd`` adds a zero command after the last step (a watchdog's); topics named
+    in ``skip`` ('/odom', '/cmd_vel', ...) are left out. Returns the bag path.
     """
     path = Path(path)
     rec = BagRecorder(path, fsync=False)
@@ -751,12 +775,15 @@ def write_simulation_bag(path: Path | str, result: Any, *, stamped_cmd: bool = F
         if k == n_steps:
             break
         put('/applied_cmd', log + 2, b.twist_stamped, ns, result.applied[k])
-        put('/cmd_vel', log + 3, cmd_bytes, ns, result.u[k])
+        put('/cmd_vel', log + 1 + cmd_skew_ns, cmd_bytes, ns, result.u[k])
         for i in range(m):
             put(f'/prediction_{i + 1}', log + 4 + i, b.odometry, ns + d_ns[i], result.P[k, i],
                 np.zeros(m))
         e = [float(errors[i][k - d]) if k >= d else math.nan
              for i, d in enumerate(result.delays.steps)]
         put('/predictor/status', log + 4 + m, b.status, [ns / NS, 0.05, *e, 0.0], labels)
+    if trailing_zero_cmd:
+        put('/cmd_vel', 2_000_000_000 + n_steps * wall_step_ns, cmd_bytes, n_steps * dt_ns,
+            np.zeros(m))
     rec.close()
     return path

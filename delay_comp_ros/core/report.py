@@ -62,10 +62,11 @@ def _messages(run: Run) -> dict[str, Any]:
         'applied': int(run.applied.t.size), 'status': int(run.status.t.size),
         'predictions': [int(p.t.size) for p in run.predictions],
         'cmd_alignment': run.cmd_alignment,
-        'odom_steps_without_cmd': len(k_odom - set(k_cmd)) - 1 if k_odom else 0,
+        # the last step is left out: the episode may end before its command
+        'odom_steps_without_cmd': len(k_odom - set(k_cmd) - {max(k_odom, default=-1)}),
         'cmd_without_odom_step': len(set(k_cmd) - k_odom),
+        'cmd_between_steps': int((~np.isfinite(run.cmd.t)).sum()),
     }
-    out['odom_steps_without_cmd'] = max(out['odom_steps_without_cmd'], 0)
     if 'fault_flags' in run.status_labels and run.status.values.size:
         flags = run.status.values[:, run.status_labels.index('fault_flags')]
         flags_int = np.nan_to_num(flags).astype(np.int64)
@@ -77,10 +78,12 @@ def _messages(run: Run) -> dict[str, Any]:
                 bits[f'bit{bit}'] = n
         out['fault_flag_bits'] = bits
     # latency of the command after its odometry (receive time at the logger)
-    if run.cmd.t.size and run.odom.t.size and run.cmd_alignment != 'receive time':
-        pos = np.searchsorted(run.steps(run.odom.t), run.steps(run.cmd.t))
-        pos = np.clip(pos, 0, run.odom.t.size - 1)
-        lat = (run.cmd.log_ns - run.odom.log_ns[pos]) / 1e6
+    ok = np.isfinite(run.cmd.t)
+    if ok.any() and run.odom.t.size:
+        k_o, k_c = run.steps(run.odom.t), run.steps(run.cmd.t[ok])
+        pos = np.clip(np.searchsorted(k_o, k_c), 0, k_o.size - 1)
+        same = k_o[pos] == k_c
+        lat = (run.cmd.log_ns[ok][same] - run.odom.log_ns[pos][same]) / 1e6
         out['cmd_latency_ms'] = _stats(lat)
     return out
 
@@ -325,6 +328,12 @@ def _cmd_by_step(run: Run) -> dict[int, FloatArray]:
     return out
 
 
+def _extra_cmds(run: Run) -> list[tuple[int, FloatArray]]:
+    """(receive time, command) of the commands that belong to no step, in order."""
+    bad = ~np.isfinite(run.cmd.t)
+    return list(zip(run.cmd.log_ns[bad].tolist(), run.cmd.values[bad], strict=True))
+
+
 def replay(run: Run, predictor: str, *, delays: Sequence[float] | None = None,
            system: str = 'unicycle', controller: str | None = None,
            initial_history: Sequence[float] | None = None, **options: Any) -> ReplayResult:
@@ -332,7 +341,8 @@ def replay(run: Run, predictor: str, *, delays: Sequence[float] | None = None,
 
     At every recorded odometry step k (in order) P_k = predictor.predict(X_k, k, history), then
     the command recorded for step k enters the history (a step without a recorded command holds
-    the previous one, as the plant does).
+    the previous one, as the plant does; a command sent between steps, such as a watchdog's
+    zero, holds from the step after the last one recorded).
     """
     import time
 
@@ -342,6 +352,7 @@ def replay(run: Run, predictor: str, *, delays: Sequence[float] | None = None,
     pred = make_predictor(predictor, sys_, ctrl, d, **options)
     history = CommandHistory(d, initial=initial_history)
     cmds = _cmd_by_step(run)
+    extras = _extra_cmds(run)
     ks = run.steps(run.odom.t)
     out = np.full((ks.size, d.m, sys_.n), np.nan)
     pred.warmup()
@@ -349,6 +360,10 @@ def replay(run: Run, predictor: str, *, delays: Sequence[float] | None = None,
     for j, k in enumerate(ks.tolist()):
         if k < history.next_step:
             continue  # a repeated step: the live node rejects it too
+        while extras and extras[0][0] < run.odom.log_ns[j]:
+            if history.next_step < k:  # sent between steps: it holds from the next step on
+                history.record(history.next_step, extras[0][1])
+            extras.pop(0)
         out[j] = pred.predict(run.odom.values[j], k, history).P
         u = cmds.get(k)
         if u is not None:
