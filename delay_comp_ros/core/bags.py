@@ -587,6 +587,8 @@ def _status_series(rows: list[list[float]], log_ns: NDArray[np.int64]) -> Series
 #: how much later than a command its odometry may be received (the two arrive by different
 #: readers, so a command can be stamped a little before the odometry it answers)
 RECEIVE_SKEW_NS = 5_000_000
+#: a command received this long after the latest odometry answers none (a watchdog's command)
+STALE_CMD_NS = 250_000_000
 
 
 def _align_cmd(c: FloatArray, log_ns: NDArray[np.int64], odom: Series,
@@ -596,7 +598,8 @@ def _align_cmd(c: FloatArray, log_ns: NDArray[np.int64], odom: Series,
     Unstamped commands pair in order with the status rows when there is one of each per step;
     otherwise each command belongs to the latest odometry received before it, moved on to the
     next step when that one is taken and the next odometry arrived within RECEIVE_SKEW_NS; a
-    command that belongs to no step (a watchdog's zero command) gets t = NaN.
+    command that belongs to no step (received more than STALE_CMD_NS after the odometry, or
+    after a step that has its command: a watchdog's zero command) gets t = NaN.
     """
     if c.shape[0] and np.all(np.isfinite(c[:, 0])):
         return Series(c[:, 0], c[:, 1:3], log_ns), 'stamp'
@@ -611,6 +614,8 @@ def _align_cmd(c: FloatArray, log_ns: NDArray[np.int64], odom: Series,
         if j <= taken:
             nxt = taken + 1
             j = nxt if nxt < logs.size and logs[nxt] - lc <= RECEIVE_SKEW_NS else -1
+        elif lc - logs[j] > STALE_CMD_NS:
+            j = -1
         if j >= 0:
             t[i], taken = odom.t[j], j
     return Series(t, c[:, 1:3], log_ns), 'receive time'
