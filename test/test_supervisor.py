@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -188,3 +189,113 @@ def test_events_text_and_config_validation() -> None:
             SupervisorConfig(**kwargs).validate()  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="training ranges of P_1"):
         TrainingRegion.from_ranges([{"state_min": [0.0]}, {}], 2)
+
+
+# ---------------------------------------------------------------------------------------------
+# a real (tiny) neural predictor, trained here with the package's dataset and training code
+
+
+def train_tiny_fno(out: Path) -> list[Path]:
+    """FNO checkpoints for P_1, P_2 trained on 4 closed loops of 1.5 s from (1, 1, 1) +/- 0.2."""
+    from delay_comp_ros.core.neural import dataset as ds
+    from delay_comp_ros.core.neural.checkpoint import save_checkpoint
+    from delay_comp_ros.core.neural.train import TrainConfig, ranges, train
+
+    cfg = ds.DatasetConfig(
+        trajectories=4, T=1.5, sample_fraction=0.1, nx=17, seed=5, split=(0.5, 0.25, 0.25)
+    )
+    paths = []
+    for path in ds.save(ds.generate(cfg, progress=False), out / "data"):
+        data = ds.load(path)
+        model, record = train(
+            data,
+            TrainConfig(kind="fno", epochs=2, lr=3e-3, threads=1, model={"width": 8, "layers": 2}),
+            progress=False,
+            log=lambda s: None,
+        )
+        dc, i = data.config, data.config["predictor_index"]
+        meta = {
+            "system": dc["system"], "controller": dc["controller"], "delays": list(dc["delays"]),
+            "dt": dc["dt"], "predictor_index": i, "n_predictors": 2, "phi": float(data.phi[0]),
+            "time_features": 2 if i == 2 else 0, "ranges": ranges(data), "training": record,
+            "data": dc,
+        }  # fmt: skip
+        paths.append(save_checkpoint(out / f"fno_p{i}.pt", model, meta))
+    return paths
+
+
+_TINY: list[Path] = []
+
+
+def tiny_fno(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """The tiny FNO of this test session (trained once, about 15 s with numba compiles)."""
+    if not _TINY:
+        _TINY.extend(train_tiny_fno(tmp_path_factory.mktemp("tiny_fno")))
+    return list(_TINY)
+
+
+@pytest.fixture(scope="module")
+def fno_paths(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    return tiny_fno(tmp_path_factory)
+
+
+def assert_commands_follow(run: Run) -> None:
+    """At every step the command is the one of whoever is in charge after that step."""
+    for k, active in enumerate(run.active):
+        expected = run.u_fallback[k] if active == FALLBACK else run.u_primary[k]
+        assert np.array_equal(run.u[k], expected), (k, active)
+
+
+def neural(paths: list[Path]) -> Predictor:
+    return make_predictor("fno", SYSTEM, CONTROLLER, DELAYS, model_paths=[str(p) for p in paths])
+
+
+def test_neural_outside_training_range_switches_within_the_step(fno_paths: list[Path]) -> None:
+    cfg = SupervisorConfig(error_bound=INF, quiet_period=0.0, range_margin=0.1)
+    inside = SupervisedPredictor(neural(fno_paths), predictor("exact"), cfg)
+    assert inside.region is not None  # from the checkpoints' training ranges
+    run = run_loop(inside, (1.0, 1.0, 1.0), 30)
+    assert run.events == [] and set(run.active) == {PRIMARY}  # in range: the model drives
+    sp = SupervisedPredictor(neural(fno_paths), predictor("exact"), cfg)
+    run = run_loop(sp, (3.0, -2.0, 0.5), 1500)  # far outside what it was trained on
+    assert [(e.step, e.to, e.reason) for e in run.events] == [(0, FALLBACK, "out_of_range")]
+    assert "P_1 input Q x = 3" in run.events[0].detail
+    assert not np.allclose(run.u_primary[0], run.u_fallback[0])
+    assert all(np.array_equal(u, f) for u, f in zip(run.u, run.u_fallback, strict=True))
+    # from step 0 on this is the exact predictor's closed loop, which is stable
+    exact = simulate(Scenario(T=1.5, x0=(3.0, -2.0, 0.5)))
+    assert np.abs(np.array(run.x) - exact.x).max() <= 1e-12
+    assert np.linalg.norm(run.x[-1]) < 0.95 * np.linalg.norm(run.x[0])
+
+
+def test_neural_nonfinite_output_switches(fno_paths: list[Path], tmp_path: Path) -> None:
+    import torch
+
+    ckpt = torch.load(fno_paths[1], weights_only=True)
+    key = next(k for k, v in ckpt["state_dict"].items() if v.is_floating_point() and v.numel() > 4)
+    ckpt["state_dict"][key].view(-1)[0] = float("nan")  # a damaged weight the loader accepts
+    damaged = tmp_path / "fno_p2.pt"
+    torch.save(ckpt, damaged)
+    cfg = SupervisorConfig(error_bound=INF, quiet_period=0.0)
+    sp = SupervisedPredictor(neural([fno_paths[0], damaged]), predictor("exact"), cfg)
+    run = run_loop(sp, (1.0, 1.0, 1.0), 50)
+    assert [(e.step, e.to, e.reason) for e in run.events] == [(0, FALLBACK, "nonfinite")]
+    assert run.events[0].detail.startswith("P_2 = [nan")
+    assert all(np.array_equal(u, f) for u, f in zip(run.u, run.u_fallback, strict=True))
+
+
+def test_neural_back_after_quiet_period(fno_paths: list[Path]) -> None:
+    cfg = SupervisorConfig(error_bound=INF, quiet_period=0.1, range_margin=0.1)
+    sp = SupervisedPredictor(neural(fno_paths), predictor("exact"), cfg)
+    run = run_loop(sp, (1.0, 1.0, 1.15), 800)  # theta just above the training range
+    first = run.events[0]
+    assert (first.step, first.to, first.reason) == (0, FALLBACK, "out_of_range")
+    assert "theta = 1.15" in first.detail
+    backs = [e for e in run.events if e.to == PRIMARY]
+    assert backs and all(e.reason == "quiet_period" for e in backs)
+    # every return to the primary follows 100 steps (0.1 s) without a violation
+    for back in backs:
+        before = [e.step for e in run.events if e.to == FALLBACK and e.step < back.step]
+        assert back.step - max(before) >= 100
+    assert_commands_follow(run)
+    assert np.isfinite(np.array(run.x)).all()

@@ -9,9 +9,9 @@ exact predictor) behind the Predictor interface. On every control step k it
    on what the primary would do; ``shadow=False`` skips it and the quiet period then runs from
    the switch);
 3. checks, in this order: the primary raised; its predictions or commands are not finite; its
-   inputs (X_k, P_i-1 as the start of window i, the in-flight commands window i uses) or outputs
-   P_i leave the training region widened by ``range_margin``; the mean of e_i over the last
-   ``window`` steps exceeds ``error_bound``.
+   commands (in flight from the next step on), inputs (X_k, P_i-1 as the start of window i, the
+   in-flight commands window i uses) or outputs P_i leave the training region widened by
+   ``range_margin``; the mean of e_i over the last ``window`` steps exceeds ``error_bound``.
 
 A violation while the primary is in charge switches to the fallback at the same step k: the
 commands returned for step k are already the fallback's (switch latency 0 steps). Control goes
@@ -293,7 +293,7 @@ class SupervisedPredictor(Predictor):
         self._store(p, k)
         violation = (
             self._check_finite(p, u)
-            or self._check_region(x, p, history.window(k))
+            or self._check_region(x, p, history.window(k), u)
             or self._check_errors(k)
         )
         return (u, prediction), violation
@@ -309,7 +309,7 @@ class SupervisedPredictor(Predictor):
         return None
 
     def _check_region(
-        self, x: FloatArray, p: FloatArray, hist: FloatArray
+        self, x: FloatArray, p: FloatArray, hist: FloatArray, u: FloatArray
     ) -> _Violation | None:
         region = self.region
         if region is None:
@@ -317,6 +317,7 @@ class SupervisedPredictor(Predictor):
         names = self.system.state_names
         inputs = self.system.input_names
         d_m = self.delays.max_steps
+
         for i in range(self.system.m):
             lo = self._steps[i - 1] if i > 0 else 0
             hi = self._steps[i]
@@ -342,6 +343,14 @@ class SupervisedPredictor(Predictor):
                         f"[{box.lo[c]:.4g}, {box.hi[c]:.4g}]",
                         {inputs[ll]: float(worst)},
                     )
+        box = region.inputs[0]  # the command of this step is in flight from the next one on
+        j = box.first_outside(u)
+        if j is not None:
+            return _Violation(
+                "out_of_range",
+                f"command {inputs[j]} = {u[j]:.4g} outside [{box.lo[j]:.4g}, {box.hi[j]:.4g}]",
+                {inputs[j]: float(u[j])},
+            )
         return None
 
     def _check_errors(self, k: int) -> _Violation | None:
