@@ -45,8 +45,9 @@ from pathlib import Path
 
 import pytest
 
+from delay_comp_ros.cli.run import cleanup_shm, shm_files
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
-SHM_DIR = Path("/dev/shm")
 _DOMAIN_BASE = random.Random(os.getpid() ^ time.time_ns()).randrange(100)
 _DOMAIN_COUNTER = itertools.count()
 
@@ -134,47 +135,6 @@ class Child:
         return int(self.proc.returncode)
 
 
-def _shm_files() -> set[str]:
-    if not SHM_DIR.is_dir():
-        return set()
-    return {p.name for p in SHM_DIR.iterdir() if "fastrtps" in p.name}
-
-
-def _open_shm_paths() -> set[str]:
-    """Basenames of /dev/shm files any process here has open or mapped."""
-    held: set[str] = set()
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            for fd in (proc / "fd").iterdir():
-                target = os.readlink(fd)
-                if target.startswith("/dev/shm/"):
-                    held.add(target.rsplit("/", 1)[1])
-            for line in (proc / "maps").read_text().splitlines():
-                if "/dev/shm/" in line:
-                    held.add(line.rsplit("/", 1)[1].removesuffix(" (deleted)"))
-        except (OSError, PermissionError):
-            continue
-    return held
-
-
-def cleanup_shm(before: set[str]) -> list[str]:
-    """Remove Fast DDS shared-memory files created since ``before`` that nobody holds."""
-    new = _shm_files() - before
-    if not new:
-        return []
-    held = _open_shm_paths()
-    removed = []
-    for name in sorted(new - held):
-        try:
-            (SHM_DIR / name).unlink()
-            removed.append(name)
-        except OSError:
-            pass
-    return removed
-
-
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO_ROOT
@@ -250,7 +210,7 @@ def ros_probe(ros_env: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> Itera
 
 @pytest.fixture
 def spawn(tmp_path: Path, ros_env: dict[str, str]) -> Iterator[Callable[..., Child]]:
-    shm_before = _shm_files()
+    shm_before = shm_files()
     children: list[Child] = []
     names = itertools.count()
 

@@ -288,6 +288,54 @@ def episode_timeout(plan: Plan, given: float) -> float:
 
 
 # ---------------------------------------------------------------------------------------------
+# Fast DDS shared memory: files left by processes that did not exit cleanly
+
+SHM_DIR = Path("/dev/shm")
+
+
+def shm_files() -> set[str]:
+    """Names of the Fast DDS shared-memory files in /dev/shm."""
+    if not SHM_DIR.is_dir():
+        return set()
+    return {p.name for p in SHM_DIR.iterdir() if "fastrtps" in p.name}
+
+
+def _open_shm_paths() -> set[str]:
+    """Basenames of /dev/shm files any process here has open or mapped."""
+    held: set[str] = set()
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            for fd in (proc / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("/dev/shm/"):
+                    held.add(target.rsplit("/", 1)[1])
+            for line in (proc / "maps").read_text().splitlines():
+                if "/dev/shm/" in line:
+                    held.add(line.rsplit("/", 1)[1].removesuffix(" (deleted)"))
+        except (OSError, PermissionError):
+            continue
+    return held
+
+
+def cleanup_shm(before: set[str]) -> list[str]:
+    """Remove Fast DDS shared-memory files created since ``before`` that nobody holds."""
+    new = shm_files() - before
+    if not new:
+        return []
+    held = _open_shm_paths()
+    removed = []
+    for name in sorted(new - held):
+        try:
+            (SHM_DIR / name).unlink()
+            removed.append(name)
+        except OSError:
+            pass
+    return removed
+
+
+# ---------------------------------------------------------------------------------------------
 # the run
 
 
@@ -304,6 +352,7 @@ def run_stack(args: argparse.Namespace) -> int:
     )
     result: dict[str, Any] = {}
     code = 0
+    shm_before = shm_files()
     try:
         code = _run_nodes(plan, env, log_dir, procs, args, result)
     finally:
@@ -311,6 +360,7 @@ def run_stack(args: argparse.Namespace) -> int:
             if exe in procs:
                 rc = procs[exe].stop()
                 result.setdefault("exit_codes", {})[exe] = rc
+        cleanup_shm(shm_before)
     if code == 0:
         for exe, rc in result.get("exit_codes", {}).items():
             if rc != 0:
