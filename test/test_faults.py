@@ -31,9 +31,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import conftest
 import numpy as np
 import pytest
-from conftest import Child, _shm_files, cleanup_shm, next_domain_id, ros_environment
+from conftest import Child, cleanup_shm, next_domain_id, ros_environment
+from test_supervisor import tiny_fno
 
 from delay_comp_ros.core.bags import iter_messages
 from delay_comp_ros.core.delays import CommandHistory, Delays
@@ -41,6 +43,7 @@ from delay_comp_ros.core.loop import DelayedPlant
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
 
 pytestmark = pytest.mark.ros
+shm_files = getattr(conftest, "shm_files", None) or conftest._shm_files
 
 SYSTEM = make_system("unicycle")
 CONTROLLER = make_controller("pomet", SYSTEM)
@@ -240,7 +243,7 @@ def recover(bag: Path) -> str:
 
 @contextlib.contextmanager
 def stack_env(tmp: Path) -> Iterator[tuple[int, dict[str, str], Spawner]]:
-    shm = _shm_files()
+    shm = shm_files()
     domain = next_domain_id()
     env = ros_environment(tmp / "ros_log", domain)
     spawner = Spawner(tmp, env)
@@ -341,6 +344,7 @@ class PlantSide:
 def pstack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     from diagnostic_msgs.msg import DiagnosticArray
 
+    models = tiny_fno(tmp_path_factory)  # a real neural predictor for the supervision fault
     tmp = tmp_path_factory.mktemp("predictor_stack")
     EXACT.warmup()  # compile here first: a slow first twin step would trip the odom timeout
     with stack_env(tmp) as (domain, _env, spawn):
@@ -352,7 +356,7 @@ def pstack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]
             node(
                 "predictor_node", f"odom_timeout:={ODOM_TIMEOUT}", "diagnostics_period:=0.1",
                 "publish_predictions:=false", "supervisor.error_bound:=1000.0",
-                "supervisor.quiet_period:=0.0",
+                "supervisor.quiet_period:=0.0", f"model_paths:=[{','.join(map(str, models))}]",
             ),
             "predictor",
         )  # fmt: skip
@@ -379,6 +383,35 @@ class TestPredictorFaults:
         with faults.fault(self.NAME, "none (sane closed loop, 50 steps)") as note:
             pstack["side"].run(50)
             note["note"] = "commands = exact predictor to 1e-9"
+
+    def test_neural_outside_training_range(
+        self, pstack: dict[str, Any], faults: FaultTable
+    ) -> None:
+        """A tiny FNO (trained here) drives while in range; the robot is carried away."""
+        side, probe = pstack["side"], pstack["probe"]
+        with faults.fault(self.NAME, "neural model outside its range") as note:
+            set_params(probe, "predictor_node", supervise=True, predictor="fno")
+            s0 = side.settled()
+            side.run(20, check=False)  # in the training range: the neural model drives
+            rows = side.status_rows(s0, 20)
+            assert not any(int(r[-1]) & 16 for r in rows), [r[-1] for r in rows]
+            jump = np.array([4.0, -3.0, 0.0])
+            side.plant.x = side.plant.x + jump  # sane odometry far outside the range
+            s1 = side.settled()
+            d0 = len(probe.received["/diagnostics"])
+            side.run(30)  # the exact predictor's commands from this very step on
+            rows = side.status_rows(s1, 30)
+            assert int(rows[0][-1]) & 48 == 48 and all(int(r[-1]) & 16 for r in rows)
+            diag = wait_diag(probe, "predictor_node: supervisor",
+                             lambda v: v["to"] == "fallback", since=d0)  # fmt: skip
+            assert diag["reason"] == "out_of_range" and "x = " in diag["detail"]
+            assert int(diag["step"]) == side.plant.k - 30
+            set_params(probe, "predictor_node", predictor="exact", supervise=False)
+            side.plant.x = side.plant.x - jump
+            side.run(10)
+            note["note"] = (
+                f"switched at the first step outside ({diag['detail'][:34]}...), exact after"
+            )
 
     @pytest.mark.parametrize(
         "field_path,value",
@@ -462,13 +495,6 @@ class TestPredictorFaults:
                 f"e_i <= 1e-9 after d_m steps"
             )
 
-    def test_neural_outside_training_range(
-        self, pstack: dict[str, Any], faults: FaultTable, tiny_models: list[Path] | None
-    ) -> None:
-        if tiny_models is None:
-            pytest.skip("the neural dataset code cannot build a model yet")
-        self._neural_case(pstack, faults, tiny_models)
-
     def test_supervised_published_error_bound(
         self, pstack: dict[str, Any], faults: FaultTable
     ) -> None:
@@ -539,30 +565,6 @@ class TestPredictorFaults:
                 return values[key]
         return "0"
 
-    def _neural_case(self, pstack: dict[str, Any], faults: FaultTable, models: list[Path]) -> None:
-        side, probe = pstack["side"], pstack["probe"]
-        with faults.fault(self.NAME, "neural model outside its range") as note:
-            set_params(probe, "predictor_node", model_paths=[str(p) for p in models],
-                       supervise=True, predictor="fno")  # fmt: skip
-            s0 = side.settled()
-            side.run(20, check=False)  # in range: the neural model drives
-            rows = side.status_rows(s0, 20)
-            assert not any(int(r[-1]) & 16 for r in rows)
-            # the robot is carried away: sane odometry far outside the training range
-            side.plant.x = side.plant.x + np.array([4.0, -3.0, 0.0])
-            s1 = side.settled()
-            d0 = len(probe.received["/diagnostics"])
-            side.step()  # commands of this very step are the exact predictor's
-            side.run(30)
-            rows = side.status_rows(s1, 31)
-            assert int(rows[0][-1]) & 48 == 48
-            diag = wait_diag(probe, "predictor_node: supervisor",
-                             lambda v: v["to"] == "fallback", since=d0)  # fmt: skip
-            assert diag["reason"] == "out_of_range"
-            set_params(probe, "predictor_node", predictor="exact", supervise=False)
-            side.run(5)
-            note["note"] = "switched within the step, exact commands after, WARN diagnostic"
-
 
 def set_params(probe: Probe, target: str, **values: Any) -> None:
     from rclpy.parameter import Parameter
@@ -577,9 +579,6 @@ def set_params(probe: Probe, target: str, **values: Any) -> None:
     assert result.successful, result.reason
 
 
-@pytest.fixture(scope="session")
-def tiny_models() -> list[Path] | None:
-    return None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -687,33 +686,36 @@ class TestLockstepSimulatorFaults:
             note["note"] = "hold_last after 0.15 s, miss counter 2, states = twin to 1e-9"
         assert "cmd_vel: non-finite command rejected" in sim.output()
         assert "lockstep: no command for step 100 within 0.15 s; hold_last" in sim.output()
-        while side.plant.k < 400:
+        while side.plant.k < 250:
             side.step()
-        assert sim.wait(10) == 0, sim.tail()
-        assert "'misses': 2, 'rejected': 1" in sim.output()
 
-    def test_logger_sigkill_keeps_flushed_messages(
+    def test_logger_sigkill_mid_run_keeps_flushed_messages(
         self, sstack: dict[str, Any], faults: FaultTable
     ) -> None:
-        side, logger, probe = sstack["side"], sstack["logger"], sstack["probe"]
-        with faults.fault(self.NAME, "logger SIGKILL after the episode") as note:
-            probe.spin_for(0.3)  # the simulator has exited: nothing more is published
-            n_odom = len(side.odoms)
-            logger.wait_for(r"flushed \d+ messages", 5)
-            time.sleep(0.5)  # at least two flush periods
+        side, logger, sim = sstack["side"], sstack["logger"], sstack["sim"]
+        with faults.fault(self.NAME, "logger SIGKILL mid-run") as note:
+            t_kill = time.monotonic()
             flushed = max(int(v) for v in re.findall(r"flushed (\d+) messages", logger.output()))
+            # odom published 0.3 s (flush period 0.2 s + margin) before the kill is on disk
+            on_disk = sum(1 for t, _ in side.odoms if t <= t_kill - 0.3)
             logger.proc.send_signal(signal.SIGKILL)
+            k_kill = side.plant.k
+            while side.plant.k < 400:  # the stack runs on without its logger
+                side.step()
+            assert sim.wait(10) == 0, sim.tail()
+            assert "'misses': 2, 'rejected': 1" in sim.output()
             logger.wait(5)
             bag = sstack["tmp"] / "bags" / "run"
             assert not (bag / "metadata.yaml").exists()
-            text = recover(bag)
-            data = read_bag(bag, ("/odom", "/cmd_vel", "/clock"))
-            assert [stamp(m) for m in data["/odom"]] == [k * 1_000_000 for k in range(n_odom)]
-            assert len(data["/cmd_vel"]) == side.sent
-            assert len(data["/clock"]) == n_odom
+            recover(bag)
+            data = read_bag(bag, ("/odom", "/cmd_vel", "/clock", "/applied_cmd"))
+            got = len(data["/odom"])
+            assert [stamp(m) for m in data["/odom"]] == [k * 1_000_000 for k in range(got)]
+            assert got >= on_disk and sum(map(len, data.values())) >= min(flushed, 4 * on_disk)
+            assert on_disk >= 50
             note["note"] = (
-                f"recovered {n_odom} odom + {side.sent} cmd_vel (last flush {flushed} messages:"
-                f" {text.splitlines()[-1][:60]})"
+                f"killed at step {k_kill}: {got} odom read back after recover "
+                f"(>= {on_disk} published 0.3 s before), stack ran on to step 400"
             )
 
 
