@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -18,6 +19,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from ..core.mismatch import (
+    ALLOW_OTHER_DELAYS,
     DEFAULT_SCALES,
     DIVERGENCE_BOUND,
     Cell,
@@ -33,8 +35,7 @@ from ..core.mismatch import (
 )
 from ..core.registry import NEURAL_PREDICTORS, PREDICTORS
 
-#: option that lets a neural predictor assume delays other than its training ones
-NEURAL_OTHER_DELAYS_OPTION = "allow_other_delays"
+NEURAL_OTHER_DELAYS_OPTION = ALLOW_OTHER_DELAYS
 
 
 def _csv(text: str) -> list[str]:
@@ -58,13 +59,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "are skipped with a note")
     p.add_argument("--scales", default=",".join(str(s) for s in DEFAULT_SCALES),
                    help="relative delay changes per input for exact (grid over all inputs)")
-    p.add_argument("--slow-scales", default="-0.4,0,0.4",
-                   help="grid for the step-by-step predictors (fixed_point, neural)")
+    p.add_argument("--slow-scales", default="-0.4,0.4",
+                   help="grid for the step-by-step predictors (fixed_point, neural); the "
+                   "matched cell is always added")
     p.add_argument("--fixed-point-cells", choices=("diagonal", "grid", "none"),
                    default="diagonal",
                    help="fixed_point runs on the diagonal of --slow-scales (default) or all of it")
-    p.add_argument("--generalisation-scales", default="-0.4,0,0.4",
-                   help="grid of assumed delays for the neural generalisation study, or 'none'")
+    p.add_argument("--generalisation-scales", default="-0.4,-0.2,0.2,0.4",
+                   help="assumed delay changes for the neural generalisation study, or 'none'")
+    p.add_argument("--generalisation-cells", choices=("diagonal", "grid"), default="diagonal",
+                   help="the diagonal (both delays scaled alike, default) or the whole grid")
     p.add_argument("--system", default="unicycle")
     p.add_argument("--delays", default=None, help="nominal D_1..D_m in s (default: the system's)")
     p.add_argument("--dt", type=float, default=1e-3)
@@ -93,7 +97,8 @@ def _config(args: argparse.Namespace) -> StudyConfig:
         cfg.x0 = tuple(tuple(float(v) for v in row) for row in x0s)
     if args.models_dir:
         for name in NEURAL_PREDICTORS:
-            cfg.options[name] = {"models_dir": args.models_dir}
+            cfg.options[name] = {"model_paths": [str(Path(args.models_dir) / f"{name}_p{i}.pt")
+                                                 for i in range(1, study.nominal.m + 1)]}
     return cfg
 
 
@@ -134,11 +139,14 @@ def run_mismatch(args: argparse.Namespace) -> int:
     m = study.nominal.m
     full = make_cells(study.nominal, [parse_scales(args.scales, "scales")] * m)
     slow_scales = parse_scales(args.slow_scales, "slow-scales")
-    slow = make_cells(study.nominal, [slow_scales] * m)
+    slow = _with_matched(make_cells(study.nominal, [(*slow_scales, 0.0)] * m))
+    slow = [c for c in slow if c.matched or all(s != 0.0 for s in c.scales) or 0.0 in slow_scales]
     gen_cells: list[Cell] = []
     if args.generalisation_scales.strip().lower() != "none":
         gen_scales = parse_scales(args.generalisation_scales, "generalisation-scales")
-        gen_cells = make_cells(study.nominal, [gen_scales] * m)
+        gen_cells = _with_matched(make_cells(study.nominal, [(*gen_scales, 0.0)] * m))
+        if args.generalisation_cells == "diagonal":
+            gen_cells = [c for c in gen_cells if len(set(c.scales)) == 1]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     mismatch: dict[str, list[CellResult]] = {}
@@ -169,6 +177,14 @@ def run_mismatch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _with_matched(cells: list[Cell]) -> list[Cell]:
+    """Drop duplicate cells, sorted by the changes; the matched cell is among them."""
+    seen: dict[tuple[float, ...], Cell] = {}
+    for c in cells:
+        seen.setdefault(c.scales, c)
+    return [seen[k] for k in sorted(seen)]
+
+
 def _cells_for(name: str, full: list[Cell], slow: list[Cell], fp_cells: str) -> list[Cell]:
     if name == "exact":
         return full
@@ -196,8 +212,7 @@ def _write(out: Path, args: argparse.Namespace, study: Study,
                          "assuming (and plant having) the delays on the axes",
                          label="L2 / L2 of exact at these delays", who="assumed = plant")
             images.append(path.name)
-    command = "delay-comp " + " ".join(sys.argv[1:]) if sys.argv[0].endswith(
-        ("delay-comp", "__main__.py")) else " ".join(sys.argv)
+    command = "delay-comp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     data = {
         "command": command, "wall_time_s": wall, "config": {
             "system": study.system.name, "nominal_delays": list(study.nominal.seconds),

@@ -33,7 +33,7 @@ from .delays import Delays
 from .errors import ConfigError
 from .metrics import prediction_errors, trajectory_l2
 from .predictors import Predictor
-from .registry import make_controller, make_predictor, make_system
+from .registry import NEURAL_PREDICTORS, make_controller, make_predictor, make_system
 from .scenario import Scenario
 from .simulate import simulate, simulate_batch
 from .systems import System
@@ -41,6 +41,8 @@ from .systems import System
 FloatArray = NDArray[np.float64]
 DIVERGENCE_BOUND = 10.0
 DEFAULT_SCALES = (-0.4, -0.2, 0.0, 0.2, 0.4)
+#: option of a neural predictor in a study: assume delays other than the training ones
+ALLOW_OTHER_DELAYS = "allow_other_delays"
 
 
 @dataclass(frozen=True)
@@ -162,6 +164,7 @@ class StudyConfig:
     noise: float = 0.0
     seed: int = 0
     dx: float = 0.01
+    threads: int = 1  # torch threads of the neural predictors
     options: dict[str, dict[str, Any]] = field(default_factory=dict)  # per predictor
 
     def scenario(self, predictor: str, delays: tuple[float, ...], x0: tuple[float, ...],
@@ -193,15 +196,28 @@ class Study:
                   plant: Delays) -> tuple[FloatArray, FloatArray]:
         xs, ps = [], []
         for x0, seed in zip(self.x0, self.seeds, strict=True):
-            scen = self.cfg.scenario(name, assumed.seconds, tuple(x0.tolist()), int(seed))
+            # the scenario names exact: simulate builds its (cheap) default predictor too, and
+            # a neural one at other delays would be refused there; ``predictor`` is what runs
+            scen = self.cfg.scenario("exact", assumed.seconds, tuple(x0.tolist()), int(seed))
             r = simulate(scen, predictor=predictor, plant_delays=plant)
             xs.append(r.x)
             ps.append(r.P)
         return np.stack(xs), np.stack(ps)
 
     def predictor(self, name: str, assumed: Delays) -> Predictor:
-        """A predictor assuming these delays (options from the config)."""
+        """A predictor assuming these delays (options from the config).
+
+        A neural predictor refuses delays other than its training ones unless its options set
+        ``allow_other_delays`` (see ``neural_at_other_delays``).
+        """
         opts = {"dx": self.cfg.dx, **self.cfg.options.get(name, {})}
+        if name in NEURAL_PREDICTORS:
+            import torch
+
+            torch.set_num_threads(self.cfg.threads)  # more threads than cores: much slower
+        if opts.pop(ALLOW_OTHER_DELAYS, False) and name in NEURAL_PREDICTORS:
+            return neural_at_other_delays(name, self.system, self.controller, assumed,
+                                          opts.get("model_paths"), opts.get("nx"))
         return make_predictor(name, self.system, self.controller, assumed, **opts)
 
     def run(self, name: str, assumed: Delays, plant: Delays,
@@ -255,6 +271,29 @@ class Study:
             if progress:
                 progress()
         return out
+
+
+def neural_at_other_delays(name: str, system: System, controller: Controller, delays: Delays,
+                           model_paths: Sequence[str | Path] | None = None,
+                           nx: int | None = None) -> Predictor:
+    """Opt-in: a neural cascade asked to predict at delays other than its training ones.
+
+    The checkpoints are loaded and checked at the delays they were trained at (system,
+    controller, predictor index, grid); the predictor is then re-targeted to ``delays``: its
+    windows, their lengths phi (a model input), the history rows and the time channels follow
+    the new delays. Whether the models still predict well there is what the study measures.
+    """
+    from .neural.checkpoint import read_checkpoint
+    from .neural.predictor import NeuralPredictor, default_model_paths
+
+    paths = [Path(p) for p in model_paths] if model_paths else default_model_paths(name, delays.m)
+    trained = Delays(tuple(float(d) for d in read_checkpoint(paths[0])["delays"]), delays.dt)
+    pred = NeuralPredictor(system, controller, trained, kind=name, model_paths=list(paths), nx=nx)
+    if trained.steps != delays.steps:
+        pred.delays = delays
+        pred._delays_s = delays.seconds_array()
+        pred._setup()
+    return pred
 
 
 def _relative(results: list[CellResult]) -> None:

@@ -1,0 +1,83 @@
+"""``delay-comp reproduce --quick``: the whole pipeline at CI size, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import simulate
+
+CLI = [sys.executable, "-m", "delay_comp_ros.cli"]
+
+
+def _numbers(line: str) -> list[float]:
+    return [float(v) for v in re.findall(r"(?<![\w.])-?\d+\.\d+(?![\w.])", line)]
+
+
+def _row(text: str, name: str) -> str:
+    rows = [ln for ln in text.splitlines() if ln.startswith(f"| {name} ")]
+    assert rows, f"no row {name!r} in\n{text}"
+    return rows[0]
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    proc = subprocess.run([*CLI, "reproduce", "--quick", "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_tables_have_ours_beside_the_papers(quick):
+    t1 = (quick / "table1.md").read_text()
+    for name in ("exact", "fixed_point", "fno", "deeponet"):
+        _row(t1, name)
+    fp = _numbers(_row(t1, "fixed_point"))
+    assert 5.131 in fp and any(v > 0 and v != 5.131 for v in fp)  # ours and the paper's
+    assert "42,211" in _row(t1, "fno") and "1,124,824" in _row(t1, "deeponet")
+    t2 = (quick / "table2.md").read_text()
+    fp2 = _numbers(_row(t2, "fixed_point"))
+    paper = [8.762, 17.735, 97.676, 218.740]
+    assert all(p in fp2 for p in paper)
+    ours = [v for v in fp2 if v not in paper]
+    assert len(ours) == 4 and all(v > 0 for v in ours)
+    assert _numbers(_row(t2, "fno"))  # the FNO runs at every grid
+    assert "n/a" in _row(t2, "deeponet")  # the paper's DeepONet is tied to its grid
+    assert "GPU" in t2 and "one CPU thread" in t2
+
+
+def test_figure_is_a_readable_png(quick):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = quick / "figure1.png"
+    data = path.read_bytes()
+    assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 20_000
+    image = plt.imread(path)
+    assert image.ndim == 3 and image.shape[0] > 600 and image.shape[1] > 600
+    assert image[..., :3].std() > 0.05  # not a blank canvas
+
+
+def test_results_json_and_readme(quick):
+    res = json.loads((quick / "results.json").read_text())
+    for key in ("command", "wall_time_s", "config", "machine", "stages", "sizes", "seeds",
+                "dataset", "models", "table1", "table2", "figure1", "paper"):
+        assert key in res, key
+    assert [s["name"] for s in res["stages"]] == [
+        "dataset", "training", "table1", "table2", "figure1"]
+    assert res["machine"]["cores"] >= 1 and res["config"]["quick"] is True
+    assert res["dataset"]["files"][0]["samples"] == 4 * 400  # 4 trajectories x 20 % of 2000
+    exact = simulate(Scenario(x0=tuple(res["figure1"]["x0"]), T=2.0)).summary()["l2"]
+    assert res["figure1"]["l2"]["exact"] == pytest.approx(exact, rel=1e-12)
+    rows = {r["predictor"]: r for r in res["table1"]}
+    assert rows["fixed_point"]["l2_mean"] == pytest.approx(rows["exact"]["l2_mean"], rel=1e-3)
+    readme = (quick / "README.md").read_text()
+    assert "reproduce --quick" in readme and "cores" in readme and "seed" in readme
