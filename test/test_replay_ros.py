@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Child, _shm_files, cleanup_shm, ros_environment
+from conftest import Child, ros_environment
 
+from delay_comp_ros.cli.run import cleanup_shm, shm_files
 from delay_comp_ros.core.bags import read_run
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
@@ -57,7 +58,7 @@ class Stack:
 
 @pytest.fixture(scope='module')
 def stack_root(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
-    before = _shm_files()
+    before = shm_files()
     root = tmp_path_factory.mktemp('stack')
     yield root
     cleanup_shm(before)
@@ -72,6 +73,8 @@ def live_bag(stack_root: Path) -> Path:
         pred = stack.node('predictor', 'predictor_node', '--params-file', str(CONFIG))
         logger.wait_for('recording', 30)
         pred.wait_for('ready', 60)
+        for topic in ('/cmd_vel', '/prediction_1', '/prediction_2', '/predictor/status'):
+            logger.wait_for(f'{topic}: 1 publisher', 30)  # the predictor is matched
         sim = stack.node('simulator', 'simulator_node', '--params-file', str(CONFIG),
                          '-p', f'T:={T}', '-p', 'wait_for_subscribers:=2')
         assert sim.wait(120) == 0, sim.tail()
@@ -128,6 +131,7 @@ def test_player_drives_a_predictor_to_the_original_commands(live_bag: Path,
         pred = stack.node('predictor', 'predictor_node', '--params-file', str(CONFIG))
         logger.wait_for('recording', 30)
         pred.wait_for('ready', 60)
+        logger.wait_for('/cmd_vel: 1 publisher', 30)
         player = stack.node('player', 'bag_player_node', '-p', f'bag:={live_bag}',
                             '-p', "topics:=['/odom', '/clock']", '-p', 'rate:=0.0',
                             '-p', 'lockstep_reply:=cmd_vel:geometry_msgs/msg/Twist',

@@ -119,6 +119,7 @@ class LoggerNode(Node):
         self._subs: dict[str, Any] = {}
         self._polled = _PolledGroup()
         self._takers: list[tuple[Any, Any, Any]] = []
+        self._matched: dict[str, int] = {}
         self.poll_period = float(gp('poll_period').value)
         self.discovery_period = float(gp('discovery_period').value)
         self._resolve()
@@ -221,6 +222,14 @@ class LoggerNode(Node):
         self._takers.append((sub.handle, cls, conn))
         self.get_logger().debug(f'subscribed {topic} [{msgtype}]')
 
+    def report_matches(self) -> None:
+        """Log each change of a recorded topic's publisher count (start-up tools wait for it)."""
+        for topic, sub in self._subs.items():
+            count = sub.get_publisher_count()
+            if count != self._matched.get(topic, 0):
+                self._matched[topic] = count
+                self.get_logger().info(f'{topic}: {count} publisher(s)')
+
     def poll(self) -> None:
         """Take and write every message queued on every topic (receive time from rmw)."""
         write = self.recorder.write
@@ -278,6 +287,7 @@ def run(node: LoggerNode, executor: SingleThreadedExecutor, stop: _Stop) -> None
             next_flush = max(next_flush + node.flush_period, now)
         if now >= next_graph:
             node._resolve()
+            node.report_matches()
             next_graph = now + node.discovery_period
         if now >= next_spin:
             executor.spin_once(timeout_sec=0.0)
