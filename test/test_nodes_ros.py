@@ -167,3 +167,26 @@ def test_spawn_cleans_up_children(spawn: Callable[..., Child]) -> None:
     assert child.alive
     assert child.stop(timeout=2) != 0
     assert not child.alive
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--config", "no/such/file.yaml"], "--config: no/such/file.yaml does not exist"),
+        (["--T", "-1"], "--T: -1.0 not accepted"),
+        (["--param", "odom_timeout=1"], "--param: 'odom_timeout=1' not accepted"),
+    ],
+)
+def test_run_rejects_bad_options(args: list[str], expected: str, tmp_path: Path) -> None:
+    import subprocess
+
+    proc = subprocess.run(
+        [*DELAY_COMP, "run", "--no-logger", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert expected in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
