@@ -14,7 +14,7 @@ from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural import dataset as ds
 from delay_comp_ros.core.neural.checkpoint import load_checkpoint, save_checkpoint
-from delay_comp_ros.core.neural.evaluate import closed_loop_batch
+from delay_comp_ros.core.neural.evaluate import closed_loop_batch, serial
 from delay_comp_ros.core.neural.train import Tensors, TrainConfig, ranges, train
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
 from delay_comp_ros.core.simulate import simulate_batch
@@ -178,14 +178,7 @@ def test_batched_loop_matches_simulate_batch() -> None:
     exact = make_predictor("exact", system, controller, delays)
     x0 = np.array([[1.1, 0.9, 1.0], [0.8, 1.2, 0.9]])
 
-    def predict(x: np.ndarray, k: int, hist: np.ndarray) -> np.ndarray:
-        out = np.empty((x.shape[0], 2, 3))
-        for b in range(x.shape[0]):
-            h = CommandHistory(delays, hist[b])
-            h.next_step = k  # the window of steps k - d_m .. k - 1 is the given one
-            out[b] = exact.predict(x[b], k, h).P
-        return out
-
+    predict = serial(exact)
     xs, ps = closed_loop_batch(system, controller, delays, x0, 700, predict, 0.2, np.array([5, 6]))
     ref = simulate_batch(system, controller, delays, x0, 700, 0.2, np.array([5, 6]))
     np.testing.assert_allclose(xs, ref.x, atol=1e-10)

@@ -119,6 +119,12 @@ def register(sub: Any) -> None:
     p.add_argument("--models-dir", default=None, help="default: the shipped delay_comp_ros/models")
     p.add_argument("--json", default=None, help="also write the table as JSON here")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--fixed-point-trajectories",
+        type=int,
+        default=25,
+        help="run fixed_point (slow: ~4 ms per step) on the first N trajectories only",
+    )
     p.set_defaults(func=cmd_evaluate)
 
 
@@ -202,7 +208,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     names = [s.strip() for s in args.predictors.split(",") if s.strip()]
     rows = evaluate_models(
-        names, args.trajectories, args.seed, args.T, args.noise, args.models_dir, args.threads
+        names,
+        args.trajectories,
+        args.seed,
+        args.T,
+        args.noise,
+        args.models_dir,
+        args.threads,
+        fixed_point_trajectories=args.fixed_point_trajectories,
     )
     print(format_table(rows))
     if args.json:

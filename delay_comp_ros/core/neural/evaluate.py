@@ -2,7 +2,9 @@
 
 All trajectories of one predictor run at once: ``exact`` through the compiled ``simulate_batch``,
 the neural predictors through a batched loop that makes the same calls as PredictorFeedback and
-DelayedPlant (checked against simulate_batch in the tests), ``fixed_point`` through ``simulate``.
+DelayedPlant (checked against simulate_batch in the tests), ``fixed_point`` (dx = 0.01, the
+core's, one trajectory after the other: slow) through the same loop, optionally on fewer
+trajectories.
 """
 
 from __future__ import annotations
@@ -16,12 +18,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..controllers import Controller
-from ..delays import Delays
+from ..delays import CommandHistory, Delays
 from ..errors import ConfigError
 from ..metrics import prediction_errors, trajectory_l2, trajectory_l2_published
-from ..registry import PREDICTORS, make_controller, make_system
-from ..scenario import Scenario
-from ..simulate import disturbance, simulate, simulate_batch
+from ..predictors import Predictor
+from ..registry import PREDICTORS, make_controller, make_predictor, make_system
+from ..simulate import disturbance, simulate_batch
 from ..systems import System
 
 FloatArray = NDArray[np.float64]
@@ -101,8 +103,8 @@ def _row(
     }
     for i in range(delays.m):
         e = np.concatenate([er[i] for er in errs])
-        row[f"e{i + 1}_mean"] = float(e.mean())
-        row[f"e{i + 1}_max"] = float(e.max())
+        row[f"e{i + 1}_mean"] = float(e.mean()) if e.size else float("nan")
+        row[f"e{i + 1}_max"] = float(e.max()) if e.size else float("nan")
     row.update(extra)
     return row
 
@@ -116,6 +118,7 @@ def evaluate_models(
     models_dir: str | None = None,
     threads: int = 1,
     system_name: str = "unicycle",
+    fixed_point_trajectories: int = 25,
 ) -> list[dict[str, Any]]:
     """One row of figures per predictor (see format_table)."""
     import torch
@@ -141,7 +144,11 @@ def evaluate_models(
             )
             xs, ps = res.x, res.P
         elif name == "fixed_point":
-            xs, ps = _fixed_point(x0, seeds, T, noise)
+            fp = serial(make_predictor("fixed_point", system, controller, delays, dx=0.01))
+            nf = min(fixed_point_trajectories, n_traj)
+            xs, ps = closed_loop_batch(
+                system, controller, delays, x0[:nf], n_steps, fp, noise, seeds[:nf]
+            )
         else:
             from .predictor import NeuralPredictor, default_model_paths
 
@@ -178,24 +185,18 @@ def evaluate_models(
     return rows
 
 
-def _fixed_point(
-    x0: FloatArray, seeds: NDArray[np.int64], T: float, noise: float  # noqa: N803
-) -> tuple[FloatArray, FloatArray]:
-    """fixed_point (dx = 0.01) through the step-by-step simulate, one trajectory at a time."""
-    xs, ps = [], []
-    for x, seed in zip(x0, seeds, strict=True):
-        sc = Scenario(
-            predictor="fixed_point",
-            x0=tuple(float(v) for v in x),
-            T=T,
-            noise=noise,
-            seed=int(seed),
-            dx=0.01,
-        )
-        res = simulate(sc)
-        xs.append(res.x)
-        ps.append(res.P)
-    return np.stack(xs), np.stack(ps)
+def serial(predictor: Predictor) -> BatchPredict:
+    """A core predictor as a batched one: each trajectory in turn, with its own history."""
+
+    def predict(x: FloatArray, k: int, hist: FloatArray) -> FloatArray:
+        out = np.empty((x.shape[0], predictor.delays.m, predictor.system.n))
+        for b in range(x.shape[0]):
+            h = CommandHistory(predictor.delays, hist[b])
+            h.next_step = k  # its window (steps k - d_m .. k - 1) is hist[b]
+            out[b] = predictor.predict(x[b], k, h).P
+        return out
+
+    return predict
 
 
 def _fmt(v: Any, scale: float = 1.0, digits: int = 3) -> str:

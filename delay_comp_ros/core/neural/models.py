@@ -413,6 +413,8 @@ class FNOInference(FastInference):
             self.width, self.k = model.width, k
 
     def __call__(self, q: Tensor, fields: Tensor, phi: Tensor, endpoint: bool) -> Tensor:
+        if q.shape[0] == 1 and endpoint:
+            return self.single(q, fields[0], phi)
         b = q.shape[0]
         const = q @ self.w_q + phi.reshape(-1, 1) * self.w_phi  # (B, 2W)
         x = torch.matmul(fields, self.w_f) + self.base
@@ -436,6 +438,27 @@ class FNOInference(FastInference):
             return q + self.out_scale * out[:, 0]
         s = grid(x.shape[1]).reshape(1, -1, 1)
         return q.unsqueeze(1) + s * self.out_scale * out
+
+    def single(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
+        """P(1) for one sample, (1, n): 2-D matmuls with fused bias adds (fewest kernel calls)."""
+        const = torch.addmm(self.base, fields, self.w_f)
+        x = F.gelu(const + (q @ self.w_q + phi.reshape(1, 1) * self.w_phi))
+        x = torch.addmm(self.lift2[1], x, self.lift2[0])  # (NX, W)
+        last = len(self.blocks) - 1
+        for i, (wb, bias, skip, m1, c1, m2, c2, gate) in enumerate(self.blocks):
+            xs = torch.mm(self.fwd, x).reshape(self.k, 1, 2 * self.width)
+            ys = torch.bmm(xs, wb).reshape(2 * self.k, self.width)
+            if i == last:
+                x = x[-1:]
+                y = torch.addmm(torch.addmm(bias, x, skip), self.inv_end, ys)
+            else:
+                y = torch.addmm(torch.addmm(bias, x, skip), self.inv, ys)
+            y = torch.addmm(c2, F.gelu(torch.addmm(c1, F.gelu(y), m1)), m2)
+            y = torch.addcmul(y, gate, x)
+            x = y if i == last else F.gelu(y)
+        h = F.gelu(torch.addmm(self.proj1[1], x, self.proj1[0]))
+        out = torch.addmm(self.proj2[1], h, self.proj2[0])
+        return q + self.out_scale * out
 
 
 class DeepONetPaperInference(FastInference):
