@@ -144,3 +144,13 @@ def test_unstamped_commands_received_before_their_odometry_are_aligned(sim, tmp_
     assert res.returncode == 0, res.stderr
     fig = json.loads((tmp_path / 'r' / 'replay.json').read_text())
     assert max(fig['max_abs_diff_to_live']) < 1e-9
+
+
+def test_per_step_arrays(sim, sim_bag):
+    table = read_run(sim_bag).per_step()
+    n = sim.u.shape[0]
+    np.testing.assert_array_equal(table['k'], np.arange(n + 1))
+    np.testing.assert_array_equal(table['cmd'][:n], sim.u)
+    assert np.isnan(table['cmd'][n]).all()
+    np.testing.assert_allclose(table['P'][:n], sim.P, atol=1e-12)
+    assert table['status_labels'] == ['t', 'compute_ms', 'e_1', 'e_2', 'fault_flags']

@@ -415,6 +415,41 @@ class Run:
         ok = np.isfinite(t)
         return np.where(ok, np.rint(np.where(ok, t, 0.0) / self.dt), -1).astype(np.int64)
 
+    def per_step(self, delays: Sequence[float] | None = None) -> dict[str, Any]:
+        """Everything on the odometry's step grid (NaN where a step has no sample).
+
+        k (K,), t (K,), x (K, 3), cmd and applied (K, m), P (K, m, 3) indexed by the step
+        that computed it (its target minus D_i), status (K, columns).
+        """
+        k = self.steps(self.odom.t)
+        d = estimate_delays(self) if delays is None else tuple(delays)
+        m = max(len(self.predictions), self.cmd.values.shape[1])
+        p = np.full((k.size, m, 3), np.nan)
+        for i, series in enumerate(self.predictions):
+            if i < len(d) and math.isfinite(d[i]):
+                p[:, i] = _on_grid(k, self.steps(series.t - d[i]), series.values)
+        return {
+            'k': k, 't': self.odom.t, 'x': self.odom.values,
+            'cmd': _on_grid(k, self.steps(self.cmd.t), self.cmd.values),
+            'applied': _on_grid(k, self.steps(self.applied.t), self.applied.values),
+            'P': p,
+            'status': _on_grid(k, self.steps(self.status.t), self.status.values),
+            'status_labels': list(self.status_labels),
+        }
+
+
+def _on_grid(k: NDArray[np.int64], ks: NDArray[np.int64], values: FloatArray) -> FloatArray:
+    """Rows of ``values`` (at steps ks) placed on the step grid k; the first row of a step wins."""
+    out = np.full((k.size, values.shape[1] if values.ndim == 2 else 0), np.nan)
+    if not ks.size or not k.size:
+        return out
+    pos = np.searchsorted(k, ks)
+    ok = (pos < k.size) & (ks >= 0)
+    ok[ok] &= k[pos[ok]] == ks[ok]
+    idx = np.nonzero(ok)[0][::-1]  # reversed: the first sample of a step is written last
+    out[pos[idx]] = values[idx]
+    return out
+
 
 def wrap_angle(a: FloatArray) -> FloatArray:
     """Angles mapped into [-pi, pi)."""
