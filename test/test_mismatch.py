@@ -92,3 +92,35 @@ def test_bad_scales_exit_2(tmp_path):
     )
     assert out.returncode == 2
     assert "scales" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_neural_generalisation_needs_the_opt_in_and_retargets(tmp_path):
+    """A tiny FNO trained at (0.25, 0.6) s is refused at other delays unless opted in."""
+    from delay_comp_ros.core.errors import ConfigError
+    from delay_comp_ros.core.mismatch import ALLOW_OTHER_DELAYS, Study, StudyConfig
+
+    data, models = tmp_path / "data", tmp_path / "models"
+    steps = [
+        ["dataset", "--out", str(data), "--trajectories", "4", "--T", "1", "--no-progress"],
+        *[["train", "--data", str(data / f"p{i}.npz"), "--kind", "fno", "--out",
+           str(models / f"fno_p{i}.pt"), "--epochs", "1", "--batch", "128", "--model-opt",
+           "width=8", "--model-opt", "modes=4", "--model-opt", "layers=1", "--no-progress"]
+          for i in (1, 2)],
+    ]
+    for argv in steps:
+        proc = subprocess.run([*CLI, *argv], capture_output=True, text=True, timeout=120,
+                              check=False)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    paths = [str(models / f"fno_p{i}.pt") for i in (1, 2)]
+    study = Study(StudyConfig(T=1.0, options={"fno": {"model_paths": paths}}))
+    other = make_cells(study.nominal, [(-0.4,), (-0.4,)])
+    with pytest.raises(ConfigError, match="trained for delays"):
+        study.predictor("fno", Delays(other[0].delays, 1e-3))
+    study.cfg.options["fno"][ALLOW_OTHER_DELAYS] = True
+    pred = study.predictor("fno", Delays(other[0].delays, 1e-3))
+    assert pred.delays.steps == (150, 360)
+    assert pred.phi == pytest.approx([0.15, 0.21])  # the windows follow the assumed delays
+    [row] = study.generalisation("fno", other)
+    assert row.plant_delays == pytest.approx((0.15, 0.36)) and row.trajectories == 1
+    assert np.isfinite(row.reference_l2) and row.reference_l2 > 0
+    assert row.l2_rel == pytest.approx(row.l2 / row.reference_l2)
