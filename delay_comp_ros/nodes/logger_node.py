@@ -122,7 +122,11 @@ class LoggerNode(Node):
         self._matched: dict[str, int] = {}
         self.poll_period = float(gp('poll_period').value)
         self.discovery_period = float(gp('discovery_period').value)
-        self._resolve()
+        try:
+            self._resolve()
+        except LoggerError:
+            self.recorder.close()
+            raise
         self.get_logger().info(
             f'recording {len(self._pending) + len(self._subs)} topics to {self.path} '
             f'(flush every {self.flush_period:g} s)')
@@ -207,7 +211,12 @@ class LoggerNode(Node):
                     self.get_logger().warning(
                         f'{topic} has several types {types}; recording {types[0]}')
                 msgtype = types[0]
-            self._subscribe(topic, msgtype)
+                try:
+                    self._subscribe(topic, msgtype)
+                except LoggerError as err:  # a discovered type this node cannot record
+                    self.get_logger().error(f'{topic} not recorded: {err}')
+            else:
+                self._subscribe(topic, msgtype)
             del self._pending[topic]
 
     def _subscribe(self, topic: str, msgtype: str) -> None:
