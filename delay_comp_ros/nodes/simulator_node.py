@@ -15,9 +15,9 @@ Modes (parameter ``mode``):
   command the hold policy decides: ``hold_last`` applies the previous command again (what the
   predictor's command history assumes for a missing step), ``zero`` applies zeros. Misses are
   counted and reported.
-* ``realtime``: a wall-clock timer at 1/dt steps the plant with the latest command received;
-  ticks without a new command are counted as late, skipped timer ticks as missed, and the
-  achieved rate is reported.
+* ``realtime``: a wall-clock tick every dt steps the plant with the latest command received;
+  ticks without a new command are counted as late, ticks that start more than dt after their
+  due time as missed, and the achieved rate is reported.
 
 The node exits with code 0 once t >= T (``T`` > 0), after a short linger so that reliable
 subscribers receive the last messages.
@@ -97,10 +97,7 @@ class SimulatorNode(Node):
             self.diagnostics_period, self._publish_diagnostics, clock=steady
         )
         warn_unknown_parameters(self)
-        self._rt_timer = None
-        if self.mode == "realtime":
-            self._rt_timer = self.create_timer(self.delays.dt, self._realtime_tick, clock=steady)
-            self._rt_timer.cancel()
+        self._missed_ticks = 0
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
@@ -268,26 +265,20 @@ class SimulatorNode(Node):
         self.applied_pub.publish(self._applied)
 
     # -- realtime ----------------------------------------------------------------------------
-    def start_realtime(self) -> None:
-        self._start_wall = time.monotonic()
-        self._ticks = 0
-        assert self._rt_timer is not None
-        self._rt_timer.reset()
-
-    def _realtime_tick(self) -> None:
-        if self.done:
-            return
+    def realtime_tick(self, lateness: float) -> None:
+        """One wall-clock tick: step with the latest command; lateness in s past its due time."""
         self._ticks += 1
+        if lateness > self.delays.dt:
+            self._missed_ticks += 1
         got = self.cmd_ready
         if not got:
             self.counters["late"] += 1
         self.advance(got)
 
     def rate(self) -> tuple[float, int]:
-        """Achieved steps per second and missed timer ticks (realtime)."""
+        """Achieved steps per second and missed ticks (started more than dt late) in realtime."""
         elapsed = max(time.monotonic() - self._start_wall, 1e-9)
-        expected = int(elapsed / self.delays.dt)
-        return self._ticks / elapsed, max(expected - self._ticks, 0)
+        return self._ticks / elapsed, self._missed_ticks
 
     # -- diagnostics -------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -363,9 +354,8 @@ def spin(node: Node) -> None:
         if node.mode == "lockstep":
             _lockstep(node, executor)
         else:
-            node.start_realtime()
-            while not node.done:
-                executor.spin_once(timeout_sec=0.1)
+            _realtime(node, executor)
+            node.counters["missed_ticks"] = node._missed_ticks
         wall = time.monotonic() - start
         node.get_logger().info(
             f"episode done: {node.plant.k} steps in {wall:.3f} s wall "
@@ -378,6 +368,33 @@ def spin(node: Node) -> None:
     finally:
         executor.remove_node(node)
         executor.shutdown()
+
+
+def _realtime(node: SimulatorNode, executor: Any) -> None:
+    """Tick every dt of wall time (monotonic clock); commands are taken between ticks. A tick
+    that falls due while the loop is busy runs at once (counted as missed when more than dt
+    late); after a stall of over a second the schedule restarts from now."""
+    waiter = SubscriptionWaiter(node, node.cmd_sub, executor)
+    period = node.delays.dt
+    node._start_wall = due = time.monotonic()
+    node._ticks = 0
+    due += period
+    try:
+        while not node.done and node.context.ok():
+            now = time.monotonic()
+            if now < due:
+                msg = waiter.take(min(due - now, 0.01))
+                if msg is not None:
+                    node._on_cmd(msg)
+                waiter.service()
+                continue
+            node.realtime_tick(now - due)
+            due += period
+            if now - due > 1.0:
+                node._missed_ticks += int((now - due) / period)
+                due = now + period
+    finally:
+        waiter.destroy()
 
 
 def _lockstep(node: SimulatorNode, executor: Any) -> None:
