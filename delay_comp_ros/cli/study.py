@@ -30,6 +30,7 @@ from ..core.mismatch import (
     make_cells,
     mismatch_table,
     parse_scales,
+    plot_diagonal,
     plot_heatmap,
     results_json,
 )
@@ -208,9 +209,13 @@ def _write(out: Path, args: argparse.Namespace, study: Study,
     for name, rows in general.items():
         if study.nominal.m == 2 and any(r.trajectories for r in rows):
             path = out / f"generalisation_{name}.png"
-            plot_heatmap(rows, path, f"{name} trained at D = {study.nominal.seconds} s, "
-                         "assuming (and plant having) the delays on the axes",
-                         label="L2 / L2 of exact at these delays", who="assumed = plant")
+            title = (f"{name} trained at D = {study.nominal.seconds} s, assuming (and the "
+                     "plant having) other delays")
+            if all(len(set(r.scales)) == 1 for r in rows):
+                plot_diagonal(rows, path, title)
+            else:
+                plot_heatmap(rows, path, title, label="L2 / L2 of exact at these delays",
+                             who="assumed = plant")
             images.append(path.name)
     command = "delay-comp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     data = {

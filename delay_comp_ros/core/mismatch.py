@@ -397,6 +397,40 @@ def plot_heatmap(results: Sequence[CellResult], path: Path, title: str = "",
     plt.close(fig)
 
 
+def plot_diagonal(results: Sequence[CellResult], path: Path, title: str = "",
+                  label: str = "L2 / L2 of exact at these delays") -> None:
+    """Cells where every delay changes alike: ``l2_rel`` and the max e_i against the change."""
+    from .plots import _pyplot
+
+    rows = sorted((r for r in results if r.trajectories), key=lambda r: r.scales[0])
+    s = [100 * r.scales[0] for r in rows]
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    ok = [not r.diverged for r in rows]
+    axes[0].plot([v for v, g in zip(s, ok, strict=True) if g],
+                 [r.l2_rel for r, g in zip(rows, ok, strict=True) if g], "o-")
+    for v, r in zip(s, rows, strict=True):
+        if r.diverged:
+            axes[0].axvline(v, color="red", ls=":", label="diverged")
+    axes[0].axhline(1.0, color="0.5", lw=0.8)
+    axes[0].set_ylabel(label)
+    for i in range(len(rows[0].pred_err_max) if rows else 0):
+        axes[1].semilogy(s, [max(r.pred_err_max[i], 1e-17) for r in rows], "o-",
+                         label=f"max e_{i + 1}")
+    axes[1].set_ylabel("max realised prediction error")
+    axes[1].legend(fontsize=8)
+    ticks = [f"{v:+.0f} %\n" + ", ".join(f"{d:.3f}" for d in (r.plant_delays or ()))
+             for v, r in zip(s, rows, strict=True)]
+    for ax in axes:
+        ax.set_xticks(s, ticks, fontsize=7)
+        ax.set_xlabel("change of every delay; delays [s]")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _panel(plt: Any, fig: Any, ax: Any, grid: FloatArray, state: NDArray[np.int64],
            rows: list[float], cols: list[float], actual: dict[tuple[int, int], tuple[float, ...]],
            title: str, log: bool, who: str) -> None:
