@@ -23,5 +23,5 @@ logger_node:
     min_free_mb: 10.0         # refuse to start with less free space in output_dir
     qos_depth: 10000          # subscription history: messages held between two polls
     reliability: reliable     # reliable | best_effort (must match the publishers)
-    poll_period: 0.005        # s between takes of the queued messages (0.0005 .. 1)
+    poll_period: 0.01         # s between takes of the queued messages (0.0005 .. 1)
     discovery_period: 0.1     # s between graph queries for topics given without a type

@@ -147,7 +147,7 @@ class LoggerNode(Node):
             IntegerRange(from_value=1, to_value=1000000)]))
         d('reliability', 'reliable',
           _descr("subscription reliability: 'reliable' or 'best_effort'"))
-        d('poll_period', 0.005, _descr(
+        d('poll_period', 0.01, _descr(
             'seconds between takes of the queued messages',
             floating_point_range=[FloatingPointRange(from_value=0.0005, to_value=1.0)]))
         d('discovery_period', 0.1, _descr(
