@@ -22,7 +22,7 @@ import numpy as np
 
 from ..core import reproduce as rp
 from ..core.errors import ConfigError
-from ..core.registry import make_predictor
+from ..core.registry import NEURAL_PREDICTORS, make_predictor
 from ..core.scenario import Scenario
 from ..core.simulate import SimResult, build, simulate
 
@@ -65,6 +65,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 def _config(args: argparse.Namespace) -> rp.ReproduceConfig:
     cfg = rp.ReproduceConfig.quick_run() if args.quick else rp.ReproduceConfig()
     cfg.kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+    bad = [k for k in cfg.kinds if k not in NEURAL_PREDICTORS]
+    if bad:
+        raise ConfigError(f"kinds: unknown {bad}; accepted: {', '.join(NEURAL_PREDICTORS)} "
+                          "(or '' for exact and fixed_point only)")
     for key, name in (("trajectories", "trajectories"), ("epochs", "epochs"),
                       ("test_trajectories", "test-trajectories")):
         value = getattr(args, key)
@@ -295,7 +299,9 @@ def run_reproduce(args: argparse.Namespace) -> int:
     run = Run(args, cfg)
     start = time.perf_counter()
     plan: list[tuple[str, str, Callable[[], None]]] = []
-    if not cfg.use_shipped_models:
+    if not cfg.kinds:
+        run.notes.append("no neural operators asked (--kinds ''): exact and fixed_point only")
+    elif not cfg.use_shipped_models:
         plan += [("dataset", "closed loops under exact, sampled into operator pairs",
                   lambda: stage_dataset(run)),
                  ("training", f"{len(cfg.kinds) * 2} operators ({', '.join(cfg.kinds)} x P_1, "
