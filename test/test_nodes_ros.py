@@ -190,3 +190,34 @@ def test_run_rejects_bad_options(args: list[str], expected: str, tmp_path: Path)
     assert proc.returncode == 2, proc.stderr
     assert expected in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+CHAIN3 = """
+simulator_node:
+  ros__parameters: {system: chain3, dt: 0.001, delays: [0.1, 0.25, 0.4], T: 1.0,
+                    x0: [1.0, -0.5, 0.8], initial_history: [0.0, 0.0, 0.0]}
+predictor_node:
+  ros__parameters: {system: chain3, controller: chain3, dt: 0.001, delays: [0.1, 0.25, 0.4],
+                    initial_history: [0.0, 0.0, 0.0], use_sim_time: true}
+logger_node:
+  ros__parameters:
+    topics: ["odom:nav_msgs/msg/Odometry", "cmd_vel:geometry_msgs/msg/Twist",
+             "predictor/status:std_msgs/msg/Float64MultiArray"]
+"""
+
+
+def test_lockstep_three_inputs_reproduces_offline(
+    spawn: Callable[..., Child], tmp_path: Path
+) -> None:
+    config = tmp_path / "chain3.yaml"
+    config.write_text(CHAIN3)
+    summary = run_stack(spawn, tmp_path, "--config", str(config), "--bag-dir", str(tmp_path))
+    data = read_bag_topics(Path(summary["bag"]), ["odom", "cmd_vel"])
+    reference = simulate(Scenario(system="chain3", T=1.0))
+    xs = odom_states(data["odom"])
+    assert xs.shape == reference.x.shape
+    assert np.abs(xs - reference.x).max() <= 1e-9
+    u = np.array([[m.angular.z, m.linear.x, m.linear.y] for m in data["cmd_vel"][:1000]])
+    assert np.abs(u - reference.u).max() <= 1e-9
+    assert len(summary["max_prediction_error"]) == 3
+    assert max(summary["max_prediction_error"]) <= 1e-9

@@ -318,6 +318,16 @@ def _override_text(node: Node, name: str) -> str:
     return repr(override.value) if override is not None else "the value"
 
 
+def check_system(system: Any) -> Any:
+    """The system, if the nodes can carry its state in an Odometry (n = 3: x, y, yaw)."""
+    if system.n != 3 or system.m > len(CMD_FIELDS):
+        raise NodeConfigError(
+            f"parameter 'system': {system.name!r} has n = {system.n}, m = {system.m}; the nodes "
+            f"carry states with n = 3 (x, y, yaw) and up to {len(CMD_FIELDS)} inputs"
+        )
+    return system
+
+
 def config_call(build: Callable[[], T], name: str) -> T:
     """Run a core constructor; its ConfigError becomes a NodeConfigError naming the parameter."""
     try:

@@ -55,6 +55,7 @@ from .common import (
     NodeConfigError,
     OdomSample,
     check_range,
+    check_system,
     config_call,
     declare,
     describe,
@@ -118,7 +119,7 @@ class PredictorNode(Node):
         name = declare(
             self, "system", "unicycle", describe("plant model", choices=list(SYSTEMS), **ro)
         )
-        self.system = make_system(name)
+        self.system = check_system(make_system(name))
         ctrl = declare(
             self,
             "controller",

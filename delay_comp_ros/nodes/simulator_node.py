@@ -49,6 +49,7 @@ from .common import (
     EXIT_RUNTIME,
     NodeConfigError,
     SubscriptionWaiter,
+    check_system,
     config_call,
     declare,
     describe,
@@ -105,7 +106,7 @@ class SimulatorNode(Node):
         self.system_name = declare(
             self, "system", "unicycle", describe("plant model", choices=list(SYSTEMS), **ro)
         )
-        self.system = make_system(self.system_name)
+        self.system = check_system(make_system(self.system_name))
         self.mode = declare(self, "mode", "lockstep", describe("stepping", choices=MODES, **ro))
         dt = declare(self, "dt", 0.001, describe("step length, s", float_range=(1e-6, 1.0), **ro))
         delays = declare(
