@@ -153,3 +153,26 @@ def test_player_drives_a_predictor_to_the_original_commands(live_bag: Path,
           f'{np.abs(replayed[:steps] - original[:steps]).max():.3g}')
     assert len(replayed) >= steps
     np.testing.assert_array_equal(replayed[:steps], original[:steps])
+
+
+def test_player_paces_by_rate_and_selects_topics(live_bag: Path, stack_root: Path) -> None:
+    import re
+
+    from delay_comp_ros.core.bags import bag_topics, iter_messages
+
+    stamps = [s for _, s, _ in iter_messages(live_bag, ['/odom'])]
+    span = (stamps[-1] - stamps[0]) / 1e9
+    stack = Stack(stack_root / 'procs_rate')
+    try:
+        player = stack.node('player', 'bag_player_node', '-p', f'bag:={live_bag}',
+                            '-p', "topics:=['/odom', '/clock']", '-p', "exclude:=['/clock']",
+                            '-p', 'rate:=2.0', '-p', 'wait_for_subscribers:=0')
+        assert player.wait(60) == 0, player.tail()
+    finally:
+        stack.stop_all()
+    played = re.search(r'played (\d+) messages in ([\d.]+) s', player.output())
+    assert played, player.tail()
+    count, elapsed = int(played[1]), float(played[2])
+    print(f'player at rate 2: {count} messages in {elapsed:.2f} s (recording span {span:.2f} s)')
+    assert count == bag_topics(live_bag)['/odom'][1]
+    assert elapsed >= 0.9 * span / 2.0

@@ -144,7 +144,7 @@ class BagPlayerNode(Node):
         count, missed, last_clock = 0, 0, -1
         start_wall, start_bag = time.monotonic(), None
         with AnyReader([self.bag], default_typestore=jazzy_typestore()) as reader:
-            conns = [c for c in reader.connections if c.topic in self.pubs]
+            conns = [c for c in reader.connections if c.topic in self.types]
             for conn, stamp, raw in reader.messages(connections=conns):
                 start_bag = stamp if start_bag is None else start_bag
                 if self.rate > 0:
