@@ -79,3 +79,18 @@ def test_config_call_names_parameter() -> None:
 
     with pytest.raises(common.NodeConfigError, match=r"^parameter 'delays': .*multiple of dt"):
         common.config_call(lambda: Delays((0.25, 0.6005), 1e-3), "delays")
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**40), finite, finite, st.floats(-50.0, 50.0), finite, finite, frames)
+def test_odometry_writer_equals_serialised_message(
+    ns: int, x: float, y: float, theta: float, omega: float, v: float, frame: str
+) -> None:
+    from rclpy.serialization import deserialize_message
+
+    writer = common.OdometryWriter(frame, "base_link")
+    state, twist = np.array([x, y, theta]), np.array([omega, v])
+    raw = writer.write(ns, state, twist)
+    reference = common.make_odometry(frame, "base_link")
+    common.fill_odometry(reference, ns, state, twist)
+    assert deserialize_message(raw, Odometry) == reference

@@ -176,6 +176,40 @@ def parse_odometry_cdr(data: bytes) -> OdomSample:
     return OdomSample(sec * NS + nanosec, frame, child, pose, twist)
 
 
+class OdometryWriter:
+    """Serialised Odometry messages written in place (stamp, pose, twist) from a CDR template.
+
+    Publishing the bytes skips the Python-to-C conversion and serialisation of the message (two
+    36-double covariance arrays): about half the cost of ``publish(msg)``. The template is
+    ``serialize_message`` of a message with the given frames, so encoding and padding are
+    rclpy's; only fixed-size fields are overwritten.
+    """
+
+    def __init__(self, frame_id: str, child_frame_id: str) -> None:
+        from rclpy.serialization import serialize_message
+
+        template = make_odometry(frame_id, child_frame_id)
+        self.buf = bytearray(serialize_message(template))
+        if bytes(self.buf[:2]) != _CDR_LE:
+            raise RuntimeError("Odometry is not serialised as little-endian CDR here")
+        _, off = _cdr_string(self.buf, 8)
+        _, off = _cdr_string(self.buf, off)
+        self._pose = 4 + ((off + 7) & ~7)
+        self._twist = self._pose + 56 + 36 * 8
+
+    def write(self, ns: int, x: FloatArray, twist: FloatArray | None = None) -> bytes:
+        """The message for state x = (x, y, theta) at time ns, twist u = (omega, v)."""
+        sec, nanosec = divmod(ns, NS)
+        qz, qw = yaw_quaternion(float(x[2]))
+        struct.pack_into("<iI", self.buf, 4, sec, nanosec)
+        struct.pack_into("<2d", self.buf, self._pose, float(x[0]), float(x[1]))
+        struct.pack_into("<2d", self.buf, self._pose + 40, qz, qw)
+        if twist is not None:
+            struct.pack_into("<d", self.buf, self._twist, float(twist[1]))
+            struct.pack_into("<d", self.buf, self._twist + 40, float(twist[0]))
+        return bytes(self.buf)
+
+
 def odometry_state(msg: Odometry, previous_theta: float | None) -> FloatArray:
     """State (x, y, theta) of an Odometry message; theta unwrapped against previous_theta."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation

@@ -53,6 +53,7 @@ from delay_comp_ros.core.registry import (
 
 from .common import (
     NodeConfigError,
+    OdometryWriter,
     OdomSample,
     check_range,
     check_system,
@@ -60,9 +61,7 @@ from .common import (
     declare,
     describe,
     dt_to_ns,
-    fill_odometry,
     fill_twist,
-    make_odometry,
     odom_sample,
     parse_odometry_cdr,
     run_node,
@@ -285,7 +284,7 @@ class PredictorNode(Node):
         self.pred_pubs = [
             self.create_publisher(Odometry, f"prediction_{i + 1}", qos) for i in range(m)
         ]
-        self._pred_msgs = [make_odometry(self.odom_frame, self.base_frame) for _ in range(m)]
+        self._pred_msgs = [OdometryWriter(self.odom_frame, self.base_frame) for _ in range(m)]
         self.status_pub = self.create_publisher(Float64MultiArray, "predictor/status", qos)
         self._status = Float64MultiArray()
         labels = status_labels(m)
@@ -375,8 +374,7 @@ class PredictorNode(Node):
             self._pred[i, slot] = p[i]
             self._pred_k[i, slot] = k + d
             if self.publish_predictions:
-                fill_odometry(self._pred_msgs[i], ns + self.delay_ns[i], p[i])
-                self.pred_pubs[i].publish(self._pred_msgs[i])
+                self.pred_pubs[i].publish(self._pred_msgs[i].write(ns + self.delay_ns[i], p[i]))
 
     def _status_row(self, ns: int, k: int, x: np.ndarray, flags: int, start: float) -> None:
         slot = k % self._ring

@@ -48,15 +48,14 @@ from delay_comp_ros.core.registry import SYSTEMS, make_system
 from .common import (
     EXIT_RUNTIME,
     NodeConfigError,
+    OdometryWriter,
     SubscriptionWaiter,
     check_system,
     config_call,
     declare,
     describe,
     dt_to_ns,
-    fill_odometry,
     fill_twist,
-    make_odometry,
     run_node,
     set_result,
     set_stamp,
@@ -219,7 +218,7 @@ class SimulatorNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         cmd_type = TwistStamped if self.use_stamped else Twist
         self.cmd_sub = self.create_subscription(cmd_type, "cmd_vel", self._on_cmd, qos)
-        self._odom = make_odometry(self.odom_frame, self.base_frame)
+        self._odom = OdometryWriter(self.odom_frame, self.base_frame)
         self._applied = TwistStamped()
         self._applied.header.frame_id = self.base_frame
         self._clock_msg = ClockMsg()
@@ -244,9 +243,9 @@ class SimulatorNode(Node):
         """Publish odom and /clock for the current step (X_k at t_k); odom first, since the
         predictor's answer to it is what the lockstep loop waits for."""
         ns = self.plant.k * self.dt_ns
-        fill_odometry(self._odom, ns, self.plant.x, self._applied_prev)
+        raw = self._odom.write(ns, self.plant.x, self._applied_prev)
         self.cmd_ready = False
-        self.odom_pub.publish(self._odom)
+        self.odom_pub.publish(raw)
         if self.publish_clock:
             set_stamp(self._clock_msg.clock, ns)
             self.clock_pub.publish(self._clock_msg)
