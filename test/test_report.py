@@ -130,13 +130,14 @@ def test_replay_reproduces_the_recorded_predictions(sim_bag, tmp_path):
     assert res.returncode == 2 and "predictor: unknown 'nonsense'" in res.stderr
 
 
-def test_unstamped_commands_received_before_their_odometry_are_aligned(sim, tmp_path):
-    # no status topic, every command received 1 us before the odometry it answers, and a
-    # watchdog's zero command after the last step: commands still land on their own steps
-    bag = write_simulation_bag(tmp_path / 'race', sim, skip=('/predictor/status',),
-                               cmd_skew_ns=-1000, trailing_zero_cmd=True)
+@pytest.mark.parametrize('skip', [('/predictor/status',), ()], ids=['no-status', 'status'])
+def test_unstamped_commands_received_before_their_odometry_are_aligned(sim, tmp_path, skip):
+    # every command received 1 us before the odometry it answers, and a watchdog's zero command
+    # after the last step: commands still land on their own steps, the zero on none
+    bag = write_simulation_bag(tmp_path / 'race', sim, skip=skip, cmd_skew_ns=-1000,
+                               trailing_zero_cmd=True)
     run = read_run(bag)
-    assert run.cmd_alignment == 'receive time'
+    assert run.cmd_alignment == ('status rows' if not skip else 'receive time')
     n = sim.u.shape[0]
     np.testing.assert_array_equal(run.steps(run.cmd.t[:n]), np.arange(n))
     assert np.isnan(run.cmd.t[n]) and run.cmd.t.size == n + 1

@@ -630,17 +630,23 @@ def _align_cmd(c: FloatArray, log_ns: NDArray[np.int64], odom: Series,
                status: Series) -> tuple[Series, str]:
     """Step times of the commands: their stamps, else the status rows, else the odometry.
 
-    Unstamped commands pair in order with the status rows when there is one of each per step;
-    otherwise each command belongs to the latest odometry received before it, moved on to the
-    next step when that one is taken and the next odometry arrived within RECEIVE_SKEW_NS; a
-    command that belongs to no step (received more than STALE_CMD_NS after the odometry, or
-    after a step that has its command: a watchdog's zero command) gets t = NaN.
+    The predictor publishes a step's command, then its status row, from one process, so they
+    reach the logger in that order: a status row belongs to the last command received before it
+    (and after the previous row). Without status rows, each command belongs to the latest
+    odometry received before it, moved on to the next step when that one is taken and the next
+    odometry arrived within RECEIVE_SKEW_NS. A command that belongs to no step (a watchdog's
+    zero command, or one received more than STALE_CMD_NS after the odometry) gets t = NaN.
     """
     if c.shape[0] and np.all(np.isfinite(c[:, 0])):
         return Series(c[:, 0], c[:, 1:3], log_ns), 'stamp'
     n = c.shape[0]
-    if n and status.t.shape[0] == n:
-        return Series(status.t.copy(), c[:, 1:3], log_ns), 'status rows'
+    if n and status.t.shape[0]:
+        t = np.full(n, np.nan)
+        row = np.searchsorted(status.log_ns, log_ns, side='left')
+        last = {int(r): i for i, r in enumerate(row.tolist()) if r < status.t.shape[0]}
+        for r, i in last.items():
+            t[i] = status.t[r]
+        return Series(t, c[:, 1:3], log_ns), 'status rows'
     t = np.full(n, np.nan)
     logs = odom.log_ns
     taken = -1
