@@ -124,3 +124,36 @@ def test_simulator_rejects_non_finite_commands(
     assert counters["rejected"] >= 5 and counters["misses"] >= 5, counters
     assert len(odoms) == 21
     assert all(math.isfinite(m.pose.pose.position.x) for m in odoms)
+
+
+def test_predictor_with_sim_time_waits_out_a_paused_simulation(
+    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], ros_probe: RosProbe
+) -> None:
+    from rosgraph_msgs.msg import Clock
+
+    child = spawn(
+        node_cmd(
+            "predictor_node", "--ros-args", "-p", "odom_timeout:=0.3", "-p", "use_sim_time:=true"
+        ),
+        name="predictor",
+    )
+    child.wait_for(r"predictor_node ready", timeout=60)
+    cmds = ros_probe.collect(Twist, "cmd_vel")
+    pub = ros_probe.node.create_publisher(Odometry, "odom", 100)
+    clock_pub = ros_probe.node.create_publisher(Clock, "/clock", 10)
+    assert ros_probe.spin_until(lambda: pub.get_subscription_count() > 0, 30)
+    assert ros_probe.spin_until(lambda: clock_pub.get_subscription_count() > 0, 30)
+    clock = Clock()
+    for k in range(5):
+        common.set_stamp(clock.clock, k * DT_NS)
+        clock_pub.publish(clock)
+        pub.publish(odom(k, (1.0, 1.0, 1.0)))
+        ros_probe.spin(0.01)
+    assert ros_probe.spin_until(lambda: len(cmds) == 5, 10), len(cmds)
+    ros_probe.spin(0.8)  # paused: neither time nor odometry moves
+    assert len(cmds) == 5
+    common.set_stamp(clock.clock, 5 * DT_NS)  # time moves on, odometry does not
+    clock_pub.publish(clock)
+    assert ros_probe.spin_until(lambda: len(cmds) == 6, 3), len(cmds)
+    assert cmds[5].angular.z == 0.0 and cmds[5].linear.x == 0.0
+    assert child.stop(10) == 0

@@ -393,10 +393,18 @@ class PredictorNode(Node):
         self.status_pub.publish(self._status)
 
     # -- watchdog and diagnostics ------------------------------------------------------------
+    @property
+    def _sim_time(self) -> bool:
+        return bool(self.get_parameter("use_sim_time").value)
+
     def _watchdog(self) -> None:
+        """Zero command after odom_timeout s (wall) without sane odometry. With sim time, only
+        while sim time has moved past the last odometry: a paused simulation is not a fault."""
         if self.last_k is None or self.timed_out:
             return
         if time.monotonic() - self.last_sane_wall < self.odom_timeout:
+            return
+        if self._sim_time and self.get_clock().now().nanoseconds <= (self.last_ns or 0):
             return
         self.timed_out = True
         self.zero_pending = True

@@ -422,6 +422,10 @@ def _lockstep_loop(node: SimulatorNode, waiter: SubscriptionWaiter) -> None:
             if msg is not None:
                 node._on_cmd(msg)
             waiter.service()
+        # Whatever else is queued now answered an earlier step (e.g. a command that came after
+        # a miss): drop it, so that it is not taken as the command of the next step.
+        while waiter.take(0.0) is not None:
+            node.counters["stale"] += 1
         node.advance(node.cmd_ready)
 
 
