@@ -123,7 +123,9 @@ class CommandHistory:
     def fill_to(self, k: int) -> int:
         """Hold the last command for steps next_step .. k-1; return how many steps were filled."""
         missing = k - self.next_step
-        for _ in range(max(missing, 0)):
+        held = min(missing, self.length + 1)  # beyond d_m steps the window is all the held value
+        self.next_step += max(missing - held, 0)
+        for _ in range(max(held, 0)):
             self._append(self._buf[self._pos - 1].copy())
         return max(missing, 0)
 

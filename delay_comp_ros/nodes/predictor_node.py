@@ -300,7 +300,12 @@ class PredictorNode(Node):
             return "nonfinite"
         if odom.frame_id != self.odom_frame or odom.child_frame_id != self.base_frame:
             return "wrong_frame"
-        if self.last_ns is not None and odom.stamp_ns <= self.last_ns:
+        if odom.stamp_ns < 0:  # before t = 0: no step of the history
+            return "stamp_not_advancing"
+        if self.last_ns is not None and (
+            odom.stamp_ns <= self.last_ns
+            or (odom.stamp_ns + self.dt_ns // 2) // self.dt_ns <= self.last_k  # same step
+        ):
             return "stamp_not_advancing"
         return None
 
