@@ -462,38 +462,58 @@ class FNOInference(FastInference):
 
 
 class DeepONetPaperInference(FastInference):
-    """The paper's DeepONet with the trunk evaluated once and an endpoint-only last layer."""
+    """The paper's DeepONet, folded: the trunk, the branch's last (linear) layer and the
+    DeepONet product are one 32 x (4 n NX) matrix before the head's ReLU (the head's first layer
+    sees only a rank-32 signal), normalisation and the broadcast channels fold into the first
+    branch layer, and only the endpoint rows of the last layer are kept when asked."""
 
     def __init__(self, model: DeepONetPaper, nx: int) -> None:
         super().__init__(model, nx)
         if nx != model.nx:
             raise ValueError(f"deeponet: grid has {nx} points, model needs {model.nx}")
+        d = torch.float64
         with torch.no_grad():
-            self.trunk_t = (model.trunk(model.points).T).contiguous()  # (W, cin*NX)
-            self.b0 = model.b0.clone()
-            self.branch = [
-                (lin.weight.T.contiguous(), lin.bias.clone())
-                for lin in model.branch
-                if isinstance(lin, nn.Linear)
-            ]
-            self.head1 = (model.head1.weight.T.contiguous(), model.head1.bias.clone())
+            n, c = model.n, model.c
+            lins = [lin for lin in model.branch if isinstance(lin, nn.Linear)]
+            w1 = lins[0].weight.T.to(d).reshape(model.cin, nx, -1)  # (channel, point, W)
+            qs, fs = model.q_std.to(d), model.f_std.to(d)
+            ps = model.phi_std.to(d)
+            a_q = w1[:n].sum(1) / qs.reshape(-1, 1)
+            w_f = w1[n : n + c] / fs.reshape(-1, 1, 1)  # (c, NX, W)
+            a_phi = w1[n + c].sum(0) / ps
+            b1 = (
+                lins[0].bias.to(d)
+                - (model.q_mean.to(d) / qs) @ w1[:n].sum(1)
+                - torch.einsum("j,jlw->w", model.f_mean.to(d) / fs, w1[n : n + c])
+                - (model.phi_mean.to(d) / ps) * w1[n + c].sum(0)
+            )
+            self.first = (
+                w_f.permute(1, 0, 2).reshape(nx * c, -1).float().contiguous(),
+                a_q.float().contiguous(),
+                a_phi.float(),
+                b1.float(),
+            )
+            self.middle = [(lin.weight.T.contiguous(), lin.bias.clone()) for lin in lins[1:-1]]
+            trunk = model.trunk(model.points).to(d).T  # (W, cin NX)
+            h1 = model.head1.weight.T.to(d)  # (cin NX, 4 n NX)
+            g = trunk @ h1
+            w_last, c_last = lins[-1].weight.T.to(d), lins[-1].bias.to(d)
+            hb = model.b0.to(d) * h1.sum(0) + model.head1.bias.to(d) + c_last @ g
+            self.head1 = ((w_last @ g).float().contiguous(), hb.float())
             self.head2 = (model.head2.weight.T.contiguous(), model.head2.bias.clone())
-            rows = torch.arange(model.n) * nx + nx - 1
+            rows = torch.arange(n) * nx + nx - 1
             self.head2_end = (
                 model.head2.weight[rows].T.contiguous(),
                 model.head2.bias[rows].clone(),
             )
 
     def __call__(self, q: Tensor, fields: Tensor, phi: Tensor, endpoint: bool) -> Tensor:
-        model = self.model
-        assert isinstance(model, DeepONetPaper)
-        x = model.flat_input(q, fields, phi)
-        for j, (w, c) in enumerate(self.branch):
-            x = torch.addmm(c, x, w)
-            if j < len(self.branch) - 1:
-                x = F.relu(x)
-        y = torch.addmm(self.b0, x, self.trunk_t)
-        h = F.relu(torch.addmm(self.head1[1], y, self.head1[0]))
+        w_f, a_q, a_phi, b1 = self.first
+        x = torch.addmm(torch.addmm(b1, q, a_q), fields.reshape(fields.shape[0], -1), w_f)
+        x = F.relu(torch.addcmul(x, phi.reshape(-1, 1), a_phi))
+        for w, c in self.middle:
+            x = F.relu(torch.addmm(c, x, w))
+        h = F.relu(torch.addmm(self.head1[1], x, self.head1[0]))
         if endpoint:
             return q + self.out_scale * torch.addmm(self.head2_end[1], h, self.head2_end[0])
         out = torch.addmm(self.head2[1], h, self.head2[0]).reshape(-1, self.n, self.nx)

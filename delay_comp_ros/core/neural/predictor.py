@@ -117,12 +117,12 @@ class NeuralPredictor(Predictor):
             f = np.concatenate([f, np.broadcast_to(tf, (f.shape[0], *tf.shape))], axis=2)
         return f
 
-    @torch.inference_mode()
     def predict_batch(
         self, x: FloatArray, k: int, hist: FloatArray, windows: bool = False
     ) -> tuple[FloatArray, list[FloatArray] | None]:
         """P (B, m, n) for states x (B, n) at step k and histories (B, d_m, m); windows on the
-        dt grid (B, d_i - d_{i-1} + 1, n) per predictor if asked."""
+        dt grid (B, d_i - d_{i-1} + 1, n) per predictor if asked. (The folded weights carry no
+        autograd state, so no inference-mode context is needed.)"""
         t0 = k * self.delays.dt
         q = torch.from_numpy(np.asarray(x, dtype=np.float32).reshape(-1, self.system.n))
         b = q.shape[0]
