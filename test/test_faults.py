@@ -794,3 +794,87 @@ def eval_counters(text: str) -> dict[str, int]:
     match = re.findall(r"counters \{([^}]*)\}", text)
     assert match, text[-2000:]
     return {k.strip(" '"): int(v) for k, v in (p.split(":") for p in match[-1].split(","))}
+
+
+# ---------------------------------------------------------------------------------------------
+# start-up validation (issue 6 item 6): one line naming the item and the fix, exit code 2
+
+
+class TestStartupValidation:
+    NAME = "start-up"
+
+    def test_bad_start_inputs_are_refused_with_one_line(
+        self, tmp_path_factory: pytest.TempPathFactory, faults: FaultTable
+    ) -> None:
+        models = tiny_fno(tmp_path_factory)
+        tmp = tmp_path_factory.mktemp("startup")
+        (tmp / "corrupt.pt").write_bytes(b"\x80\x02not a checkpoint" * 10)
+        (tmp / "bad.yaml").write_text("predictor_node:\n  ros__parameters:\n    dt: [1\n")
+        (tmp / "flat.yaml").write_text("predictor_node:\n  dt: 0.001\n")
+        (tmp / "int.yaml").write_text("predictor_node:\n  ros__parameters:\n    max_v: 2\n")
+        fno = ["-p", "predictor:=fno"]
+        cases = {
+            "model file missing": (
+                [*fno, "-p", f"model_paths:=[{tmp / 'none_p1.pt'},{tmp / 'none_p2.pt'}]"],
+                r"parameter 'predictor': model: '.*none_p1.pt' does not exist; train one",
+            ),
+            "model file corrupt": (
+                [*fno, "-p", f"model_paths:=[{tmp / 'corrupt.pt'},{models[1]}]"],
+                r"model: '.*corrupt.pt' is corrupt or not a checkpoint",
+            ),
+            "model for other delays": (
+                [*fno, "-p", f"model_paths:=[{models[0]},{models[1]}]",
+                 "-p", "delays:=[0.25,0.5]"],
+                r"was trained for delays \[0.25, 0.6\] s, not \[0.25, 0.5\] s; train a model",
+            ),  # fmt: skip
+            "params file missing": (
+                ["--params-file", str(tmp / "none.yaml")],
+                r"--params-file '.*none.yaml': no such file",
+            ),
+            "params file not YAML": (
+                ["--params-file", str(tmp / "bad.yaml")],
+                r"--params-file '.*bad.yaml': not valid YAML at line \d+",
+            ),
+            "params file without ros__parameters": (
+                ["--params-file", str(tmp / "flat.yaml")],
+                r"section 'predictor_node' has no 'ros__parameters' mapping",
+            ),
+            "integer for a float parameter": (
+                ["--params-file", str(tmp / "int.yaml")],
+                r"parameter 'max_v': 2 not accepted; .* \(write 2.0, not 2\)",
+            ),
+        }
+        with stack_env(tmp) as (_domain, _env, spawn):
+            children = {
+                name: spawn([*node("predictor_node"), *args], name.replace(" ", "_"))
+                for name, (args, _) in cases.items()
+            }
+            for name, (_args, pattern) in cases.items():
+                with faults.fault(self.NAME, name) as note:
+                    child = children[name]
+                    rc = child.wait(90)
+                    text = child.output()
+                    errors = [line for line in text.splitlines() if line.startswith("error:")]
+                    assert rc == 2 and len(errors) == 1, text[-1500:]
+                    assert re.search(pattern, errors[0]), errors[0]
+                    assert "Traceback" not in text
+                    short = re.sub(r"'/[^']*/([^'/]+)'", r"'\1'", errors[0][7:])
+                    note["note"] = f"exit 2: {short[:80]}" + ("..." if len(short) > 80 else "")
+
+    def test_unknown_key_warns_and_the_node_runs(
+        self, tmp_path_factory: pytest.TempPathFactory, faults: FaultTable
+    ) -> None:
+        tmp = tmp_path_factory.mktemp("unknown_key")
+        (tmp / "typo.yaml").write_text(
+            "predictor_node:\n  ros__parameters:\n    odom_timout: 0.5\n    max_v: 2.0\n"
+        )
+        with stack_env(tmp) as (_domain, _env, spawn), faults.fault(
+            self.NAME, "unknown key in the parameter file"
+        ) as note:
+            child = spawn([*node("predictor_node"), "--params-file", str(tmp / "typo.yaml")],
+                          "predictor")  # fmt: skip
+            child.wait_for("predictor_node ready", 60)
+            line = child.wait_for(r"parameter 'odom_timout' is not a parameter of "
+                                  r"predictor_node: ignored; did you mean 'odom_timeout'\?", 5)
+            assert child.stop(10) == 0
+            note["note"] = "warning naming the key and 'odom_timeout', the node runs"
