@@ -874,7 +874,7 @@ class TestStartupValidation:
             child = spawn([*node("predictor_node"), "--params-file", str(tmp / "typo.yaml")],
                           "predictor")  # fmt: skip
             child.wait_for("predictor_node ready", 60)
-            line = child.wait_for(r"parameter 'odom_timout' is not a parameter of "
-                                  r"predictor_node: ignored; did you mean 'odom_timeout'\?", 5)
+            child.wait_for(r"parameter 'odom_timout' is not a parameter of "
+                           r"predictor_node: ignored; did you mean 'odom_timeout'\?", 5)
             assert child.stop(10) == 0
             note["note"] = "warning naming the key and 'odom_timeout', the node runs"
