@@ -399,17 +399,26 @@ class SubscriptionWaiter:
     """
 
     def __init__(self, node: Node, sub: Subscription, executor: SingleThreadedExecutor) -> None:
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        from rclpy.signals import SignalHandlerGuardCondition
-
         self.sub, self.executor = sub, executor
-        self._gc = SignalHandlerGuardCondition(context=node.context)
-        self._ws = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
         self._next_service = 0.0
+        self._gc: Any = None
+        self._ws: Any = None
+        try:  # rclpy's own wait_for_message builds its wait set the same way
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            from rclpy.signals import SignalHandlerGuardCondition
+
+            self._gc = SignalHandlerGuardCondition(context=node.context)
+            self._ws = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
+        except (ImportError, AttributeError, TypeError):  # another rclpy: use the executor
+            self._ws = None
 
     def take(self, timeout_s: float) -> Any | None:
-        """The next message, or None after timeout_s (or on a signal / shutdown)."""
+        """The next message, or None after timeout_s (or on a signal / shutdown). Without the
+        bare wait set, the executor runs the subscription's callback and None is returned."""
         ws = self._ws
+        if ws is None:
+            self.executor.spin_once(timeout_sec=max(timeout_s, 0.0))
+            return None
         ws.clear_entities()
         ws.add_subscription(self.sub.handle)
         ws.add_guard_condition(self._gc.handle)
@@ -428,7 +437,8 @@ class SubscriptionWaiter:
             self.executor.spin_once(timeout_sec=0.0)
 
     def destroy(self) -> None:
-        self._gc.destroy()
+        if self._gc is not None:
+            self._gc.destroy()
 
 
 def spin_waiting(
