@@ -431,6 +431,9 @@ def _run_nodes(
     result.update(steps=steps, wall_s=wall, steps_per_s=steps / max(wall, 1e-9))
     result["final_norm_log"] = _final_norm(sim.output())
     result["simulator_counters"] = _counters(sim.output(), "counters")
+    rtt = re.search(r"round trip mean ([0-9.]+) ms max ([0-9.]+) ms", sim.output())
+    if rtt:
+        result["round_trip_ms_mean"], result["round_trip_ms_max"] = map(float, rtt.groups())
     if sim_rc != 0:
         return _fail(f"simulator_node exited with {sim_rc}", sim)
     if plan.logger:
@@ -530,6 +533,11 @@ def print_summary(result: dict[str, Any]) -> None:
             for i, e in enumerate(result["max_prediction_error"])
         )
         print(f"  max realised pred. error  {errs}")
+    if result.get("round_trip_ms_mean") is not None:
+        print(
+            f"  odom -> cmd_vel round trip {result['round_trip_ms_mean']:.3f} ms mean, "
+            f"{result['round_trip_ms_max']:.1f} ms max"
+        )
     if result.get("compute_ms_mean") is not None:
         print(f"  predictor compute         {result['compute_ms_mean']:.4f} ms/step (mean)")
     print(f"  bag                       {result.get('bag', '(not recorded)')}")

@@ -98,6 +98,8 @@ class SimulatorNode(Node):
         )
         warn_unknown_parameters(self)
         self._missed_ticks = 0
+        self._published_at = 0.0
+        self._rtt_sum = self._rtt_max = 0.0
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
@@ -237,6 +239,10 @@ class SimulatorNode(Node):
             return
         self.counters["commands"] += 1
         self.command[:] = u
+        if not self.cmd_ready:
+            rtt = time.perf_counter() - self._published_at
+            self._rtt_sum += rtt
+            self._rtt_max = max(self._rtt_max, rtt)
         self.cmd_ready = True
 
     def publish_state(self) -> None:
@@ -245,6 +251,7 @@ class SimulatorNode(Node):
         ns = self.plant.k * self.dt_ns
         raw = self._odom.write(ns, self.plant.x, self._applied_prev)
         self.cmd_ready = False
+        self._published_at = time.perf_counter()
         self.odom_pub.publish(raw)
         if self.publish_clock:
             set_stamp(self._clock_msg.clock, ns)
@@ -280,6 +287,11 @@ class SimulatorNode(Node):
         elapsed = max(time.monotonic() - self._start_wall, 1e-9)
         return self._ticks / elapsed, self._missed_ticks
 
+    def round_trip_ms(self) -> tuple[float, float]:
+        """Mean and max wall time from publishing odom to receiving its command, ms."""
+        n = max(self.counters["commands"], 1)
+        return self._rtt_sum / n * 1e3, self._rtt_max * 1e3
+
     # -- diagnostics -------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(name="simulator_node: plant", hardware_id=self.get_name())
@@ -298,6 +310,8 @@ class SimulatorNode(Node):
             **c,
             "hold_policy": self.hold_policy,
         }
+        rtt_mean, rtt_max = self.round_trip_ms()
+        values.update(round_trip_ms_mean=f"{rtt_mean:.4f}", round_trip_ms_max=f"{rtt_max:.3f}")
         if self.mode == "realtime":
             rate, missed = self.rate()
             values.update(achieved_rate_hz=round(rate, 2), missed_ticks=missed)
@@ -357,10 +371,11 @@ def spin(node: Node) -> None:
             _realtime(node, executor)
             node.counters["missed_ticks"] = node._missed_ticks
         wall = time.monotonic() - start
+        rtt = node.round_trip_ms()
         node.get_logger().info(
             f"episode done: {node.plant.k} steps in {wall:.3f} s wall "
             f"({node.plant.k / max(wall, 1e-9):.0f} steps/s, cpu {time.process_time():.3f} s), "
-            f"counters {node.counters}, "
+            f"counters {node.counters}, round trip mean {rtt[0]:.3f} ms max {rtt[1]:.1f} ms, "
             f"final |X| = {float(np.linalg.norm(node.plant.x)):.6g}"
         )
         node._publish_diagnostics()
