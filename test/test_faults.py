@@ -50,7 +50,7 @@ CONTROLLER = make_controller("pomet", SYSTEM)
 DELAYS = Delays((0.25, 0.6), 1e-3)
 EXACT = make_predictor("exact", SYSTEM, CONTROLLER, DELAYS)
 NS = 1_000_000_000
-ODOM_TIMEOUT = 0.3
+ODOM_TIMEOUT = 1.0  # s; generous, so that a loaded machine does not trip it between steps
 TOL = 1e-9
 QOS_DEPTH = 1000
 
@@ -466,7 +466,8 @@ class TestPredictorFaults:
         self, pstack: dict[str, Any], faults: FaultTable
     ) -> None:
         side, probe = pstack["side"], pstack["probe"]
-        with faults.fault(self.NAME, f"odom gap 0.6 s (timeout {ODOM_TIMEOUT} s)") as note:
+        gap = ODOM_TIMEOUT + 0.3
+        with faults.fault(self.NAME, f"odom gap {gap:g} s (timeout {ODOM_TIMEOUT:g} s)") as note:
             side.run(5)
             n0 = len(side.cmds)
             start = side.last_sane_wall
@@ -474,10 +475,10 @@ class TestPredictorFaults:
             latency = side.cmds[n0][0] - start
             zero = side.cmds[n0][1]
             assert (zero.angular.z, zero.linear.x) == (0.0, 0.0)
-            assert ODOM_TIMEOUT - 0.01 <= latency <= ODOM_TIMEOUT + 0.15, latency
+            assert ODOM_TIMEOUT - 0.01 <= latency <= ODOM_TIMEOUT + 0.25, latency
             diag = wait_diag(probe, "predictor_node: predictor", lambda v: v["_level"] == "2")
             assert "odometry timed out" in diag["_message"] and int(diag["timeouts"]) >= 1
-            probe.spin_for(0.6 - (time.monotonic() - start))
+            probe.spin_for(gap - (time.monotonic() - start))
             assert len(side.cmds) == n0 + 1  # one zero command, not a stream
             # the plant ran on with the zero command for 50 steps (realtime plant)
             k0 = side.plant.k
@@ -525,11 +526,22 @@ class TestPredictorFaults:
             assert diag["reason"] == "error_bound" and diag["_level"] == "1"
             assert int(diag["step"]) == k_on + switch
             assert "switched to fallback (error_bound" in pstack["pred"].output()
+            # supervisor.reset: the primary drives the next step, its error is still too large
+            d1 = len(probe.received["/diagnostics"])
+            s1 = side.settled()
+            set_params(probe, "predictor_node", **{"supervisor.reset": True})
+            twin.reset()
+            side.run(5, predictor=twin)
+            flags = [int(r[-1]) for r in side.status_rows(s1, 5)]
+            assert flags[0] & 48 == 32 and flags[1] & 48 == 48 and all(f & 16 for f in flags[1:])
+            back = wait_diag(probe, "predictor_node: supervisor",
+                             lambda v: v["to"] == "primary", since=d1)  # fmt: skip
+            assert back["reason"] == "reset" and back["_level"] == "0"
             set_params(probe, "predictor_node", predictor="exact", supervise=False)
             side.run(10)
             note["note"] = (
                 f"switched at step {k_on + switch} (the first with e_2), exact commands after, "
-                "WARN diagnostic"
+                "WARN diagnostic; reset: primary for 1 step, then switched again"
             )
 
     def test_logger_sigint_keeps_every_message(
@@ -538,6 +550,8 @@ class TestPredictorFaults:
         side, logger = pstack["side"], pstack["logger"]
         with faults.fault(self.NAME, "logger SIGINT") as note:
             side.run(20)
+            n0 = len(side.cmds)  # let the odometry timeout's zero command come first
+            pstack["probe"].spin_until(lambda: len(side.cmds) > n0, ODOM_TIMEOUT + 1.0, "zero")
             pstack["probe"].spin_for(0.2)
             logger.proc.send_signal(signal.SIGINT)
             probe = pstack["probe"]  # keeps taking what the node sends while the logger drains

@@ -133,7 +133,10 @@ class Supervision:
     def _report(self, event: SupervisorEvent) -> None:
         to_fallback = event.to == FALLBACK
         log = self.node.get_logger()
-        (log.warn if to_fallback else log.info)(event.text())
+        if to_fallback:  # one call site per severity (rclpy refuses a change between calls)
+            log.warn(event.text())
+        else:
+            log.info(event.text())
         if self._diag_pub is None:
             self._diag_pub = getattr(self.node, "diag_pub", None) or self.node.create_publisher(
                 DiagnosticArray, "/diagnostics", 10
