@@ -56,7 +56,7 @@ def main() -> int:
         configs.append(("2 processes (no logger)", False))
     print(f"lockstep ROS stack, paper scenario, exact predictor, dt = 1 ms, T = {args.T:g} s")
     print(
-        f"{'configuration':<26}{'steps':>7}{'wall s':>9}{'steps/s':>9}{'pred ms':>9}"
+        f"{'configuration':<26}{'steps':>7}{'wall s':>9}{'steps/s':>9}{'rtt ms':>8}{'pred ms':>9}"
         f"{'load':>6}  goal >= {GOAL:.0f} steps/s"
     )
     best = 0.0
@@ -68,8 +68,9 @@ def main() -> int:
                 compute = s.get("compute_ms_mean")
                 rate = s["steps_per_s"]
                 best = max(best, rate) if logger else best
+                rtt = s.get("round_trip_ms_mean", float("nan"))
                 print(
-                    f"{label:<26}{s['steps']:>7}{s['wall_s']:>9.3f}{rate:>9.0f}"
+                    f"{label:<26}{s['steps']:>7}{s['wall_s']:>9.3f}{rate:>9.0f}{rtt:>8.3f}"
                     f"{compute if compute is not None else float('nan'):>9.4f}{load:>6.2f}"
                     f"  {'ok' if rate >= GOAL else 'below goal'}"
                 )
