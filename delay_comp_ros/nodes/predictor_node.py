@@ -235,6 +235,7 @@ class PredictorNode(Node):
                 return set_result(f"parameter 'predictor': {name!r} cannot be used: {err}")
             self.predictor, self.predictor_name, self.dx = predictor, name, dx
             self.fb.predictor = predictor
+            self.last_sane_wall = time.monotonic()  # building it is not an odometry gap
             self.get_logger().info(f"predictor switched to {name}")
         for i, key in enumerate(LIMIT_NAMES):
             if key in values:
