@@ -304,7 +304,7 @@ def run(node: LoggerNode, executor: SingleThreadedExecutor, stop: _Stop) -> None
         time.sleep(max(0.0, node.poll_period - (time.monotonic() - now)))
 
 
-def _drain(node: LoggerNode, quiet_s: float = 0.3, limit_s: float = 5.0) -> None:
+def _drain(node: LoggerNode, quiet_s: float = 0.5, limit_s: float = 5.0) -> None:
     """Take what is still queued until nothing arrives for ``quiet_s`` (at most ``limit_s``)."""
     end = time.monotonic() + limit_s
     last, since = node.recorder.written, time.monotonic()
