@@ -393,6 +393,22 @@ def _start(
     return proc
 
 
+#: the predictor's topics the logger must have matched before step 0, or it misses the first steps
+PREDICTOR_TOPICS = ("cmd_vel", "predictor/status")
+
+
+def _wait_logger_matched(logger: NodeProcess, topics: tuple[str, ...], timeout: float) -> None:
+    """Wait until the logger reports a publisher on each topic ('<topic>: N publisher(s)')."""
+    for topic in topics:
+        pattern = re.compile(rf"{re.escape(topic)}: [1-9]\d* publisher")
+        if logger.wait_for(pattern, timeout) is None:
+            print(
+                f"delay-comp run: warning: the logger has not matched {topic} after "
+                f"{timeout:g} s; the first steps may be missing from the bag",
+                file=sys.stderr,
+            )
+
+
 def _fail(message: str, proc: NodeProcess) -> int:
     print(f"delay-comp run: {message}\n{proc.tail()}", file=sys.stderr)
     return 2 if proc.proc.poll() == 2 else 1
@@ -415,6 +431,8 @@ def _run_nodes(
         return _fail("logger_node did not start", logger)
     if not predictor.wait_for(re.compile(r"predictor_node ready"), startup):
         return _fail("predictor_node did not start", predictor)
+    if logger is not None:
+        _wait_logger_matched(logger, PREDICTOR_TOPICS, 10.0)
     sim = _start("simulator_node", plan, env, log_dir, procs)
     done = sim.wait_for(EPISODE_DONE, episode_timeout(plan, args.timeout))
     if done is None:
