@@ -205,7 +205,8 @@ def describe_models(run: Run) -> None:
                     f"({d.get('size', '?')} pairs; split {r['samples']}), seed "
                     f"{rec.get('seed', '?')}, {rec.get('epochs', '?')} epochs, batch "
                     f"{rec.get('batch', '?')}, lr {rec.get('lr', '?')}, gamma "
-                    f"{rec.get('gamma', '?')}; training wall time "
+                    f"{rec.get('gamma', '?')}, epoch fraction {rec.get('epoch_fraction', 1.0)}; "
+                    "training wall time "
                     f"{wall if wall is None else round(float(wall))} s")
 
 

@@ -411,7 +411,11 @@ def plot_diagonal(results: Sequence[CellResult], path: Path, title: str = "",
                  [r.l2_rel for r, g in zip(rows, ok, strict=True) if g], "o-")
     for v, r in zip(s, rows, strict=True):
         if r.diverged:
-            axes[0].axvline(v, color="red", ls=":", label="diverged")
+            for ax in axes:
+                ax.axvline(v, color="red", ls=":")
+                ax.text(v, 0.5, f"diverged {r.diverged}/{r.trajectories}", color="red",
+                        rotation=90, ha="right", va="center", fontsize=8,
+                        transform=ax.get_xaxis_transform())
     axes[0].axhline(1.0, color="0.5", lw=0.8)
     axes[0].set_ylabel(label)
     for i in range(len(rows[0].pred_err_max) if rows else 0):
