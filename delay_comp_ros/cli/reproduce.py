@@ -330,21 +330,11 @@ def run_reproduce(args: argparse.Namespace) -> int:
 
 
 def write_results(run: Run, wall: float) -> None:
-    """table1.md, table2.md, results.json and README.md."""
+    """results.json, then the Markdown pages rendered from it."""
     command = "delay-comp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     if run.cfg.quick:
         run.notes.append("quick run: sizes far below the paper's; the numbers only show that "
                          "the pipeline works end to end")
-    t1 = rp.table1_markdown(run.results["table1"])
-    t2 = rp.table2_markdown(run.results["table2"])
-    (run.out / "table1.md").write_text(rp.table_file(
-        "Table I: accuracy of the predictor approximations", t1, rp.TABLE1_NOTE, command))
-    (run.out / "table2.md").write_text(rp.table_file(
-        "Table II: computation time (ms)", t2, rp.TABLE2_NOTE, command))
-    fig = run.results["figure1"]
-    caption = ("Closed loop from test initial state 1 under " + ", ".join(fig["predictors"])
-               + "; trajectory L2: " + ", ".join(f"{k} {v:.4f}" for k, v in fig["l2"].items())
-               + ".")
     res = {
         "command": command, "wall_time_s": wall, "config": run.cfg.to_dict(),
         "machine": rp.machine(), "stages": run.stages, "sizes": run.sizes, "notes": run.notes,
@@ -355,6 +345,23 @@ def write_results(run: Run, wall: float) -> None:
         **run.results,
     }
     (run.out / "results.json").write_text(json.dumps(rp.clean_json(res), indent=2))
+    render(run.out)
+
+
+def render(out: Path) -> None:
+    """table1.md, table2.md and README.md from OUT/results.json (figure1.png is beside it)."""
+    res = json.loads((out / "results.json").read_text())
+    command = res["command"]
+    t1 = rp.table1_markdown(res["table1"])
+    t2 = rp.table2_markdown(res["table2"])
+    (out / "table1.md").write_text(rp.table_file(
+        "Table I: accuracy of the predictor approximations", t1, rp.TABLE1_NOTE, command))
+    (out / "table2.md").write_text(rp.table_file(
+        "Table II: computation time (ms)", t2, rp.TABLE2_NOTE, command))
+    fig = res["figure1"]
+    caption = ("Closed loop from test initial state 1 under " + ", ".join(fig["predictors"])
+               + "; trajectory L2: " + ", ".join(f"{k} {v:.4f}" for k, v in fig["l2"].items())
+               + ".")
     md = {"table1_md": t1 + "\n\n" + rp.TABLE1_NOTE, "table2_md": t2 + "\n\n" + rp.TABLE2_NOTE,
           "figure1_caption": caption}
-    (run.out / "README.md").write_text(rp.readme_markdown({**res, **md}))
+    (out / "README.md").write_text(rp.readme_markdown({**res, **md}))

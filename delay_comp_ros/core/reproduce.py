@@ -104,6 +104,23 @@ def _e(v: Any) -> str:
     return f"{v:.2e}" if v is not None and math.isfinite(v) else "—"
 
 
+def finite_l2(row: dict[str, Any], exact: dict[str, Any] | None) -> tuple[str, str]:
+    """Mean L2 over the trajectories whose L2 is finite, and its change against exact's on the
+    same trajectories, when some trajectory of the row is not finite (else the row's own)."""
+    each = row.get("l2_each") or []
+    keep = [i for i, v in enumerate(each) if v is not None and math.isfinite(v)]
+    if not each or len(keep) == len(each):
+        return _f(row["l2_mean"], 4), _pct(row.get("l2_vs_exact_pct"))
+    if not keep:
+        return "— (none finite)", "—"
+    mean = float(np.mean([each[i] for i in keep]))
+    vs = "—"
+    if exact is not None and exact.get("l2_each"):
+        ref = float(np.mean([exact["l2_each"][i] for i in keep]))
+        vs = _pct(100.0 * (mean / ref - 1.0)) + f" (on those {len(keep)})"
+    return f"{mean:.4f} (mean of the {len(keep)} finite of {len(each)})", vs
+
+
 def table1_markdown(rows: list[dict[str, Any]]) -> str:
     """Table I with the paper's figures beside ours (rows from ``evaluate_models``).
 
@@ -115,16 +132,17 @@ def table1_markdown(rows: list[dict[str, Any]]) -> str:
             "avg traj. L2, published conv.", "paper (published conv.)", "L2 vs exact",
             "max e_1 / e_2", "diverged"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    exact = next((r for r in rows if r["predictor"] == "exact"), None)
     for r in rows:
         p: Any = PAPER_TABLE_I.get(r["predictor"], {})
+        l2, vs = finite_l2(r, exact)
         params = r.get("params")
         total = f" (total {sum(params):,})" if isinstance(params, list) else ""
         cells = [
             r["predictor"], _f(params) + total, _f(p.get("params")),
             _f(r.get("train_mse"), 3, 1e6), _f(p.get("train"), 2),
             _f(r.get("val_mse"), 3, 1e6), _f(p.get("val"), 2),
-            _f(r["l2_mean"], 4), _f(r["l2_published_mean"], 3), _f(p.get("l2_pub"), 3),
-            _pct(r.get("l2_vs_exact_pct")),
+            l2, _f(r["l2_published_mean"], 3), _f(p.get("l2_pub"), 3), vs,
             f"{_e(r['e1_max'])} / {_e(r.get('e2_max'))}",
             f"{r['diverged']}/{r['trajectories']}",
         ]
