@@ -67,7 +67,7 @@ class ReproduceConfig:
         return cls(
             trajectories=4, T_data=2.0, epochs=2, batch=64,
             model_opts={"fno": {"width": 8, "modes": 4, "layers": 2},
-                        "deeponet": {"width": 8, "layers": 2}},
+                        "deeponet": {"width": 8}},
             test_trajectories=3, T_test=2.0, table2_samples=50, table2_fixed_point_samples=5,
             T_table2=2.0, quick=True,
         )
