@@ -56,7 +56,10 @@ def commands() -> list[str]:
             path = MODELS_DIR / f"{kind}_p{i}.pt"
             if path.exists():
                 ck = read_checkpoint(path)
-                out.append(f"    {ck['training']['command'].split('/')[-1]}")
+                out.append(
+                    "    "
+                    + ck["training"]["command"].replace("/work/main/", "").replace(".venv/bin/", "")
+                )
                 data_cmd = ck["data"].get("command", "")
     return out + ["", f"Data: `{data_cmd}` (wall time {ck['data'].get('wall_time_s', '?')} s)."]
 

@@ -200,3 +200,26 @@ def test_cli_bad_input_exits_2(tmp_path: Path) -> None:
         assert proc.returncode == 2, (argv, proc.stderr)
         assert "error:" in proc.stderr and "Traceback" not in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_fine_tune_from_checkpoint_with_early_weighting(
+    tiny_models: dict, tiny_data: list[Path]
+) -> None:
+    data = ds.load(tiny_data[0])
+    init = tiny_models["paths"]["deeponet_compact"][0]
+    before, _ = load_checkpoint(init)
+    cfg = TrainConfig(
+        kind="deeponet_compact",
+        epochs=2,
+        batch=32,
+        lr=1e-3,
+        threads=1,
+        init=str(init),
+        early_weight=5.0,
+        early_steps=300,
+    )
+    model, record = train(data, cfg, progress=False, log=lambda s: None)
+    assert torch.equal(model.q_std, before.q_std)  # normalisation kept from the checkpoint
+    assert record["config"]["init"] == str(init) and len(record["epochs"]) == 2
+    with pytest.raises(ConfigError, match="early_weight"):
+        train(data, TrainConfig(kind="fno", early_weight=0.0), progress=False)

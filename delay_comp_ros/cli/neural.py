@@ -92,6 +92,16 @@ def register(sub: Any) -> None:
         help="fraction of the training split drawn anew for each epoch (default 1 = all)",
     )
     p.add_argument(
+        "--early-weight",
+        type=float,
+        default=1.0,
+        help="draw training samples of steps < --early-steps with this weight (default 1)",
+    )
+    p.add_argument("--early-steps", type=int, default=0)
+    p.add_argument(
+        "--init", default="", help="fine-tune from this checkpoint (weights and normalisation)"
+    )
+    p.add_argument(
         "--model-opt",
         type=_kv,
         action="append",
@@ -172,6 +182,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         threads=args.threads,
         epoch_fraction=args.epoch_fraction,
+        early_weight=args.early_weight,
+        early_steps=args.early_steps,
+        init=args.init,
         model=dict(args.model_opt),
     )
     model, record = train(data, cfg, progress=not args.no_progress)

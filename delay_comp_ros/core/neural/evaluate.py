@@ -96,13 +96,16 @@ def _row(
         "predictor": name,
         "l2_mean": float(np.mean(l2)),
         "l2_published_mean": float(np.mean(l2p)),
+        "l2_each": [float(v) for v in l2],
+        "ok_each": [bool(v) for v in (finite & ~big)],
         "final_norm_max": float(np.max(np.linalg.norm(xs[:, -1], axis=-1))),
         "diverged": int(np.sum(~finite | big)),
         "trajectories": int(xs.shape[0]),
         "wall_s": wall,
     }
     for i in range(delays.m):
-        e = np.concatenate([er[i] for er in errs])
+        kept = [er[i] for er, ok in zip(errs, finite & ~big, strict=True) if ok]
+        e = np.concatenate(kept) if kept else np.zeros(0)
         row[f"e{i + 1}_mean"] = float(e.mean()) if e.size else float("nan")
         row[f"e{i + 1}_max"] = float(e.max()) if e.size else float("nan")
     row.update(extra)
@@ -181,8 +184,27 @@ def evaluate_models(
     exact = next((r for r in rows if r["predictor"] == "exact"), None)
     for r in rows:
         if exact is not None:
-            r["l2_vs_exact_pct"] = 100.0 * (r["l2_mean"] / exact["l2_mean"] - 1.0)
+            r["l2_vs_exact_pct"] = l2_vs_exact_pct(r, exact)
     return rows
+
+
+def l2_vs_exact_pct(row: dict[str, Any], exact: dict[str, Any]) -> float:
+    """Mean trajectory L2 against exact's on the same (first len(row)) trajectories, in %."""
+    ok = np.asarray(row.get("ok_each", [True] * len(row["l2_each"])), dtype=bool)
+    ours = np.asarray(row["l2_each"])[ok]
+    ref = np.asarray(exact["l2_each"][: ok.size])[ok]
+    return 100.0 * (float(np.mean(ours)) / float(np.mean(ref)) - 1.0) if ok.any() else float("nan")
+
+
+def _l2_cell(r: dict[str, Any], key: str, digits: int) -> str:
+    """Mean over all trajectories; if some diverged, the mean over the others beside it."""
+    ok = np.asarray(r.get("ok_each", []), dtype=bool)
+    if ok.size and not ok.all():
+        each = r["l2_each"] if key == "l2" else None
+        if each is not None and ok.any():
+            return f"diverged; {np.mean(np.asarray(each)[ok]):.{digits}f} over {int(ok.sum())}"
+        return "diverged"
+    return f"{r[key + '_mean' if key == 'l2' else key]:.{digits}f}"
 
 
 def serial(predictor: Predictor) -> BatchPredict:
@@ -213,7 +235,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     """Markdown table: ours beside the paper's Table I (MSE in 1e-6, per predictor P_1/P_2)."""
     head = (
         "| predictor | params (P1/P2) | paper params | train MSE e-6 | paper | val MSE e-6 | paper "
-        "| test MSE e-6 | L2 | vs exact % | L2 published conv. | paper | e1 mean/max | e2 mean/max "
+        "| test MSE e-6 | L2 | vs exact % (non-diverged) | L2 published conv. | paper "
+        "| e1 mean/max (non-diverged) | e2 mean/max "
         "| diverged | wall s |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -223,9 +246,9 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             f"| {r['predictor']} | {_fmt(r.get('params'))} | {_fmt(paper.get('params'))} "
             f"| {_fmt(r.get('train_mse'), 1e6, 3)} | {_fmt(paper.get('train'), 1.0, 2)} "
             f"| {_fmt(r.get('val_mse'), 1e6, 3)} | {_fmt(paper.get('val'), 1.0, 2)} "
-            f"| {_fmt(r.get('test_mse'), 1e6, 3)} | {r['l2_mean']:.4f} "
+            f"| {_fmt(r.get('test_mse'), 1e6, 3)} | {_l2_cell(r, 'l2', 4)} "
             f"| {r.get('l2_vs_exact_pct', 0.0):+.2f} "
-            f"| {r['l2_published_mean']:.3f} | {_fmt(paper.get('l2_pub'))} "
+            f"| {_l2_cell(r, 'l2_published_mean', 3)} | {_fmt(paper.get('l2_pub'))} "
             f"| {r['e1_mean']:.2e}/{r['e1_max']:.2e} "
             f"| {r.get('e2_mean', 0):.2e}/{r.get('e2_max', 0):.2e} "
             f"| {r['diverged']}/{r['trajectories']} | {r['wall_s']:.1f} |"

@@ -37,6 +37,12 @@ class TrainConfig:
     threads: int = 2
     #: fraction of the training split drawn (anew, without replacement) for each epoch; 1 = all
     epoch_fraction: float = 1.0
+    #: samples of steps < early_steps are drawn with weight early_weight (the closed loop's
+    #: transient: large commands after a zero history, a small share of the uniform sampling)
+    early_weight: float = 1.0
+    early_steps: int = 0
+    #: start from this checkpoint's weights and normalisation (fine-tuning); "" = fresh
+    init: str = ""
     model: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -50,6 +56,8 @@ class TrainConfig:
             ("gamma", 0 < self.gamma <= 1, "a number in (0, 1]"),
             ("threads", self.threads >= 1, "an integer >= 1"),
             ("epoch_fraction", 0 < self.epoch_fraction <= 1, "a number in (0, 1]"),
+            ("early_weight", self.early_weight > 0, "a positive number"),
+            ("early_steps", self.early_steps >= 0, "an integer >= 0"),
         ]
         for name, ok, accepted in checks:
             if not ok:
@@ -64,6 +72,7 @@ class Tensors:
     fields: Tensor
     phi: Tensor
     target: Tensor
+    step: Tensor | None = None
 
     @classmethod
     def of(cls, data: OperatorData) -> Tensors:
@@ -72,6 +81,7 @@ class Tensors:
             torch.as_tensor(data.fields, dtype=torch.float32),
             torch.as_tensor(data.phi, dtype=torch.float32),
             torch.as_tensor(data.target, dtype=torch.float32),
+            torch.as_tensor(data.step),
         )
 
     def __len__(self) -> int:
@@ -111,11 +121,15 @@ def ranges(data: OperatorData) -> dict[str, list[float]]:
 
 
 @torch.no_grad()
-def evaluate(model: OperatorModel, data: Tensors, batch: int = 1024) -> dict[str, float]:
-    """MSE over samples, grid points and state components (the paper's unit), and relative L2
-    of P - Q (sqrt of the summed squared error over summed squared (P - Q))."""
+def evaluate(
+    model: OperatorModel, data: Tensors, batch: int = 1024, early: tuple[int, float] = (0, 1.0)
+) -> dict[str, float]:
+    """MSE over samples, grid points and state components (the paper's unit), relative L2 of
+    P - Q (sqrt of the summed squared error over summed squared (P - Q)), and ``select``: the
+    MSE with samples of steps < early[0] weighted by early[1] (= mse when unweighted)."""
     model.eval()
     sq, ref, count = 0.0, 0.0, 0
+    wsq, wsum = 0.0, 0.0
     for a in range(0, len(data), batch):
         q, f, phi, y = (
             data.q[a : a + batch],
@@ -124,10 +138,20 @@ def evaluate(model: OperatorModel, data: Tensors, batch: int = 1024) -> dict[str
             data.target[a : a + batch],
         )
         err = model(q, f, phi) - y
+        per = err.double().pow(2).mean(dim=(1, 2))
         sq += float(err.double().pow(2).sum())
         ref += float((y - q.unsqueeze(1)).double().pow(2).sum())
         count += err.numel()
-    return {"mse": sq / max(count, 1), "rel_l2": (sq / ref) ** 0.5 if ref > 0 else float("nan")}
+        w = torch.ones_like(per)
+        if early[0] > 0 and data.step is not None:
+            w = torch.where(data.step[a : a + batch] < early[0], early[1], 1.0).double()
+        wsq += float((w * per).sum())
+        wsum += float(w.sum())
+    return {
+        "mse": sq / max(count, 1),
+        "rel_l2": (sq / ref) ** 0.5 if ref > 0 else float("nan"),
+        "select": wsq / max(wsum, 1e-300),
+    }
 
 
 def train(
@@ -147,8 +171,21 @@ def train(
             "data: the train or validation split is empty; generate more trajectories"
         )
     n, c, nx = tr.q.shape[1], tr.fields.shape[2], tr.fields.shape[1]
-    model = build_model(cfg.kind, {"n": n, "c": c, "nx": nx, **cfg.model})
-    model.set_normalisation(normalisation(tr))
+    if cfg.init:
+        from .checkpoint import load_checkpoint
+
+        model, _ = load_checkpoint(cfg.init, kind=cfg.kind)
+        if (model.n, model.c, model.nx) != (n, c, nx):
+            raise ConfigError(
+                f"init: {cfg.init!r} reads (n, c, NX) = {(model.n, model.c, model.nx)}, "
+                f"the data gives {(n, c, nx)}"
+            )
+    else:
+        model = build_model(cfg.kind, {"n": n, "c": c, "nx": nx, **cfg.model})
+        model.set_normalisation(normalisation(tr))
+    weights = None
+    if cfg.early_steps > 0 and cfg.early_weight != 1.0 and tr.step is not None:
+        weights = torch.where(tr.step < cfg.early_steps, cfg.early_weight, 1.0).double()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.gamma)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -158,9 +195,9 @@ def train(
     for epoch in range(1, cfg.epochs + 1):
         t_ep = time.perf_counter()
         train_mse = _epoch(
-            model, tr, opt, cfg.batch, gen, progress, epoch, cfg.epochs, cfg.epoch_fraction
+            model, tr, opt, cfg.batch, gen, progress, epoch, cfg.epochs, cfg.epoch_fraction, weights
         )
-        val = evaluate(model, va)
+        val = evaluate(model, va, early=(cfg.early_steps, cfg.early_weight))
         epochs.append(
             {
                 "epoch": epoch,
@@ -171,8 +208,8 @@ def train(
             }
         )
         sched.step()
-        if val["mse"] < best:
-            best, best_epoch = val["mse"], epoch
+        if val["select"] < best:
+            best, best_epoch = val["select"], epoch
             best_state = copy.deepcopy(model.state_dict())
         say(
             f"epoch {epoch}/{cfg.epochs}  train mse {train_mse:.3e}  val mse {val['mse']:.3e}  "
@@ -209,12 +246,18 @@ def _epoch(
     epoch: int,
     total: int,
     fraction: float = 1.0,
+    weights: Tensor | None = None,
 ) -> float:
-    """One pass in shuffled mini-batches (over a random fraction); returns the mean training MSE."""
+    """One pass in shuffled mini-batches over a random fraction (drawn without replacement,
+    with probabilities proportional to ``weights`` if given); returns the mean training MSE."""
     from tqdm import tqdm
 
     model.train()
-    perm = torch.randperm(len(tr), generator=gen)[: max(1, round(fraction * len(tr)))]
+    count = max(1, round(fraction * len(tr)))
+    if weights is None:
+        perm = torch.randperm(len(tr), generator=gen)[:count]
+    else:
+        perm = torch.multinomial(weights, count, replacement=False, generator=gen)
     acc, seen = 0.0, 0
     bar = tqdm(
         range(0, perm.numel(), batch),
