@@ -62,9 +62,18 @@ def test_fft_and_matmul_spectral_paths_agree() -> None:
         assert torch.allclose(a, b, atol=2e-6), (nx, (a - b).abs().max())
 
 
-@pytest.mark.parametrize("kind", ["fno", "deeponet", "deeponet_compact"])
-def test_fast_inference_is_the_same_function(kind: str) -> None:
-    model = _randomised(build_model(kind, {"n": 3, "c": 3, "nx": 101}), 2)
+@pytest.mark.parametrize(
+    ("kind", "opts"),
+    [
+        ("fno", {}),
+        ("deeponet", {}),
+        ("deeponet", {"layers": 2}),
+        ("deeponet", {"layers": 4}),
+        ("deeponet_compact", {}),
+    ],
+)
+def test_fast_inference_is_the_same_function(kind: str, opts: dict) -> None:
+    model = _randomised(build_model(kind, {"n": 3, "c": 3, "nx": 101, **opts}), 2)
     fast = fast_inference(model, 101)
     for b in (1, 3):
         q, f, phi = _inputs(b, 101, 3, seed=b)

@@ -497,8 +497,13 @@ class DeepONetPaperInference(FastInference):
             trunk = model.trunk(model.points).to(d).T  # (W, cin NX)
             h1 = model.head1.weight.T.to(d)  # (cin NX, 4 n NX)
             g = trunk @ h1
-            w_last, c_last = lins[-1].weight.T.to(d), lins[-1].bias.to(d)
-            hb = model.b0.to(d) * h1.sum(0) + model.head1.bias.to(d) + c_last @ g
+            hb = model.b0.to(d) * h1.sum(0) + model.head1.bias.to(d)
+            self.single_layer = len(lins) == 1  # then the first layer is the (linear) last one
+            if self.single_layer:
+                w_last = torch.eye(g.shape[0], dtype=d)
+            else:
+                w_last = lins[-1].weight.T.to(d)
+                hb = hb + lins[-1].bias.to(d) @ g
             self.head1 = ((w_last @ g).float().contiguous(), hb.float())
             self.head2 = (model.head2.weight.T.contiguous(), model.head2.bias.clone())
             rows = torch.arange(n) * nx + nx - 1
@@ -510,7 +515,9 @@ class DeepONetPaperInference(FastInference):
     def __call__(self, q: Tensor, fields: Tensor, phi: Tensor, endpoint: bool) -> Tensor:
         w_f, a_q, a_phi, b1 = self.first
         x = torch.addmm(torch.addmm(b1, q, a_q), fields.reshape(fields.shape[0], -1), w_f)
-        x = F.relu(torch.addcmul(x, phi.reshape(-1, 1), a_phi))
+        x = torch.addcmul(x, phi.reshape(-1, 1), a_phi)
+        if not self.single_layer:
+            x = F.relu(x)
         for w, c in self.middle:
             x = F.relu(torch.addmm(c, x, w))
         h = F.relu(torch.addmm(self.head1[1], x, self.head1[0]))
