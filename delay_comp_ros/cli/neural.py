@@ -171,7 +171,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     from ..core.neural.dataset import load
     from ..core.neural.train import TrainConfig, ranges, train
 
-    data = load(args.data)
     cfg = TrainConfig(
         kind=args.kind,
         epochs=args.epochs,
@@ -187,6 +186,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         init=args.init,
         model=dict(args.model_opt),
     )
+    cfg.validate()
+    data = load(args.data)
     model, record = train(data, cfg, progress=not args.no_progress)
     dc = data.config
     meta = {

@@ -158,7 +158,9 @@ def evaluate_models(
             paths = default_model_paths(name, delays.m)
             if models_dir:
                 paths = [Path(models_dir) / p.name for p in paths]
-            pred = NeuralPredictor(system, controller, delays, kind=name, model_paths=list(paths))
+            pred = NeuralPredictor(
+                system, controller, delays, kind=name, model_paths=list(paths), threads=threads
+            )
 
             def batch_predict(x: FloatArray, k: int, h: FloatArray, pr: Any = pred) -> FloatArray:
                 return pr.predict_batch(x, k, h)[0]

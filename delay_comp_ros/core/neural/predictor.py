@@ -45,10 +45,17 @@ class NeuralPredictor(Predictor):
         model_paths: list[str | Path] | None = None,
         nx: int | None = None,
         models: list[tuple[OperatorModel, dict[str, Any]]] | None = None,
+        threads: int | None = 1,
     ) -> None:
         """Load one checkpoint per predictor (default: the shipped ones), or take ``models``
         as (model, checkpoint-like dict) pairs already in memory; nx: grid (default the model's)."""
         super().__init__(system, controller, delays)
+        if threads is not None:
+            # process-wide: batch-1 steps are a chain of small operations, and extra intra-op
+            # threads only add wake-up latency (up to 100x slower on a loaded machine)
+            if not (isinstance(threads, int) and threads >= 1):
+                raise ConfigError(f"threads: {threads!r} not accepted; give an integer >= 1")
+            torch.set_num_threads(threads)
         if kind not in KINDS:
             raise ConfigError(
                 f"predictor: {kind!r} is not a neural predictor; accepted: {', '.join(KINDS)}"
@@ -157,12 +164,14 @@ class NeuralPredictor(Predictor):
 def make_neural_predictor(
     name: str, system: System, controller: Controller, delays: Delays, **options: Any
 ) -> NeuralPredictor:
-    """Registry hook: options ``model_paths`` (one per P_i) and ``nx`` (grid); others ignored."""
+    """Registry hook: options ``model_paths`` (one per P_i), ``nx`` (grid), ``threads`` (torch
+    intra-op threads, default 1); others ignored."""
     return NeuralPredictor(
         system,
         controller,
         delays,
         kind=name,
         model_paths=options.get("model_paths"),
+        threads=options.get("threads", 1),
         nx=options.get("nx"),
     )

@@ -181,7 +181,13 @@ def train(
                 f"the data gives {(n, c, nx)}"
             )
     else:
-        model = build_model(cfg.kind, {"n": n, "c": c, "nx": nx, **cfg.model})
+        try:
+            model = build_model(cfg.kind, {"n": n, "c": c, "nx": nx, **cfg.model})
+        except (TypeError, ValueError, RuntimeError) as exc:
+            msg = str(exc).splitlines()[0][:120]
+            raise ConfigError(
+                f"model-opt: {cfg.model} not accepted for {cfg.kind!r} ({msg})"
+            ) from None
         model.set_normalisation(normalisation(tr))
     weights = None
     if cfg.early_steps > 0 and cfg.early_weight != 1.0 and tr.step is not None:
