@@ -33,7 +33,12 @@ def run_stack(
 def test_lockstep_reproduces_offline_simulation(
     spawn: Callable[..., Child], tmp_path: Path
 ) -> None:
-    summary = run_stack(spawn, tmp_path, "--T", "2", "--bag-dir", str(tmp_path / "bags"))
+    # a loaded machine can stall the episode's end past the default odometry timeout (0.5 s
+    # wall), whose zero command is then one cmd_vel more than status rows: give it room
+    summary = run_stack(
+        spawn, tmp_path, "--T", "2", "--bag-dir", str(tmp_path / "bags"),
+        "--param", "predictor_node:odom_timeout:=5.0",
+    )
     bag = Path(summary["bag"])
     data = read_bag_topics(bag, ["odom", "cmd_vel", "applied_cmd", "clock", "predictor/status"])
     reference = simulate(Scenario(T=2.0, x0=(1.0, 1.0, 1.0)))
