@@ -177,6 +177,15 @@ def stage_training(run: Run) -> None:
         f"options {c.model_opts or 'the paper configuration'}")
 
 
+def _shown(path: Path) -> str:
+    """A path relative to the working folder or the repository when it lies inside one."""
+    resolved = Path(path).resolve()
+    for base in (Path.cwd(), Path(__file__).resolve().parents[2]):
+        if resolved.is_relative_to(base):
+            return str(resolved.relative_to(base))
+    return str(resolved)
+
+
 def describe_models(run: Run) -> None:
     """Record what the evaluated checkpoints are (sizes, training record)."""
     from ..core.neural.checkpoint import read_checkpoint
@@ -187,7 +196,7 @@ def describe_models(run: Run) -> None:
         for path in run.model_paths(kind):
             ck = read_checkpoint(path)
             tr = ck["training"]
-            rows.append({"path": str(path), "parameters": int(ck["parameter_count"]),
+            rows.append({"path": _shown(path), "parameters": int(ck["parameter_count"]),
                          "config": ck["config"], "errors": tr.get("errors"),
                          "train_wall_s": tr.get("wall_time_s"), "samples": tr.get("samples"),
                          "recipe": tr.get("config"), "data": ck.get("data")})
