@@ -66,6 +66,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--nx", type=int, default=101, help="model grid points per window (default 101)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--input-resampling",
+        default="point",
+        help="held inputs onto the grid: point (zero-order hold samples, default) or average "
+        "(cell averages); stored in the data and in checkpoints trained on it",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_dataset)
 
@@ -158,6 +164,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         sample_fraction=args.fraction,
         nx=args.nx,
         seed=args.seed,
+        input_resampling=args.input_resampling,
     )
     paths, wall = generate_and_save(cfg, args.out, progress=not args.no_progress)
     for path in paths:
@@ -202,6 +209,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             data.fields.shape[2] - (len(dc["delays"]) - dc["predictor_index"] + 1)
         ),
         "ranges": ranges(data.subset("train")),
+        "input_resampling": dc.get("input_resampling", "point"),
         "training": record,
         "data": {**dc, "path": str(args.data), "size": len(data)},
     }

@@ -5,7 +5,8 @@ initial states uniform in x0 +/- halfwidth, a uniform disturbance on the state d
 initial history. A fraction of the steps of each trajectory is sampled; for each sampled step k
 the exact cascade is re-run from the measured X_k and the history of commands (so the targets
 are the predictor operator's outputs, not the disturbed future), and one sample per predictor
-P_i is written: Q, the in-flight inputs U_i..U_m on the model grid (zero-order hold), the time
+P_i is written: Q, the in-flight inputs U_i..U_m on the model grid (zero-order hold point
+samples, or cell averages with ``input_resampling = "average"``, see ``grids``), the time
 features along the window (i >= 2), phi, and P_i on the grid (linear between dt points).
 
 File format (``numpy.savez``, one file per predictor, ``p{i}.npz`` with i from 1):
@@ -35,6 +36,7 @@ from ..errors import ConfigError
 from ..registry import make_controller, make_system
 from ..simulate import simulate_batch
 from ..systems import System
+from . import grids
 
 FloatArray = NDArray[np.float64]
 SPLITS = {"train": 0, "val": 1, "test": 2}
@@ -57,6 +59,7 @@ class DatasetConfig:
     nx: int = 101
     seed: int = 0
     split: tuple[float, float, float] = (0.7, 0.15, 0.15)
+    input_resampling: str = "point"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -77,6 +80,7 @@ class DatasetConfig:
         for name, ok, accepted in checks:
             if not ok:
                 raise ConfigError(f"{name}: {getattr(self, name)!r} not accepted; give {accepted}")
+        grids.check_resampling(self.input_resampling)
 
 
 @numba.njit(parallel=True)
@@ -94,11 +98,16 @@ def _pairs(
     f_out: Any,
     p_out: Any,
     cascade: Any,
+    average: bool,
+    avg_w: Any,
+    avg_span: Any,
 ) -> None:
     """Operator samples for every (traj[r], step[r]) and every window i (see module doc).
 
     q_out (m, S, n); f_out (m, S, nx, m) (channels i..m-1 used); p_out (m, S, nx, n);
-    cascade: the compiled exact cascade of the system/controller pair (``kernels.build``).
+    cascade: the compiled exact cascade of the system/controller pair (``kernels.build``);
+    average: inputs by cell average with weights avg_w (m, nx, W) over the window's steps
+    avg_span[i, g, 0] .. avg_span[i, g, 1] - 1 (relative to lo), else by point sampling.
     """
     m, length, n = steps.size, hist0.shape[0], xs.shape[2]
     for r in prange(traj.size):
@@ -123,7 +132,13 @@ def _pairs(
                 for j in range(n):
                     p_out[i, r, g, j] = (1.0 - a) * path[left, j] + a * path[left + 1, j]
                 for ll in range(i, m):
-                    f_out[i, r, g, ll] = hist[length + left - steps[ll], ll]
+                    if average:
+                        acc = 0.0
+                        for j in range(avg_span[i, g, 0], avg_span[i, g, 1]):
+                            acc += avg_w[i, g, j] * hist[length + lo + j - steps[ll], ll]
+                        f_out[i, r, g, ll] = acc
+                    else:
+                        f_out[i, r, g, ll] = hist[length + left - steps[ll], ll]
             lo = hi
 
 
@@ -186,6 +201,7 @@ def _assemble(
     p = np.empty((m, n_s, nx, n), dtype=np.float32)
     kern = kernels.build(system.step_kernel, controller.kappa_kernel)
     hist0 = np.zeros((delays.max_steps, m))
+    avg_w, avg_span = _average_tables(delays.steps, nx)
     _pairs(
         xs,
         us,
@@ -200,6 +216,9 @@ def _assemble(
         f,
         p,
         kern.cascade,
+        cfg.input_resampling == "average",
+        avg_w,
+        avg_span,
     )
     s = np.linspace(0.0, 1.0, nx)
     out = []
@@ -227,6 +246,21 @@ def _assemble(
             }
         )
     return out
+
+
+def _average_tables(steps: tuple[int, ...], nx: int) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Cell-average weights of every window, padded to (m, nx, W), and each row's nonzero
+    span (m, nx, 2) as [first, last + 1) step relative to the window start."""
+    m = len(steps)
+    mats = [grids.average_matrix(*grids.window_bounds(steps, i), nx) for i in range(m)]
+    w = np.zeros((m, nx, max(a.shape[1] for a in mats)))
+    span = np.zeros((m, nx, 2), dtype=np.int64)
+    for i, a in enumerate(mats):
+        w[i, :, : a.shape[1]] = a
+        nz = a > 0
+        span[i, :, 0] = nz.argmax(axis=1)
+        span[i, :, 1] = a.shape[1] - nz[:, ::-1].argmax(axis=1)
+    return w, span
 
 
 def _split_trajectories(

@@ -4,7 +4,11 @@ Window i covers prediction steps lo = d_{i-1} .. hi = d_i (d_0 = 0); grid point 
 sits at the fractional step lo + s_l (hi - lo).
 
 * held inputs are sampled by zero-order hold: the command acting at step
-  j_l = clip(floor(lo + s_l (hi - lo)), lo, hi - 1), the convention of ``fixed_point``;
+  j_l = clip(floor(lo + s_l (hi - lo)), lo, hi - 1), the convention of ``fixed_point``
+  ("point", the default); or, with ``input_resampling = "average"``, by cell average: grid
+  point l gets the overlap-weighted mean of the held commands over its cell
+  [s_l - h/2, s_l + h/2] (h the grid spacing) clipped to the window, so no command is skipped
+  and oscillations faster than the grid are averaged instead of aliased;
 * state trajectories (targets, and windows returned to callers) are interpolated linearly
   between the dt points, and back from the grid to the dt points the same way.
 
@@ -15,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ..errors import ConfigError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -29,6 +35,33 @@ def zoh_index(lo: int, hi: int, nx: int) -> IntArray:
     """Prediction step whose held command acts at each grid point (nx,)."""
     pos = lo + np.linspace(0.0, 1.0, nx) * (hi - lo)
     return np.clip(np.floor(pos + 1e-9).astype(np.int64), lo, max(hi - 1, lo))
+
+
+RESAMPLINGS = ("point", "average")
+
+
+def check_resampling(name: str) -> str:
+    """The name, or ConfigError listing the accepted ones."""
+    if name not in RESAMPLINGS:
+        raise ConfigError(
+            f"input_resampling: {name!r} not accepted; give one of {', '.join(RESAMPLINGS)}"
+        )
+    return name
+
+
+def average_matrix(lo: int, hi: int, nx: int) -> FloatArray:
+    """Cell-average weights (nx, hi - lo): row l averages the commands held on steps lo..hi-1
+    over [s_l - h/2, s_l + h/2] clipped to the window (rows sum to 1)."""
+    width = hi - lo
+    if width < 1:
+        raise ValueError(f"window ({lo}, {hi}) has no step")
+    centre = np.linspace(0.0, 1.0, nx) * width
+    half = 0.5 * width / (nx - 1)
+    a = np.clip(centre - half, 0.0, width)[:, None]
+    b = np.clip(centre + half, 0.0, width)[:, None]
+    j = np.arange(width, dtype=np.float64)[None, :]
+    overlap = np.clip(np.minimum(b, j + 1.0) - np.maximum(a, j), 0.0, None)
+    return overlap / overlap.sum(axis=1, keepdims=True)
 
 
 def interp_weights(lo: int, hi: int, nx: int) -> tuple[IntArray, FloatArray]:
@@ -47,6 +80,13 @@ def history_rows(steps: tuple[int, ...], i: int, nx: int) -> IntArray:
     lo, hi = window_bounds(steps, i)
     j = zoh_index(lo, hi, nx)
     return np.stack([steps[-1] + j - steps[ll] for ll in range(i, len(steps))], axis=1)
+
+
+def history_slices(steps: tuple[int, ...], i: int) -> list[tuple[int, int]]:
+    """For inputs i..m-1: the (start, stop) rows of the history window holding the commands
+    acting at prediction steps lo..hi-1 of window i (see ``history_rows``)."""
+    lo, hi = window_bounds(steps, i)
+    return [(steps[-1] + lo - steps[ll], steps[-1] + hi - steps[ll]) for ll in range(i, len(steps))]
 
 
 def grid_to_steps(values: FloatArray, n_points: int) -> FloatArray:

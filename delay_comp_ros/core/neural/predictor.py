@@ -2,8 +2,10 @@
 
 P_1 from the measured X_k and the commands in flight, then P_i from P_{i-1}(1) (continuity
 enforced: the next window starts exactly where the previous one ends), each window's inputs
-sampled from the command history onto the model grid by zero-order hold (see ``grids``), the
-time channels along the window for i >= 2. Only P_i(1) is computed unless windows are asked.
+sampled from the command history onto the model grid by zero-order hold, or by cell average
+for checkpoints whose ``input_resampling`` is "average" (see ``grids``; checkpoints without the
+field keep point sampling), the time channels along the window for i >= 2. Only P_i(1) is
+computed unless windows are asked.
 """
 
 from __future__ import annotations
@@ -98,6 +100,15 @@ class NeuralPredictor(Predictor):
         self.phi_t = [torch.tensor([p], dtype=torch.float32) for p in self.phi]
         self.s = np.linspace(0.0, 1.0, nx)
         self.n_tf = [int(c.get("time_features", 0)) for c in self.checkpoints]
+        self.resampling = [
+            grids.check_resampling(str(c.get("input_resampling", "point")))
+            for c in self.checkpoints
+        ]
+        self.avg = [
+            grids.average_matrix(lo, hi, nx).T if mode == "average" else None
+            for (lo, hi), mode in zip(self.bounds, self.resampling, strict=True)
+        ]
+        self.slices = [grids.history_slices(steps, i) for i in range(self.delays.m)]
         for i, mdl in enumerate(self.models):
             want = (self.delays.m - i) + self.n_tf[i]
             if mdl.c != want:
@@ -117,7 +128,17 @@ class NeuralPredictor(Predictor):
 
     def fields(self, i: int, t0: float, hist: FloatArray) -> FloatArray:
         """Model input fields of window i, (B, NX, c), from histories (B, d_m, m)."""
-        f = hist[:, self.rows[i], self.cols[i]]
+        avg = self.avg[i]
+        if avg is None:
+            f = hist[:, self.rows[i], self.cols[i]]
+        else:
+            f = np.stack(
+                [
+                    hist[:, a:b, ll] @ avg
+                    for ll, (a, b) in zip(self.cols[i], self.slices[i], strict=True)
+                ],
+                axis=2,
+            )
         if self.n_tf[i]:
             lo = self.bounds[i][0]
             tf = self.controller.time_features(t0 + lo * self.delays.dt + self.s * self.phi[i])
