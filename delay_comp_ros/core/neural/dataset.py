@@ -38,6 +38,14 @@ from ..simulate import simulate_batch
 from ..systems import System
 from . import grids
 
+
+def command_line() -> str:
+    """The running command as a user types it: the program's name without its folder."""
+    prog = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "delay-comp"
+    if prog.endswith(".py") or prog in ("-c", "-m"):
+        prog = "delay-comp"
+    return " ".join([prog, *sys.argv[1:]])
+
 FloatArray = NDArray[np.float64]
 SPLITS = {"train": 0, "val": 1, "test": 2}
 
@@ -361,5 +369,5 @@ def generate_and_save(
     start = time.perf_counter()
     parts = generate(cfg, progress)
     wall = time.perf_counter() - start
-    paths = save(parts, out_dir, {"wall_time_s": round(wall, 2), "command": " ".join(sys.argv)})
+    paths = save(parts, out_dir, {"wall_time_s": round(wall, 2), "command": command_line()})
     return paths, wall

@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from ..errors import ConfigError
-from .dataset import OperatorData
+from .dataset import OperatorData, command_line
 from .models import KINDS, OperatorModel, build_model
 
 
@@ -236,7 +236,7 @@ def train(
         "wall_time_s": wall,
         "errors": errors,
         "samples": {"train": len(tr), "val": len(va), "test": len(te)},
-        "command": " ".join(sys.argv),
+        "command": command_line(),
         "torch": str(torch.__version__),
     }
     return model, record
