@@ -87,8 +87,6 @@ class ExactPredictor(Predictor):
         self.compiled = step_fn is not None and kappa_fn is not None
         self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
         self._steps = delays.steps_array()
-        self._p = np.empty((system.m, system.n))
-        self._u = np.empty(system.m)
         self._traj = np.empty((delays.max_steps + 1, system.n))
 
     def predict(
