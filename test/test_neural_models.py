@@ -46,6 +46,7 @@ def _inputs(b: int, nx: int, c: int, seed: int = 0) -> tuple[torch.Tensor, ...]:
 def test_parameter_counts_match_the_paper() -> None:
     assert FNO1d(3, 2).parameter_count() == 42_211  # neuraloperator's count, complex weights once
     assert FNO1d(3, 3).parameter_count() == 42_275  # P_2: two time channels instead of U_1
+    assert FNO1d(3, 2, head="integral").parameter_count() == 42_211  # the head adds none
     assert DeepONetPaper(3, 2).parameter_count() == 1_124_824
     assert DeepONetCompact(3, 2).parameter_count() < 60_000
 
@@ -66,6 +67,7 @@ def test_fft_and_matmul_spectral_paths_agree() -> None:
     ("kind", "opts"),
     [
         ("fno", {}),
+        ("fno", {"head": "integral"}),
         ("deeponet", {}),
         ("deeponet", {"layers": 2}),
         ("deeponet", {"layers": 4}),

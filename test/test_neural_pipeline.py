@@ -223,3 +223,56 @@ def test_fine_tune_from_checkpoint_with_early_weighting(
     assert record["config"]["init"] == str(init) and len(record["epochs"]) == 2
     with pytest.raises(ConfigError, match="early_weight"):
         train(data, TrainConfig(kind="fno", early_weight=0.0), progress=False)
+
+
+def test_on_policy_dataset_pairs_the_networks_loop_with_exact_targets(
+    tiny_models: dict, tiny_data: list[Path]
+) -> None:
+    from delay_comp_ros.core.neural.evaluate import rollout_batch
+    from delay_comp_ros.core.neural.predictor import NeuralPredictor
+
+    folder = tiny_models["paths"]["fno"][0].parent
+    cfg = ds.DatasetConfig(trajectories=6, T=1.5, sample_fraction=0.2, nx=33, seed=3,
+                           split=(0.5, 0.25, 0.25), rollout="fno", rollout_models=str(folder))
+    p1, p2 = (ds.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={})
+              for part in ds.generate(cfg, progress=False))
+    base = ds.load(tiny_data[0])
+    assert len(p1) == len(base)  # same seeds: same loops, steps and split, other commands
+    np.testing.assert_array_equal(p1.split, base.split)
+    assert not np.allclose(p1.fields[base.step > 300], base.fields[base.step > 300], atol=1e-3)
+    system, controller = make_system("unicycle"), make_controller("pomet")
+    delays = Delays(DELAYS, 1e-3)
+    rng = np.random.default_rng(cfg.seed)
+    x0 = np.asarray(cfg.x0_center) + rng.uniform(-0.2, 0.2, (6, 3))
+    seeds = rng.integers(0, 2**31 - 1, 6)
+    net = NeuralPredictor(system, controller, delays, kind="fno",
+                          model_paths=tiny_models["paths"]["fno"])
+    xs, _, us = rollout_batch(system, controller, delays, x0, 1500,
+                              lambda x, k, h: net.predict_batch(x, k, h)[0], 0.2, seeds)
+    exact = make_predictor("exact", system, controller, delays)
+    for r in (0, 123, len(p1) - 1):
+        b, k = int(p1.traj[r]), int(p1.step[r])
+        hist = CommandHistory(delays, np.zeros(2), capacity=2000)
+        for j in range(k):
+            hist.record(j, us[b, j])
+        pred = exact.predict(xs[b, k], k, hist)
+        np.testing.assert_allclose(p1.q[r], xs[b, k], atol=1e-12)
+        np.testing.assert_allclose(p1.target[r, -1], pred.P[0], atol=1e-6)
+        np.testing.assert_allclose(p2.target[r, -1], pred.P[1], atol=1e-6)
+
+
+def test_training_on_several_files(tiny_data: list[Path], tmp_path: Path) -> None:
+    out = tmp_path / "m.pt"
+    argv = ["train", "--data", str(tiny_data[0]), "--data", str(tiny_data[0]), "--kind", "fno",
+            "--out", str(out), "--epochs", "1", "--batch", "64", "--threads", "1",
+            "--model-opt", "width=8", "--model-opt", "layers=1", "--model-opt", 'head="integral"',
+            "--no-progress"]
+    proc = subprocess.run([sys.executable, "-m", "delay_comp_ros.cli", *argv],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    _, ck = load_checkpoint(out)
+    base = len(ds.load(tiny_data[0]))
+    assert ck["data"]["size"] == 2 * base and len(ck["training"]["errors_by_data"]) == 2
+    assert ck["config"]["head"] == "integral"
+    with pytest.raises(ConfigError, match="predictor_index"):
+        ds.concatenate([ds.load(p) for p in tiny_data], [str(p) for p in tiny_data])

@@ -17,15 +17,17 @@ from delay_comp_ros.core.neural.train import Tensors, evaluate
 KINDS = ("fno", "deeponet", "deeponet_compact")
 #: re-measured MSE on the check sample may exceed the card's validation MSE by this factor at most
 TOLERANCE = 2.0
-CHECK = ds.DatasetConfig(trajectories=3, T=10.0, sample_fraction=0.02, seed=2024)
 
 
 @cache
-def check_sample() -> tuple[Tensors, ...]:
-    """600 pairs per predictor from 3 closed loops with seeds unseen in training (seed 0)."""
+def check_sample(resampling: str) -> tuple[Tensors, ...]:
+    """600 pairs per predictor from 3 closed loops with seeds unseen in training (seed 0), the
+    inputs resampled as the model reads them."""
+    check = ds.DatasetConfig(trajectories=3, T=10.0, sample_fraction=0.02, seed=2024,
+                             input_resampling=resampling)
     return tuple(
         Tensors.of(ds.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={}))
-        for part in ds.generate(CHECK, progress=False)
+        for part in ds.generate(check, progress=False)
     )
 
 
@@ -41,7 +43,8 @@ def test_shipped_model_meets_its_card(kind: str, index: int) -> None:
         path, system="unicycle", delays=(0.25, 0.6), predictor_index=index, kind=kind
     )
     card_val = ckpt["training"]["errors"]["val_mse"]
-    measured = evaluate(model, check_sample()[index - 1])["mse"]
+    sample = check_sample(ckpt.get("input_resampling", "point"))[index - 1]
+    measured = evaluate(model, sample)["mse"]
     assert np.isfinite(measured) and measured <= TOLERANCE * card_val, (
         kind,
         index,

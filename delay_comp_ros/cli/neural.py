@@ -72,6 +72,17 @@ def register(sub: Any) -> None:
         help="held inputs onto the grid: point (zero-order hold samples, default) or average "
         "(cell averages); stored in the data and in checkpoints trained on it",
     )
+    p.add_argument(
+        "--rollout",
+        default="exact",
+        help="predictor closing the loops: exact (default) or a neural kind (fno, deeponet, "
+        "deeponet_compact) for on-policy pairs; the targets are always the exact operator's",
+    )
+    p.add_argument(
+        "--rollout-models",
+        default="",
+        help="folder with the rollout's {kind}_p{i}.pt (default: the shipped models)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_dataset)
 
@@ -81,7 +92,13 @@ def register(sub: Any) -> None:
         description="Defaults are the paper's recipe (AdamW 1e-3, wd 1e-4, "
         "ExponentialLR 0.93, batch 32, 30 epochs, MSE).",
     )
-    p.add_argument("--data", required=True, help="a p{i}.npz written by `delay-comp dataset`")
+    p.add_argument(
+        "--data",
+        required=True,
+        action="append",
+        help="a p{i}.npz written by `delay-comp dataset`; repeat to train on several files of "
+        "the same predictor (e.g. exact and on-policy rollouts)",
+    )
     p.add_argument("--kind", default="fno", help="fno, deeponet or deeponet_compact")
     p.add_argument("--out", required=True, help="checkpoint path (.pt)")
     p.add_argument("--epochs", type=int, default=30)
@@ -165,6 +182,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         nx=args.nx,
         seed=args.seed,
         input_resampling=args.input_resampling,
+        rollout=args.rollout,
+        rollout_models=args.rollout_models,
     )
     paths, wall = generate_and_save(cfg, args.out, progress=not args.no_progress)
     for path in paths:
@@ -175,8 +194,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from ..core.neural.checkpoint import save_checkpoint
-    from ..core.neural.dataset import load
-    from ..core.neural.train import TrainConfig, ranges, train
+    from ..core.neural.dataset import concatenate, load
+    from ..core.neural.train import Tensors, TrainConfig, evaluate, ranges, train
 
     cfg = TrainConfig(
         kind=args.kind,
@@ -194,8 +213,16 @@ def cmd_train(args: argparse.Namespace) -> int:
         model=dict(args.model_opt),
     )
     cfg.validate()
-    data = load(args.data)
+    files = [load(path) for path in args.data]
+    data = concatenate(files, list(args.data))
     model, record = train(data, cfg, progress=not args.no_progress)
+    if len(files) > 1:
+        record["errors_by_data"] = [
+            {"path": path, "rollout": part.config.get("rollout", "exact"),
+             **{f"{s}_{k}": v for s in ("val", "test") if len(part.subset(s))
+                for k, v in evaluate(model, Tensors.of(part.subset(s))).items()}}
+            for path, part in zip(args.data, files, strict=True)
+        ]
     dc = data.config
     meta = {
         "system": dc["system"],
@@ -211,7 +238,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "ranges": ranges(data.subset("train")),
         "input_resampling": dc.get("input_resampling", "point"),
         "training": record,
-        "data": {**dc, "path": str(args.data), "size": len(data)},
+        "data": {**dc, "path": ", ".join(args.data), "size": len(data)},
     }
     out = save_checkpoint(args.out, model, meta)
     e = record["errors"]

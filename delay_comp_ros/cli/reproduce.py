@@ -53,7 +53,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--kinds", default="fno,deeponet",
                    help="neural operators (default fno,deeponet)")
     p.add_argument("--trajectories", type=int, default=None, help="dataset trajectories")
-    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--epochs", type=int, default=None,
+                   help="override the epochs of every training stage")
+    p.add_argument("--recipe", default="shipped", choices=sorted(rp.RECIPES),
+                   help="training recipe: shipped (that of the shipped models, the model card; "
+                   "default) or paper (30 epochs, batch 32, lr 1e-3, gamma 0.93 for every kind)")
     p.add_argument("--test-trajectories", type=int, default=None, help="Table I closed loops")
     p.add_argument("--seed", type=int, default=0, help="dataset and training seed (default 0)")
     p.add_argument("--test-seed", type=int, default=1000, help="held-out test seed (default 1000)")
@@ -80,6 +84,7 @@ def _config(args: argparse.Namespace) -> rp.ReproduceConfig:
         raise ConfigError(f"threads: {args.threads} not accepted; give an integer >= 1")
     cfg.seed, cfg.test_seed, cfg.train_threads = args.seed, args.test_seed, args.threads
     cfg.use_shipped_models = args.use_shipped_models
+    cfg.recipe = args.recipe
     cfg.figure_predictors = ("exact", *cfg.kinds)
     return cfg
 
@@ -126,55 +131,118 @@ class Run:
 
 
 def stage_dataset(run: Run) -> None:
-    """SPEC §4 dataset via the dataset module (``delay-comp dataset``)."""
+    """SPEC §4 datasets via the dataset module (``delay-comp dataset``), one per input
+    resampling the recipe's kinds train on."""
+    c = run.cfg
+    run.results["dataset"] = {}
+    for resampling in sorted({rp.resampling_of(c.recipe, kind) for kind in c.kinds}):
+        info, wall, dcfg = _make_dataset(run, run.data_dir / resampling, resampling)
+        run.results["dataset"][resampling] = {"config": dcfg, "files": info, "wall_s": wall}
+        run.sizes.append(
+            f"dataset ({resampling} inputs, {wall:.1f} s): {c.trajectories} closed loops x "
+            f"{c.T_data} s under the exact predictor, x0 = (1, 1, 1) + U(-0.2, 0.2)^3, "
+            f"disturbance U(-{c.noise}, {c.noise}) on dX/dt, 20 % of the steps sampled, NX = "
+            f"{c.nx}, seed {c.seed}; pairs per predictor: "
+            + "; ".join(f"P_{i + 1} {d['samples']:,} (train {d['train']:,} / val {d['val']:,} / "
+                        f"test {d['test']:,})" for i, d in enumerate(info)))
+
+
+def _make_dataset(run: Run, out: Path, resampling: str, rollout: str = "exact",
+                  rollout_models: str = "") -> tuple[list[dict[str, Any]], float, dict[str, Any]]:
+    """One ``delay-comp dataset`` into out; per-file split sizes, wall time, configuration."""
     from ..core.neural.dataset import DatasetConfig, generate_and_save
 
     c = run.cfg
     dcfg = DatasetConfig(trajectories=c.trajectories, T=c.T_data, noise=c.noise, nx=c.nx,
-                         seed=c.seed)
-    paths, wall = generate_and_save(dcfg, run.data_dir, progress=run.progress)
+                         seed=c.seed, input_resampling=resampling, rollout=rollout,
+                         rollout_models=rollout_models)
+    paths, wall = generate_and_save(dcfg, out, progress=run.progress)
     info = []
     for path in paths:
         with np.load(path) as z:
             split = z["split"]
-        info.append({"path": str(path), "samples": int(split.size),
+        info.append({"path": _shown(path), "samples": int(split.size),
                      "train": int((split == 0).sum()), "val": int((split == 1).sum()),
                      "test": int((split == 2).sum())})
-    run.results["dataset"] = {"config": dcfg.__dict__, "files": info, "wall_s": wall}
-    run.sizes.append(
-        f"dataset: {c.trajectories} closed loops x {c.T_data} s under the exact predictor, "
-        f"x0 = (1, 1, 1) + U(-0.2, 0.2)^3, disturbance U(-{c.noise}, {c.noise}) on dX/dt, 20 % "
-        f"of the steps sampled, NX = {c.nx}, seed {c.seed}; pairs per predictor: "
-        + "; ".join(f"P_{i + 1} {d['samples']:,} (train {d['train']:,} / val {d['val']:,} / "
-                    f"test {d['test']:,})" for i, d in enumerate(info)))
+    return info, wall, dcfg.__dict__
+
+
+def _train_argv(kind: str, data: list[Path], out: Path, st: dict[str, Any], seed: int,
+                init: Path | None) -> list[str]:
+    """``delay-comp train`` arguments of one stage for one predictor."""
+    argv = [a for d in data for a in ("--data", str(d))]
+    argv = ["train", *argv, "--kind", kind, "--out", str(out), "--seed", str(seed)]
+    for key in ("epochs", "batch", "lr", "gamma", "epoch_fraction", "early_weight",
+                "early_steps"):
+        if key in st:
+            argv += ["--" + key.replace("_", "-"), str(st[key])]
+    for key, value in st.get("model", {}).items():
+        argv += ["--model-opt", f"{key}={json.dumps(value)}"]
+    if init is not None:
+        argv += ["--init", str(init)]
+    return argv
+
+
+def _run_trainings(argvs: list[list[str]], threads: int) -> None:
+    """The trainings of one stage, side by side when there are threads for each (one thread
+    each: small models gain little from a second one), else one after the other."""
+    import subprocess
+
+    parallel = threads >= len(argvs)
+    each = max(1, threads // len(argvs)) if parallel else threads
+    cmds = [[sys.executable, "-m", "delay_comp_ros.cli", *argv, "--threads", str(each),
+             "--no-progress"] for argv in argvs]
+    groups = [cmds] if parallel else [[cmd] for cmd in cmds]
+    for group in groups:
+        procs = [subprocess.Popen(cmd) for cmd in group]
+        for proc, cmd in zip(procs, group, strict=True):
+            if proc.wait() != 0:
+                for other in procs:
+                    other.kill()
+                raise ConfigError(f"training: `delay-comp {' '.join(cmd[3:])}` failed "
+                                  f"(exit {proc.returncode})")
 
 
 def stage_training(run: Run) -> None:
-    """One ``delay-comp train`` per kind and predictor (parsed by the command's own parser)."""
-    from . import build_parser
-
+    """The recipe's ``delay-comp train`` stages for every kind and predictor (P_1, P_2 side by
+    side), with on-policy datasets between stages where the recipe asks for them."""
     c = run.cfg
     assert run.models_dir is not None
     trained = []
     for kind in c.kinds:
-        for i, path in enumerate(run.model_paths(kind), start=1):
-            argv = ["train", "--data", str(run.data_dir / f"p{i}.npz"), "--kind", kind,
-                    "--out", str(path), "--epochs", str(c.epochs), "--batch", str(c.batch),
-                    "--lr", str(c.lr), "--gamma", str(c.gamma), "--seed", str(c.seed),
-                    "--threads", str(c.train_threads)]
-            for key, value in c.model_opts.get(kind, {}).items():
-                argv += ["--model-opt", f"{key}={json.dumps(value)}"]
-            if not run.progress:
-                argv.append("--no-progress")
-            args = build_parser().parse_args(argv)
-            if args.func(args):
-                raise ConfigError(f"training: `delay-comp {' '.join(argv)}` failed")
-            trained.append({"path": str(path), "command": "delay-comp " + " ".join(argv)})
+        stages = rp.recipe_stages(c.recipe, kind, c.quick, c.epochs)
+        finals = run.model_paths(kind)
+        base = run.data_dir / rp.resampling_of(c.recipe, kind)
+        data = [[base / f"p{i}.npz"] for i in range(1, len(finals) + 1)]
+        previous: list[Path] | None = None
+        for n, st in enumerate(stages, start=1):
+            if st.get("on_policy"):
+                if previous is None:
+                    raise ConfigError(f"recipe: {kind} stage {n} is on-policy but has no "
+                                      "previous stage to close the loops")
+                out = run.work / "on_policy" / f"{kind}_stage{n}"
+                info, wall, _ = _make_dataset(run, out, rp.resampling_of(c.recipe, kind),
+                                              rollout=kind, rollout_models=str(previous[0].parent))
+                data = [[*d, out / f"p{i}.npz"] for i, d in enumerate(data, start=1)]
+                run.sizes.append(f"{kind} stage {n}: on-policy dataset ({wall:.1f} s), loops "
+                                 f"closed by the stage-{n - 1} {kind}: "
+                                 + "; ".join(f"P_{i} {d['samples']:,}"
+                                             for i, d in enumerate(info, start=1)))
+            outs = finals if n == len(stages) else [
+                run.work / "stages" / f"stage{n}" / p.name for p in finals]
+            for path in outs:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            argvs = [_train_argv(kind, d, o, st, c.seed, previous[i] if st.get("init") and
+                                 previous else None)
+                     for i, (d, o) in enumerate(zip(data, outs, strict=True))]
+            _run_trainings(argvs, c.train_threads)
+            trained += [{"path": _shown(o), "stage": n, "command": "delay-comp " + " ".join(a)}
+                        for a, o in zip(argvs, outs, strict=True)]
+            previous = outs
+        run.sizes.append(f"training {kind} ({c.recipe} recipe): " + "; ".join(
+            f"stage {n}: " + ", ".join(f"{k} {v}" for k, v in st.items())
+            for n, st in enumerate(stages, start=1)) + f"; seed {c.seed}")
     run.results["trained_models"] = trained
-    run.sizes.append(
-        f"training: AdamW lr {c.lr}, weight decay 1e-4, ExponentialLR gamma {c.gamma}, batch "
-        f"{c.batch}, {c.epochs} epochs, MSE, seed {c.seed}, {c.train_threads} threads; model "
-        f"options {c.model_opts or 'the paper configuration'}")
 
 
 def _shown(path: Path) -> str:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 import platform
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,57 @@ FIGURE_COLOURS = {"exact": "black", "fixed_point": "tab:green", "fno": "tab:blue
                   "published": "tab:red"}
 
 
+#: One training recipe = the stages of ``delay-comp train`` per kind, in order. Keys are train
+#: options (epochs, batch, lr, gamma, epoch_fraction, early_weight, early_steps, model), plus
+#: "init": start from the previous stage's checkpoint, "on_policy": add pairs from loops closed
+#: by the previous stage's models (``delay-comp dataset --rollout KIND``), and per kind
+#: "input_resampling" of its dataset. SHIPPED is the recipe of the shipped models (model card).
+RECIPES: dict[str, dict[str, list[dict[str, Any]]]] = {
+    "paper": {
+        kind: [{"epochs": 30, "batch": 32, "lr": 1e-3, "gamma": 0.93}]
+        for kind in ("fno", "deeponet", "deeponet_compact")
+    },
+    "shipped": {
+        "fno": [
+            {"epochs": 20, "batch": 128, "lr": 2e-3, "gamma": 0.82, "epoch_fraction": 0.25,
+             "model": {"head": "integral"}, "input_resampling": "average"},
+        ],
+        "deeponet": [
+            {"epochs": 12, "batch": 128, "lr": 1e-3, "gamma": 0.75, "epoch_fraction": 0.25},
+            {"init": True, "epochs": 12, "batch": 128, "lr": 5e-4, "gamma": 0.8,
+             "epoch_fraction": 0.25, "early_weight": 10, "early_steps": 1500},
+        ],
+        "deeponet_compact": [
+            {"epochs": 60, "batch": 128, "lr": 2e-3, "gamma": 0.93, "epoch_fraction": 0.5,
+             "early_weight": 10, "early_steps": 1500},
+        ],
+    },
+}
+#: options of every stage of a quick run (tiny models, 2 epochs)
+QUICK_STAGE = {"epochs": 2, "batch": 64, "epoch_fraction": 1.0}
+QUICK_MODELS = {"fno": {"width": 8, "modes": 4, "layers": 2}, "deeponet": {"width": 8},
+                "deeponet_compact": {"width": 8}}
+
+
+def recipe_stages(recipe: str, kind: str, quick: bool, epochs: int | None) -> list[dict[str, Any]]:
+    """The training stages of one kind: the recipe's, shrunk for a quick run, epochs overridden."""
+    stages = [dict(st, model=dict(st.get("model", {}))) for st in RECIPES[recipe][kind]]
+    for st in stages:
+        if quick:
+            st.update(QUICK_STAGE)
+            st["model"].update(QUICK_MODELS[kind])
+            if "early_steps" in st:
+                st["early_steps"] = 200
+        if epochs is not None:
+            st["epochs"] = epochs
+    return stages
+
+
+def resampling_of(recipe: str, kind: str) -> str:
+    """Input resampling of the dataset a kind trains on."""
+    return str(RECIPES[recipe][kind][0].get("input_resampling", "point"))
+
+
 @dataclass
 class ReproduceConfig:
     """Sizes and seeds of a run; defaults are the paper's (SPEC §4, §5)."""
@@ -45,11 +96,9 @@ class ReproduceConfig:
     nx: int = 101
     seed: int = 0
     kinds: tuple[str, ...] = ("fno", "deeponet")
-    epochs: int = 30
-    batch: int = 32
-    lr: float = 1e-3
-    gamma: float = 0.93
-    model_opts: dict[str, dict[str, Any]] = field(default_factory=dict)
+    recipe: str = "shipped"
+    #: overrides the epochs of every training stage when set
+    epochs: int | None = None
     train_threads: int = 2
     test_trajectories: int = 25
     test_seed: int = 1000
@@ -65,11 +114,8 @@ class ReproduceConfig:
     def quick_run(cls) -> ReproduceConfig:
         """The same pipeline at a size CI affords (well under a minute on 2 cores)."""
         return cls(
-            trajectories=4, T_data=2.0, epochs=2, batch=64,
-            model_opts={"fno": {"width": 8, "modes": 4, "layers": 2},
-                        "deeponet": {"width": 8}},
-            test_trajectories=3, T_test=2.0, table2_samples=50, table2_fixed_point_samples=5,
-            T_table2=2.0, quick=True,
+            trajectories=4, T_data=2.0, test_trajectories=3, T_test=2.0, table2_samples=50,
+            table2_fixed_point_samples=5, T_table2=2.0, quick=True,
         )
 
     def to_dict(self) -> dict[str, Any]:

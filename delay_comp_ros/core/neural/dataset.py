@@ -68,6 +68,11 @@ class DatasetConfig:
     seed: int = 0
     split: tuple[float, float, float] = (0.7, 0.15, 0.15)
     input_resampling: str = "point"
+    #: the predictor that closes the loops: "exact" (SPEC §4), or a neural kind whose
+    #: checkpoints lie in ``rollout_models`` ("" = the shipped ones). Targets are always the
+    #: exact operator's on the visited states and histories (on-policy data, DAgger-style).
+    rollout: str = "exact"
+    rollout_models: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -89,6 +94,12 @@ class DatasetConfig:
             if not ok:
                 raise ConfigError(f"{name}: {getattr(self, name)!r} not accepted; give {accepted}")
         grids.check_resampling(self.input_resampling)
+        from .models import KINDS
+
+        if self.rollout != "exact" and self.rollout not in KINDS:
+            raise ConfigError(
+                f"rollout: {self.rollout!r} not accepted; give exact or one of {', '.join(KINDS)}"
+            )
 
 
 @numba.njit(parallel=True)
@@ -174,22 +185,82 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
     step = np.concatenate([np.sort(rng.choice(n_steps, per, replace=False)) for _ in range(n_traj)])
     traj = np.repeat(np.arange(n_traj), per)
     split_of_traj = _split_trajectories(n_traj, cfg.split, rng)
-    bar = _bar(progress, n_traj)
-    xs_all = np.empty((n_traj, n_steps + 1, system.n))
-    us_all = np.empty((n_traj, n_steps, system.m))
-    chunk = max(1, min(n_traj, 20))
-    for a in range(0, n_traj, chunk):  # chunks only to show progress
-        res = simulate_batch(
-            system, controller, delays, x0[a : a + chunk], n_steps, cfg.noise, seeds[a : a + chunk]
-        )
-        xs_all[a : a + chunk], us_all[a : a + chunk] = res.x, res.u
-        bar.update(min(chunk, n_traj - a))
-    bar.close()
-    if not np.all(np.isfinite(xs_all)):
+    xs_all, us_all = _closed_loops(cfg, system, controller, delays, x0, seeds, progress)
+    bad = ~np.isfinite(xs_all).all(axis=(1, 2)) | (
+        np.abs(np.nan_to_num(xs_all, nan=np.inf)).max(axis=(1, 2)) > 50.0
+    )
+    if bad.any() and cfg.rollout == "exact":
         raise ConfigError(
             "dataset: a simulated trajectory is not finite; lower noise or check delays"
         )
+    if bad.any():
+        print(
+            f"dataset: {int(bad.sum())} of {n_traj} loops closed by {cfg.rollout} diverged; "
+            "their pairs are left out",
+            file=sys.stderr,
+        )
+        keep = ~bad[traj]
+        traj, step = traj[keep], step[keep]
+        xs_all[bad], us_all[bad] = 0.0, 0.0
     return _assemble(cfg, system, controller, delays, xs_all, us_all, traj, step, split_of_traj)
+
+
+def _closed_loops(
+    cfg: DatasetConfig,
+    system: System,
+    controller: Controller,
+    delays: Delays,
+    x0: FloatArray,
+    seeds: NDArray[np.int64],
+    progress: bool,
+) -> tuple[FloatArray, FloatArray]:
+    """States (B, N+1, n) and commands (B, N, m) of the loops closed by ``cfg.rollout``."""
+    n_traj, n_steps = x0.shape[0], round(cfg.T / cfg.dt)
+    xs_all = np.empty((n_traj, n_steps + 1, system.n))
+    us_all = np.empty((n_traj, n_steps, system.m))
+    chunk = max(1, min(n_traj, 20 if cfg.rollout == "exact" else 50))
+    rollout = None if cfg.rollout == "exact" else _neural_rollout(cfg, system, controller, delays)
+    bar = _bar(progress, n_traj)
+    for a in range(0, n_traj, chunk):  # chunks only to show progress
+        part = slice(a, a + chunk)
+        if rollout is None:
+            res = simulate_batch(
+                system, controller, delays, x0[part], n_steps, cfg.noise, seeds[part]
+            )
+            xs_all[part], us_all[part] = res.x, res.u
+        else:
+            xs_all[part], us_all[part] = rollout(x0[part], n_steps, seeds[part])
+        bar.update(min(chunk, n_traj - a))
+    bar.close()
+    return xs_all, us_all
+
+
+def _neural_rollout(
+    cfg: DatasetConfig, system: System, controller: Controller, delays: Delays
+) -> Any:
+    """rollout(x0, n_steps, seeds) -> (xs, us) closed by the neural predictor."""
+    from .evaluate import rollout_batch
+    from .predictor import NeuralPredictor, default_model_paths
+
+    paths = default_model_paths(cfg.rollout, delays.m)
+    if cfg.rollout_models:
+        paths = [Path(cfg.rollout_models) / p.name for p in paths]
+    pred = NeuralPredictor(
+        system, controller, delays, kind=cfg.rollout, model_paths=list(paths), threads=1
+    )
+
+    def predict(x: FloatArray, k: int, h: FloatArray) -> FloatArray:
+        return pred.predict_batch(x, k, h)[0]
+
+    def rollout(
+        x0: FloatArray, n_steps: int, seeds: NDArray[np.int64]
+    ) -> tuple[FloatArray, FloatArray]:
+        xs, _, us = rollout_batch(
+            system, controller, delays, x0, n_steps, predict, cfg.noise, seeds
+        )
+        return xs, us
+
+    return rollout
 
 
 def _assemble(
@@ -359,6 +430,36 @@ def load(path: str | Path) -> OperatorData:
             f"data: {str(path)!r} is not a dataset file written by `delay-comp dataset` "
             f"({type(exc).__name__}: {exc})"
         ) from None
+    return OperatorData(**arrays, config=config)
+
+
+#: configuration keys that must agree for datasets to be trained on together
+COMPATIBLE_KEYS = (
+    "system", "controller", "delays", "dt", "nx", "predictor_index", "window_steps",
+    "input_resampling",
+)
+
+
+def concatenate(parts: list[OperatorData], names: list[str]) -> OperatorData:
+    """Several files of one predictor as one dataset (each keeps its own split); ConfigError
+    naming the file and key when their generating configurations disagree."""
+    first = parts[0].config
+    for part, name in zip(parts[1:], names[1:], strict=True):
+        for key in COMPATIBLE_KEYS:
+            if part.config.get(key) != first.get(key):
+                raise ConfigError(
+                    f"data: {name!r} has {key} = {part.config.get(key)!r}, {names[0]!r} has "
+                    f"{first.get(key)!r}; train together only files of the same predictor, "
+                    "grid and delays"
+                )
+    if len(parts) == 1:
+        return parts[0]
+    arrays = {
+        key: np.concatenate([getattr(p, key) for p in parts])
+        for key in ("q", "fields", "phi", "t0", "target", "traj", "step", "split")
+    }
+    config = {**first, "sources": [{"path": n, "rollout": p.config.get("rollout", "exact"),
+                                    "size": len(p)} for p, n in zip(parts, names, strict=True)]}
     return OperatorData(**arrays, config=config)
 
 

@@ -29,6 +29,19 @@ def grid(nx: int, dtype: torch.dtype = torch.float32) -> Tensor:
     return torch.linspace(0.0, 1.0, nx, dtype=dtype)
 
 
+def cumulative_trapezoid(g: Tensor) -> Tensor:
+    """Integral from s = 0 of g (B, NX, n) on the unit grid, by the trapezoid rule (0 at s = 0)."""
+    h = 1.0 / (g.shape[1] - 1)
+    inc = 0.5 * h * (g[:, 1:] + g[:, :-1])
+    return torch.cat([torch.zeros_like(g[:, :1]), torch.cumsum(inc, dim=1)], dim=1)
+
+
+def trapezoid(g: Tensor) -> Tensor:
+    """Integral over the unit grid of g (B, NX, n), (B, n)."""
+    h = 1.0 / (g.shape[1] - 1)
+    return h * (g.sum(dim=1) - 0.5 * (g[:, 0] + g[:, -1]))
+
+
 class OperatorModel(nn.Module):
     """Shared input normalisation and the structural P(0) = Q output map."""
 
@@ -168,16 +181,29 @@ class FNOBlock(nn.Module):
         return y if last else F.gelu(y)
 
 
+#: FNO output heads: "direct" P = Q + s g(s); "integral" P = Q + int_0^s g (no extra parameters)
+HEADS = ("direct", "integral")
+
+
 class FNO1d(OperatorModel):
     """Fourier neural operator on the window grid (paper: 12 modes, width 32, 4 layers)."""
 
     kind = "fno"
 
     def __init__(
-        self, n: int, c: int, nx: int = 101, modes: int = 12, width: int = 32, layers: int = 4
+        self,
+        n: int,
+        c: int,
+        nx: int = 101,
+        modes: int = 12,
+        width: int = 32,
+        layers: int = 4,
+        head: str = "direct",
     ) -> None:
         super().__init__(n, c, nx)
-        self.modes, self.width, self.layers = modes, width, layers
+        if head not in HEADS:
+            raise ValueError(f"head {head!r} is not one of {', '.join(HEADS)}")
+        self.modes, self.width, self.layers, self.head = modes, width, layers, head
         kept = modes // 2 + 1  # neuraloperator's n_modes counts +/- frequencies of the rfft
         in_ch = n + c + 1 + 1  # Q, fields, phi, grid coordinate
         self.lift1 = nn.Linear(in_ch, 2 * width)
@@ -195,7 +221,15 @@ class FNO1d(OperatorModel):
             "modes": self.modes,
             "width": self.width,
             "layers": self.layers,
+            **({"head": self.head} if self.head != "direct" else {}),
         }
+
+    def forward(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
+        """P_i on the grid with P_i(0) = q: direct head Q + s g(s), integral head
+        Q + int_0^s g (the network gives the derivative field, so kinks of P cost no modes)."""
+        if self.head == "direct":
+            return super().forward(q, fields, phi)
+        return q.unsqueeze(1) + self.out_scale * cumulative_trapezoid(self.raw(q, fields, phi))
 
     def features(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
         """Channels-last input (B, NX, n + c + 2): Q, fields, phi broadcast, grid."""
@@ -411,11 +445,13 @@ class FNOInference(FastInference):
             self.proj1 = (model.proj1.weight.T.contiguous(), model.proj1.bias.clone())
             self.proj2 = (model.proj2.weight.T.contiguous(), model.proj2.bias.clone())
             self.width, self.k = model.width, k
+            self.integral = model.head == "integral"
 
     def __call__(self, q: Tensor, fields: Tensor, phi: Tensor, endpoint: bool) -> Tensor:
-        if q.shape[0] == 1 and endpoint:
+        if q.shape[0] == 1 and endpoint and not self.integral:
             return self.single(q, fields[0], phi)
         b = q.shape[0]
+        last_only = endpoint and not self.integral
         const = q @ self.w_q + phi.reshape(-1, 1) * self.w_phi  # (B, 2W)
         x = torch.matmul(fields, self.w_f) + self.base
         x = F.gelu(x + const.unsqueeze(1))
@@ -424,7 +460,7 @@ class FNOInference(FastInference):
         for i, (wb, bias, skip, m1, c1, m2, c2, gate) in enumerate(self.blocks):
             xs = torch.matmul(self.fwd, x).reshape(b, self.k, 1, 2 * self.width)
             ys = torch.matmul(xs, wb).reshape(b, 2 * self.k, self.width)
-            if i == last and endpoint:
+            if i == last and last_only:
                 x = x[:, -1:]
                 y = torch.matmul(self.inv_end, ys) + torch.matmul(x, skip) + bias
             else:
@@ -434,6 +470,10 @@ class FNOInference(FastInference):
             x = y if i == last else F.gelu(y)
         out = torch.matmul(F.gelu(torch.matmul(x, self.proj1[0]) + self.proj1[1]), self.proj2[0])
         out = out + self.proj2[1]
+        if self.integral:
+            if endpoint:
+                return q + self.out_scale * trapezoid(out)
+            return q.unsqueeze(1) + self.out_scale * cumulative_trapezoid(out)
         if endpoint:
             return q + self.out_scale * out[:, 0]
         s = grid(x.shape[1]).reshape(1, -1, 1)
