@@ -74,7 +74,10 @@ def test_results_json_and_readme(quick):
     assert [s["name"] for s in res["stages"]] == [
         "dataset", "training", "table1", "table2", "figure1"]
     assert res["machine"]["cores"] >= 1 and res["config"]["quick"] is True
-    assert res["dataset"]["files"][0]["samples"] == 4 * 400  # 4 trajectories x 20 % of 2000
+    # one dataset per input resampling of the recipe (fno: cell averages, deeponet: points)
+    assert sorted(res["dataset"]) == ["average", "point"]
+    for part in res["dataset"].values():
+        assert part["files"][0]["samples"] == 4 * 400  # 4 trajectories x 20 % of 2000
     exact = simulate(Scenario(x0=tuple(res["figure1"]["x0"]), T=2.0)).summary()["l2"]
     assert res["figure1"]["l2"]["exact"] == pytest.approx(exact, rel=1e-12)
     rows = {r["predictor"]: r for r in res["table1"]}

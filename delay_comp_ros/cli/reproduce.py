@@ -240,7 +240,7 @@ def stage_training(run: Run) -> None:
                         for a, o in zip(argvs, outs, strict=True)]
             previous = outs
         run.sizes.append(f"training {kind} ({c.recipe} recipe): " + "; ".join(
-            f"stage {n}: " + ", ".join(f"{k} {v}" for k, v in st.items())
+            f"stage {n}: " + ", ".join(f"{k} {v}" for k, v in st.items() if v != {})
             for n, st in enumerate(stages, start=1)) + f"; seed {c.seed}")
     run.results["trained_models"] = trained
 

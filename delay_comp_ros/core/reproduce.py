@@ -49,6 +49,8 @@ RECIPES: dict[str, dict[str, list[dict[str, Any]]]] = {
         "fno": [
             {"epochs": 20, "batch": 128, "lr": 2e-3, "gamma": 0.82, "epoch_fraction": 0.25,
              "model": {"head": "integral"}, "input_resampling": "average"},
+            {"on_policy": True, "init": True, "epochs": 20, "batch": 128, "lr": 1e-3,
+             "gamma": 0.85, "epoch_fraction": 0.125},
         ],
         "deeponet": [
             {"epochs": 12, "batch": 128, "lr": 1e-3, "gamma": 0.75, "epoch_fraction": 0.25},
@@ -73,7 +75,8 @@ def recipe_stages(recipe: str, kind: str, quick: bool, epochs: int | None) -> li
     for st in stages:
         if quick:
             st.update(QUICK_STAGE)
-            st["model"].update(QUICK_MODELS[kind])
+            if not st.get("init"):  # a stage from a checkpoint keeps its architecture
+                st["model"].update(QUICK_MODELS[kind])
             if "early_steps" in st:
                 st["early_steps"] = 200
         if epochs is not None:
@@ -176,7 +179,7 @@ def table1_markdown(rows: list[dict[str, Any]]) -> str:
     head = ["predictor", "parameters (P1 / P2)", "paper parameters", "train MSE e-6 (P1 / P2)",
             "paper train", "val MSE e-6 (P1 / P2)", "paper val", "avg traj. L2",
             "avg traj. L2, published conv.", "paper (published conv.)", "L2 vs exact",
-            "max e_1 / e_2", "diverged"]
+            "max e_1 / e_2", "command chatter (first s)", "diverged"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     exact = next((r for r in rows if r["predictor"] == "exact"), None)
     for r in rows:
@@ -190,6 +193,7 @@ def table1_markdown(rows: list[dict[str, Any]]) -> str:
             _f(r.get("val_mse"), 3, 1e6), _f(p.get("val"), 2),
             l2, _f(r["l2_published_mean"], 3), _f(p.get("l2_pub"), 3), vs,
             f"{_e(r['e1_max'])} / {_e(r.get('e2_max'))}",
+            " / ".join(_e(v) for v in r.get("chatter", [])) or "—",
             f"{r['diverged']}/{r['trajectories']}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
@@ -332,8 +336,11 @@ TABLE1_NOTE = (
     "it, the published code's convention sqrt(sum |X_k|^2 * 0.01) (about sqrt(10) larger), which "
     "is the one the paper's last column uses. Train / val errors: the training code's mean "
     "squared error over grid points and state components (the paper's unit), per predictor "
-    "P_1 / P_2, in 1e-6. Our fixed point is evaluated at dx = 0.01. The paper's figures come from "
-    "its published code, whose P_2 drops kappa_1 on [D_1, D_2) (SPEC §3)."
+    "P_1 / P_2, in 1e-6. Command chatter: mean |u_(k+1) - 2 u_k + u_(k-1)| per input (v / omega) "
+    "over the first second of the test loops, where the zero initial history makes the commands "
+    "largest; the exact predictor's commands are smooth. Our fixed point is evaluated at "
+    "dx = 0.01. The paper's figures come from its published code, whose P_2 drops kappa_1 on "
+    "[D_1, D_2) (SPEC §3)."
 )
 TABLE2_NOTE = (
     "Ours: median ms per whole control step (both predictors of the cascade and the commands), "

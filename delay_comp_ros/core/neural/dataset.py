@@ -18,6 +18,7 @@ File format (``numpy.savez``, one file per predictor, ``p{i}.npz`` with i from 1
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -245,8 +246,9 @@ def _neural_rollout(
     paths = default_model_paths(cfg.rollout, delays.m)
     if cfg.rollout_models:
         paths = [Path(cfg.rollout_models) / p.name for p in paths]
+    threads = max(1, min(4, os.cpu_count() or 1))  # batched loops: large matmuls
     pred = NeuralPredictor(
-        system, controller, delays, kind=cfg.rollout, model_paths=list(paths), threads=1
+        system, controller, delays, kind=cfg.rollout, model_paths=list(paths), threads=threads
     )
 
     def predict(x: FloatArray, k: int, h: FloatArray) -> FloatArray:

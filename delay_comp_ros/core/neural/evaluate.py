@@ -104,8 +104,26 @@ def rollout_batch(
     return xs, ps, hist[:, length:]
 
 
+def command_chatter(us: FloatArray, dt: float, seconds: float = 1.0) -> list[float]:
+    """Per input, the mean |u_{k+1} - 2 u_k + u_{k-1}| over the first ``seconds`` of the loops
+    (B, N, m), averaged over the finite loops: how much the commands jitter step to step (the
+    exact predictor's are smooth: about 1e-4 for the unicycle after a zero history)."""
+    k = max(3, min(us.shape[1], round(seconds / dt) + 1))
+    d2 = np.abs(np.diff(us[:, :k], n=2, axis=1))
+    ok = np.isfinite(d2).all(axis=(1, 2))
+    if not ok.any():
+        return [float("nan")] * us.shape[2]
+    return [float(v) for v in d2[ok].mean(axis=(0, 1))]
+
+
 def _row(
-    name: str, xs: FloatArray, ps: FloatArray, delays: Delays, wall: float, extra: dict[str, Any]
+    name: str,
+    xs: FloatArray,
+    ps: FloatArray,
+    delays: Delays,
+    wall: float,
+    extra: dict[str, Any],
+    us: FloatArray | None = None,
 ) -> dict[str, Any]:
     l2 = [trajectory_l2(x, delays.dt) for x in xs]
     l2p = [trajectory_l2_published(x) for x in xs]
@@ -123,6 +141,8 @@ def _row(
         "trajectories": int(xs.shape[0]),
         "wall_s": wall,
     }
+    if us is not None:
+        row["chatter"] = command_chatter(us, delays.dt)
     for i in range(delays.m):
         kept = [er[i] for er, ok in zip(errs, finite & ~big, strict=True) if ok]
         e = np.concatenate(kept) if kept else np.zeros(0)
@@ -165,11 +185,11 @@ def evaluate_models(
             res = simulate_batch(
                 system, controller, delays, x0, n_steps, noise, seeds, published=name == "published"
             )
-            xs, ps = res.x, res.P
+            xs, ps, us = res.x, res.P, res.u
         elif name == "fixed_point":
             fp = serial(make_predictor("fixed_point", system, controller, delays, dx=0.01))
             nf = min(fixed_point_trajectories, n_traj)
-            xs, ps = closed_loop_batch(
+            xs, ps, us = rollout_batch(
                 system, controller, delays, x0[:nf], n_steps, fp, noise, seeds[:nf]
             )
         else:
@@ -185,15 +205,8 @@ def evaluate_models(
             def batch_predict(x: FloatArray, k: int, h: FloatArray, pr: Any = pred) -> FloatArray:
                 return pr.predict_batch(x, k, h)[0]
 
-            xs, ps = closed_loop_batch(
-                system,
-                controller,
-                delays,
-                x0,
-                n_steps,
-                batch_predict,
-                noise,
-                seeds,
+            xs, ps, us = rollout_batch(
+                system, controller, delays, x0, n_steps, batch_predict, noise, seeds
             )
             errors = [c["training"]["errors"] for c in pred.checkpoints]
             extra = {
@@ -202,7 +215,7 @@ def evaluate_models(
                 "val_mse": [e["val_mse"] for e in errors],
                 "test_mse": [e.get("test_mse") for e in errors],
             }
-        rows.append(_row(name, xs, ps, delays, time.perf_counter() - start, extra))
+        rows.append(_row(name, xs, ps, delays, time.perf_counter() - start, extra, us))
     exact = next((r for r in rows if r["predictor"] == "exact"), None)
     for r in rows:
         if exact is not None:
@@ -258,7 +271,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| predictor | params (P1/P2) | paper params | train MSE e-6 | paper | val MSE e-6 | paper "
         "| test MSE e-6 | L2 | vs exact % (non-diverged) | L2 published conv. | paper "
-        "| e1 mean/max (non-diverged) | e2 mean/max "
+        "| e1 mean/max (non-diverged) | e2 mean/max | chatter (first s) "
         "| diverged | wall s |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -273,6 +286,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             f"| {_l2_cell(r, 'l2_published_mean', 3)} | {_fmt(paper.get('l2_pub'))} "
             f"| {r['e1_mean']:.2e}/{r['e1_max']:.2e} "
             f"| {r.get('e2_mean', 0):.2e}/{r.get('e2_max', 0):.2e} "
+            f"| {'/'.join(f'{v:.1e}' for v in r.get('chatter', []))} "
             f"| {r['diverged']}/{r['trajectories']} | {r['wall_s']:.1f} |"
         )
     return "\n".join(lines)
