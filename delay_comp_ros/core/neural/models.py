@@ -446,9 +446,12 @@ class FNOInference(FastInference):
             self.proj2 = (model.proj2.weight.T.contiguous(), model.proj2.bias.clone())
             self.width, self.k = model.width, k
             self.integral = model.head == "integral"
+            w = torch.full((1, nx), 1.0 / (nx - 1))
+            w[0, 0] = w[0, -1] = 0.5 / (nx - 1)
+            self.trapezoid_weights = w
 
     def __call__(self, q: Tensor, fields: Tensor, phi: Tensor, endpoint: bool) -> Tensor:
-        if q.shape[0] == 1 and endpoint and not self.integral:
+        if q.shape[0] == 1 and endpoint:
             return self.single(q, fields[0], phi)
         b = q.shape[0]
         last_only = endpoint and not self.integral
@@ -488,7 +491,7 @@ class FNOInference(FastInference):
         for i, (wb, bias, skip, m1, c1, m2, c2, gate) in enumerate(self.blocks):
             xs = torch.mm(self.fwd, x).reshape(self.k, 1, 2 * self.width)
             ys = torch.bmm(xs, wb).reshape(2 * self.k, self.width)
-            if i == last:
+            if i == last and not self.integral:
                 x = x[-1:]
                 y = torch.addmm(torch.addmm(bias, x, skip), self.inv_end, ys)
             else:
@@ -497,6 +500,8 @@ class FNOInference(FastInference):
             y = torch.addcmul(y, gate, x)
             x = y if i == last else F.gelu(y)
         h = F.gelu(torch.addmm(self.proj1[1], x, self.proj1[0]))
+        if self.integral:  # int_0^1 g = (trapezoid weights . h) proj2 + bias (weights sum to 1)
+            h = torch.mm(self.trapezoid_weights, h)
         out = torch.addmm(self.proj2[1], h, self.proj2[0])
         return q + self.out_scale * out
 
