@@ -38,6 +38,15 @@ def model_rows() -> list[str]:
                 f"batch {c['batch']}, epoch fraction {c.get('epoch_fraction', 1.0):g}, "
                 f"seed {c['seed']}, {c['threads']} threads"
             )
+            if ck["config"].get("head", "direct") != "direct":
+                recipe += f"; {ck['config']['head']} head"
+            if ck.get("input_resampling", "point") != "point":
+                recipe += f"; inputs by {ck['input_resampling']}"
+            if c.get("init"):
+                recipe += "; continued from the previous stage"
+            sources = ck["data"].get("sources") or []
+            if len(sources) > 1:
+                recipe += "; data: " + " + ".join(f"{x['rollout']} loops" for x in sources)
             lines.append(
                 f"| {kind} P_{i} | {ck['parameter_count']:,} "
                 f"| {s['train']:,}/{s['val']:,}/{s['test']:,} "
@@ -47,6 +56,36 @@ def model_rows() -> list[str]:
                 f"| {path.stat().st_size / 1e6:.2f} |"
             )
     return lines
+
+
+def by_data_rows() -> list[str]:
+    """Errors of the models trained on several files, per file (exact and on-policy loops)."""
+    lines = [
+        "| model | data file | loops closed by | val MSE e-6 | test MSE e-6 | val rel L2 |",
+        "|---|---|---|---|---|---|",
+    ]
+    for kind in KINDS:
+        for i in (1, 2):
+            path = MODELS_DIR / f"{kind}_p{i}.pt"
+            if not path.exists():
+                continue
+            for e in read_checkpoint(path)["training"].get("errors_by_data", []):
+                lines.append(
+                    f"| {kind} P_{i} | `{e['path']}` | {e['rollout']} "
+                    f"| {e['val_mse'] * 1e6:.3f} | {e['test_mse'] * 1e6:.3f} "
+                    f"| {e['val_rel_l2']:.2e} |"
+                )
+    return lines if len(lines) > 2 else []
+
+
+def reproduce_commands(results: Path) -> list[str]:
+    """Every training command of a ``delay-comp reproduce`` run, stage by stage."""
+    res = json.loads(results.read_text())
+    out = [f"Made by `{res['command']}` (total {res['wall_time_s']:.0f} s; stages: "
+           + ", ".join(f"{st['name']} {st['wall_s']:.0f} s" for st in res["stages"]) + "):", ""]
+    out += [f"    {t['command']}" for t in res.get("trained_models", [])]
+    return out + ["", *[f"* {line}" for line in res.get("sizes", [])
+                        if line.startswith(("dataset", "training", "fno stage"))]]
 
 
 def commands() -> list[str]:
@@ -69,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--evaluation", required=True)
     ap.add_argument("--latency", default=None)
     ap.add_argument("--notes", default=None, help="markdown file appended as is")
+    ap.add_argument("--reproduce", default=None,
+                    help="results.json of the `delay-comp reproduce` run that trained the models")
     args = ap.parse_args(argv)
     rows = json.loads(Path(args.evaluation).read_text())
     text = [
@@ -85,9 +126,11 @@ def main(argv: list[str] | None = None) -> int:
         "",
         *model_rows(),
         "",
+        *(["Models trained on several files, errors per file:", "", *by_data_rows(), ""]
+          if by_data_rows() else []),
         "## Commands",
         "",
-        *commands(),
+        *(reproduce_commands(Path(args.reproduce)) if args.reproduce else commands()),
         "",
         "## Closed loop (`delay-comp evaluate-models`)",
         "",

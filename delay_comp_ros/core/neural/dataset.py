@@ -217,52 +217,69 @@ def _closed_loops(
 ) -> tuple[FloatArray, FloatArray]:
     """States (B, N+1, n) and commands (B, N, m) of the loops closed by ``cfg.rollout``."""
     n_traj, n_steps = x0.shape[0], round(cfg.T / cfg.dt)
+    if cfg.rollout != "exact":
+        return _neural_loops(cfg, x0, seeds, progress)
     xs_all = np.empty((n_traj, n_steps + 1, system.n))
     us_all = np.empty((n_traj, n_steps, system.m))
-    chunk = max(1, min(n_traj, 20 if cfg.rollout == "exact" else 50))
-    rollout = None if cfg.rollout == "exact" else _neural_rollout(cfg, system, controller, delays)
+    chunk = max(1, min(n_traj, 20))
     bar = _bar(progress, n_traj)
     for a in range(0, n_traj, chunk):  # chunks only to show progress
         part = slice(a, a + chunk)
-        if rollout is None:
-            res = simulate_batch(
-                system, controller, delays, x0[part], n_steps, cfg.noise, seeds[part]
-            )
-            xs_all[part], us_all[part] = res.x, res.u
-        else:
-            xs_all[part], us_all[part] = rollout(x0[part], n_steps, seeds[part])
+        res = simulate_batch(system, controller, delays, x0[part], n_steps, cfg.noise, seeds[part])
+        xs_all[part], us_all[part] = res.x, res.u
         bar.update(min(chunk, n_traj - a))
     bar.close()
     return xs_all, us_all
 
 
-def _neural_rollout(
-    cfg: DatasetConfig, system: System, controller: Controller, delays: Delays
-) -> Any:
-    """rollout(x0, n_steps, seeds) -> (xs, us) closed by the neural predictor."""
+def _neural_loops(
+    cfg: DatasetConfig, x0: FloatArray, seeds: NDArray[np.int64], progress: bool
+) -> tuple[FloatArray, FloatArray]:
+    """The loops closed by the neural predictor, in chunks over one process per core (one torch
+    thread each: a second intra-op thread made a batched step several times slower here)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    n_traj = x0.shape[0]
+    workers = max(1, min(n_traj, os.cpu_count() or 1))
+    chunk = max(1, -(-n_traj // (2 * workers)))
+    parts = [slice(a, a + chunk) for a in range(0, n_traj, chunk)]
+    bar = _bar(progress, n_traj)
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(_rollout_chunk, asdict(cfg), x0[p], seeds[p]) for p in parts]
+        results = []
+        for future in futures:
+            results.append(future.result())
+            bar.update(results[-1][0].shape[0])
+    bar.close()
+    return np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results])
+
+
+def _rollout_chunk(
+    cfg_dict: dict[str, Any], x0: FloatArray, seeds: NDArray[np.int64]
+) -> tuple[FloatArray, FloatArray]:
+    """(xs, us) of the loops from x0 closed by the configuration's neural predictor (one
+    worker process, one torch thread)."""
     from .evaluate import rollout_batch
     from .predictor import NeuralPredictor, default_model_paths
 
+    cfg = DatasetConfig(**cfg_dict)
+    system = make_system(cfg.system)
+    controller = make_controller(cfg.controller, system)
+    delays = Delays(tuple(cfg.delays), cfg.dt)
     paths = default_model_paths(cfg.rollout, delays.m)
     if cfg.rollout_models:
         paths = [Path(cfg.rollout_models) / p.name for p in paths]
-    threads = max(1, min(4, os.cpu_count() or 1))  # batched loops: large matmuls
     pred = NeuralPredictor(
-        system, controller, delays, kind=cfg.rollout, model_paths=list(paths), threads=threads
+        system, controller, delays, kind=cfg.rollout, model_paths=list(paths), threads=1
     )
 
     def predict(x: FloatArray, k: int, h: FloatArray) -> FloatArray:
         return pred.predict_batch(x, k, h)[0]
 
-    def rollout(
-        x0: FloatArray, n_steps: int, seeds: NDArray[np.int64]
-    ) -> tuple[FloatArray, FloatArray]:
-        xs, _, us = rollout_batch(
-            system, controller, delays, x0, n_steps, predict, cfg.noise, seeds
-        )
-        return xs, us
-
-    return rollout
+    n_steps = round(cfg.T / cfg.dt)
+    xs, _, us = rollout_batch(system, controller, delays, x0, n_steps, predict, cfg.noise, seeds)
+    return xs, us
 
 
 def _assemble(
