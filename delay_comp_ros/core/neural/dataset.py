@@ -245,14 +245,26 @@ def _neural_loops(
     chunk = max(1, -(-n_traj // (2 * workers)))
     parts = [slice(a, a + chunk) for a in range(0, n_traj, chunk)]
     bar = _bar(progress, n_traj)
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(_rollout_chunk, asdict(cfg), x0[p], seeds[p]) for p in parts]
-        results = []
-        for future in futures:
-            results.append(future.result())
-            bar.update(results[-1][0].shape[0])
+    saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
+    os.environ.update(dict.fromkeys(_BLAS_THREADS, "1"))  # read by the workers' BLAS at start
+    try:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(_rollout_chunk, asdict(cfg), x0[p], seeds[p]) for p in parts]
+            results = []
+            for future in futures:
+                results.append(future.result())
+                bar.update(results[-1][0].shape[0])
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
     bar.close()
     return np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results])
+
+
+_BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _rollout_chunk(
