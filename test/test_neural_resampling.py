@@ -31,14 +31,16 @@ def test_average_matrix_rows_sum_to_one(lo: int, hi: int, nx: int) -> None:
 
 
 def _shipped(kind: str, resampling: str | None) -> NeuralPredictor:
-    """The shipped checkpoints of kind, with input_resampling set (None: as stored)."""
+    """The shipped checkpoints of kind, with input_resampling set (None: the field removed, as
+    in checkpoints written before it existed)."""
     system, controller = make_system("unicycle"), make_controller("pomet")
     delays = Delays(DELAYS, 1e-3)
     models = []
     for i, path in enumerate(default_model_paths(kind, 2)):
         mdl, ck = load_checkpoint(path, kind=kind, predictor_index=i + 1)
+        ck = {k: v for k, v in ck.items() if k != "input_resampling"}
         if resampling is not None:
-            ck = {**ck, "input_resampling": resampling}
+            ck["input_resampling"] = resampling
         models.append((mdl, ck))
     return NeuralPredictor(system, controller, delays, kind=kind, models=models)
 
