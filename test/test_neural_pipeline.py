@@ -14,7 +14,7 @@ from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural import dataset as ds
 from delay_comp_ros.core.neural.checkpoint import load_checkpoint, save_checkpoint
-from delay_comp_ros.core.neural.evaluate import closed_loop_batch, serial
+from delay_comp_ros.core.neural.evaluate import rollout_batch, serial
 from delay_comp_ros.core.neural.train import Tensors, TrainConfig, ranges, train
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
 from delay_comp_ros.core.simulate import simulate_batch
@@ -179,10 +179,11 @@ def test_batched_loop_matches_simulate_batch() -> None:
     x0 = np.array([[1.1, 0.9, 1.0], [0.8, 1.2, 0.9]])
 
     predict = serial(exact)
-    xs, ps = closed_loop_batch(system, controller, delays, x0, 700, predict, 0.2, np.array([5, 6]))
+    xs, ps, us = rollout_batch(system, controller, delays, x0, 700, predict, 0.2, np.array([5, 6]))
     ref = simulate_batch(system, controller, delays, x0, 700, 0.2, np.array([5, 6]))
     np.testing.assert_allclose(xs, ref.x, atol=1e-10)
     np.testing.assert_allclose(ps, ref.P, atol=1e-10)
+    np.testing.assert_allclose(us, ref.u, atol=1e-10)
 
 
 def test_cli_bad_input_exits_2(tmp_path: Path) -> None:
@@ -228,7 +229,6 @@ def test_fine_tune_from_checkpoint_with_early_weighting(
 def test_on_policy_dataset_pairs_the_networks_loop_with_exact_targets(
     tiny_models: dict, tiny_data: list[Path]
 ) -> None:
-    from delay_comp_ros.core.neural.evaluate import rollout_batch
     from delay_comp_ros.core.neural.predictor import NeuralPredictor
 
     folder = tiny_models["paths"]["fno"][0].parent

@@ -47,21 +47,6 @@ def test_initial_states(
     return x0, rng.integers(0, 2**31 - 1, n_traj)
 
 
-def closed_loop_batch(
-    system: System,
-    controller: Controller,
-    delays: Delays,
-    x0: FloatArray,
-    n_steps: int,
-    predict: BatchPredict,
-    noise: float = 0.0,
-    seeds: NDArray[np.int64] | None = None,
-) -> tuple[FloatArray, FloatArray]:
-    """B closed loops with a batched predictor: xs (B, N+1, n), ps (B, N, m, n) (see rollout)."""
-    xs, ps, _ = rollout_batch(system, controller, delays, x0, n_steps, predict, noise, seeds)
-    return xs, ps
-
-
 def rollout_batch(
     system: System,
     controller: Controller,
