@@ -276,3 +276,25 @@ def test_training_on_several_files(tiny_data: list[Path], tmp_path: Path) -> Non
     assert ck["config"]["head"] == "integral"
     with pytest.raises(ConfigError, match="predictor_index"):
         ds.concatenate([ds.load(p) for p in tiny_data], [str(p) for p in tiny_data])
+
+
+def test_on_policy_loops_fall_back_to_one_process(tiny_models: dict, tmp_path: Path) -> None:
+    """A caller the spawned workers cannot start from (a script read from stdin) still gets the
+    same pairs, closed in its own process, with a message."""
+    folder = tiny_models["paths"]["fno"][0].parent
+    script = (
+        "import numpy as np\n"
+        "from delay_comp_ros.core.neural import dataset as ds\n"
+        f"cfg = ds.DatasetConfig(trajectories=3, T=0.8, nx=33, seed=4, split=(0.34, 0.33, 0.33),"
+        f" rollout='fno', rollout_models={str(folder)!r})\n"
+        f"out = {str(tmp_path / 'target.npy')!r}\n"
+        "np.save(out, ds.generate(cfg, progress=False)[1]['target'])\n"
+    )
+    proc = subprocess.run([sys.executable, "-"], input=script, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "closing the remaining loops in this process" in proc.stderr
+    cfg = ds.DatasetConfig(trajectories=3, T=0.8, nx=33, seed=4, split=(0.34, 0.33, 0.33),
+                           rollout="fno", rollout_models=str(folder))
+    np.testing.assert_array_equal(np.load(tmp_path / "target.npy"),
+                                  ds.generate(cfg, progress=False)[1]["target"])

@@ -239,6 +239,7 @@ def _neural_loops(
     thread each: a second intra-op thread made a batched step several times slower here)."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     n_traj = x0.shape[0]
     workers = max(1, min(n_traj, os.cpu_count() or 1))
@@ -247,13 +248,21 @@ def _neural_loops(
     bar = _bar(progress, n_traj)
     saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
     os.environ.update(dict.fromkeys(_BLAS_THREADS, "1"))  # read by the workers' BLAS at start
+    results: list[tuple[FloatArray, FloatArray]] = []
     try:
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
             futures = [pool.submit(_rollout_chunk, asdict(cfg), x0[p], seeds[p]) for p in parts]
-            results = []
             for future in futures:
                 results.append(future.result())
                 bar.update(results[-1][0].shape[0])
+    except BrokenProcessPool as exc:
+        # e.g. a calling script without an `if __name__ == "__main__":` guard, or one read from
+        # stdin: spawned workers cannot start from it
+        print(f"dataset: worker processes could not run ({exc}); closing the remaining loops "
+              "in this process (slower)", file=sys.stderr)
+        for p in parts[len(results):]:
+            results.append(_rollout_chunk(asdict(cfg), x0[p], seeds[p]))
+            bar.update(results[-1][0].shape[0])
     finally:
         for key, value in saved.items():
             if value is None:
