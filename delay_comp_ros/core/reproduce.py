@@ -39,7 +39,7 @@ FIGURE_COLOURS = {"exact": "black", "fixed_point": "tab:green", "fno": "tab:blue
 #: options (epochs, batch, lr, gamma, epoch_fraction, early_weight, early_steps, model), plus
 #: "init": start from the previous stage's checkpoint, "on_policy": add pairs from loops closed
 #: by the previous stage's models (``delay-comp dataset --rollout KIND``), and per kind
-#: "input_resampling" of its dataset. SHIPPED is the recipe of the shipped models (model card).
+#: "input_resampling" of its dataset. "shipped" is the recipe of the shipped models (model card).
 RECIPES: dict[str, dict[str, list[dict[str, Any]]]] = {
     "paper": {
         kind: [{"epochs": 30, "batch": 32, "lr": 1e-3, "gamma": 0.93}]

@@ -187,14 +187,13 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
     traj = np.repeat(np.arange(n_traj), per)
     split_of_traj = _split_trajectories(n_traj, cfg.split, rng)
     xs_all, us_all = _closed_loops(cfg, system, controller, delays, x0, seeds, progress)
-    bad = ~np.isfinite(xs_all).all(axis=(1, 2)) | (
-        np.abs(np.nan_to_num(xs_all, nan=np.inf)).max(axis=(1, 2)) > 50.0
-    )
-    if bad.any() and cfg.rollout == "exact":
+    finite = np.isfinite(xs_all).all(axis=(1, 2))
+    if cfg.rollout == "exact" and not finite.all():
         raise ConfigError(
             "dataset: a simulated trajectory is not finite; lower noise or check delays"
         )
-    if bad.any():
+    bad = ~finite | _diverged(xs_all)
+    if cfg.rollout != "exact" and bad.any():
         print(
             f"dataset: {int(bad.sum())} of {n_traj} loops closed by {cfg.rollout} diverged; "
             "their pairs are left out",
@@ -204,6 +203,14 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
         traj, step = traj[keep], step[keep]
         xs_all[bad], us_all[bad] = 0.0, 0.0
     return _assemble(cfg, system, controller, delays, xs_all, us_all, traj, step, split_of_traj)
+
+
+def _diverged(xs: FloatArray) -> NDArray[np.bool_]:
+    """Loops (B, N+1, n) that left |X| <= DIVERGED_NORM, as Table I counts them."""
+    from .evaluate import DIVERGED_NORM
+
+    norms = np.linalg.norm(np.nan_to_num(xs, nan=np.inf), axis=-1)
+    return np.asarray(norms.max(axis=1) > DIVERGED_NORM)
 
 
 def _closed_loops(
