@@ -57,7 +57,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="override the epochs of every training stage")
     p.add_argument("--recipe", default="shipped", choices=sorted(rp.RECIPES),
                    help="training recipe: shipped (that of the shipped models, the model card; "
-                   "default) or paper (30 epochs, batch 32, lr 1e-3, gamma 0.93 for every kind)")
+                   "default), on_policy (the shipped FNO's second stage replaced by an "
+                   "on-policy round) or paper (30 epochs, batch 32, lr 1e-3, gamma 0.93 for "
+                   "every kind)")
     p.add_argument("--test-trajectories", type=int, default=None, help="Table I closed loops")
     p.add_argument("--seed", type=int, default=0, help="dataset and training seed (default 0)")
     p.add_argument("--test-seed", type=int, default=1000, help="held-out test seed (default 1000)")

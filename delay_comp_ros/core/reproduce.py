@@ -47,10 +47,10 @@ RECIPES: dict[str, dict[str, list[dict[str, Any]]]] = {
     },
     "shipped": {
         "fno": [
-            {"epochs": 20, "batch": 128, "lr": 2e-3, "gamma": 0.82, "epoch_fraction": 0.25,
+            {"epochs": 20, "batch": 32, "lr": 4e-3, "gamma": 0.78, "epoch_fraction": 0.25,
              "model": {"head": "integral"}, "input_resampling": "average"},
-            {"on_policy": True, "init": True, "epochs": 20, "batch": 128, "lr": 1e-3,
-             "gamma": 0.85, "epoch_fraction": 0.125},
+            {"init": True, "epochs": 30, "batch": 64, "lr": 2e-3, "gamma": 0.85,
+             "epoch_fraction": 0.25},
         ],
         "deeponet": [
             {"epochs": 12, "batch": 128, "lr": 1e-3, "gamma": 0.75, "epoch_fraction": 0.25},
@@ -62,6 +62,16 @@ RECIPES: dict[str, dict[str, list[dict[str, Any]]]] = {
              "early_weight": 10, "early_steps": 1500},
         ],
     },
+}
+#: the shipped FNO's first stage, then an on-policy round (DAgger-style: loops closed by the
+#: stage-1 models, labelled by the exact operator) in place of the plain continuation
+RECIPES["on_policy"] = {
+    **RECIPES["shipped"],
+    "fno": [
+        RECIPES["shipped"]["fno"][0],
+        {"on_policy": True, "init": True, "epochs": 30, "batch": 64, "lr": 2e-3, "gamma": 0.85,
+         "epoch_fraction": 0.125},
+    ],
 }
 #: options of every stage of a quick run (tiny models, 2 epochs)
 QUICK_STAGE = {"epochs": 2, "batch": 64, "epoch_fraction": 1.0}
