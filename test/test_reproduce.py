@@ -84,3 +84,27 @@ def test_results_json_and_readme(quick):
     assert rows["fixed_point"]["l2_mean"] == pytest.approx(rows["exact"]["l2_mean"], rel=1e-3)
     readme = (quick / "README.md").read_text()
     assert "reproduce --quick" in readme and "cores" in readme and "seed" in readme
+
+
+def test_on_policy_recipe_trains_on_the_loops_of_its_first_stage(tmp_path):
+    """``--recipe on_policy``: stage 2 of the FNO reads an on-policy dataset closed by the
+    stage-1 checkpoints, beside the exact-loop file."""
+    from delay_comp_ros.cli import build_parser
+    from delay_comp_ros.cli import reproduce as cli_rp
+    from delay_comp_ros.core.neural.checkpoint import read_checkpoint
+
+    args = build_parser().parse_args(
+        ["reproduce", "--quick", "--recipe", "on_policy", "--kinds", "fno", "--out",
+         str(tmp_path), "--no-progress"])
+    run = cli_rp.Run(args, cli_rp._config(args))
+    cli_rp.stage_dataset(run)
+    cli_rp.stage_training(run)
+    on_policy = tmp_path / "work" / "on_policy" / "fno_stage2"
+    assert sorted(p.name for p in on_policy.glob("p*.npz")) == ["p1.npz", "p2.npz"]
+    for i in (1, 2):
+        ck = read_checkpoint(tmp_path / "work" / "models" / f"fno_p{i}.pt")
+        sources = ck["data"]["sources"]
+        assert [s["rollout"] for s in sources] == ["exact", "fno"]
+        assert ck["training"]["config"]["init"].endswith(f"stage1/fno_p{i}.pt")
+    stage2 = [t for t in run.results["trained_models"] if t["stage"] == 2]
+    assert len(stage2) == 2 and all("on_policy/fno_stage2" in t["command"] for t in stage2)
