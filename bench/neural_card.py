@@ -36,7 +36,7 @@ def model_rows() -> list[str]:
             recipe = (
                 f"AdamW lr {c['lr']:g} wd {c['weight_decay']:g}, gamma {c['gamma']:g}, "
                 f"batch {c['batch']}, epoch fraction {c.get('epoch_fraction', 1.0):g}, "
-                f"seed {c['seed']}, {c['threads']} threads"
+                f"seed {c['seed']}, {c['threads']} thread{'s' if c['threads'] != 1 else ''}"
             )
             if ck["config"].get("head", "direct") != "direct":
                 recipe += f"; {ck['config']['head']} head"
