@@ -69,8 +69,8 @@ RECIPES["on_policy"] = {
     **RECIPES["shipped"],
     "fno": [
         RECIPES["shipped"]["fno"][0],
-        {"on_policy": True, "init": True, "epochs": 30, "batch": 64, "lr": 2e-3, "gamma": 0.85,
-         "epoch_fraction": 0.125},
+        # the same pairs per epoch: half of them now come from the on-policy file
+        {**RECIPES["shipped"]["fno"][1], "on_policy": True, "epoch_fraction": 0.125},
     ],
 }
 #: options of every stage of a quick run (tiny models, 2 epochs)
