@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 
 from delay_comp_ros.core.neural.checkpoint import read_checkpoint
-from delay_comp_ros.core.neural.evaluate import format_table
 from delay_comp_ros.core.neural.predictor import MODELS_DIR
+from delay_comp_ros.studies.evaluate import format_table
 
 KINDS = ("fno", "deeponet", "deeponet_compact")
 
@@ -81,11 +81,21 @@ def by_data_rows() -> list[str]:
 def reproduce_commands(results: Path) -> list[str]:
     """Every training command of a ``delay-comp reproduce`` run, stage by stage."""
     res = json.loads(results.read_text())
-    out = [f"Made by `{res['command']}` (total {res['wall_time_s']:.0f} s; stages: "
-           + ", ".join(f"{st['name']} {st['wall_s']:.0f} s" for st in res["stages"]) + "):", ""]
+    out = [
+        f"Made by `{res['command']}` (total {res['wall_time_s']:.0f} s; stages: "
+        + ", ".join(f"{st['name']} {st['wall_s']:.0f} s" for st in res["stages"])
+        + "):",
+        "",
+    ]
     out += [f"    {t['command']}" for t in res.get("trained_models", [])]
-    return out + ["", *[f"* {line}" for line in res.get("sizes", [])
-                        if line.startswith(("dataset", "training", "fno stage"))]]
+    return out + [
+        "",
+        *[
+            f"* {line}"
+            for line in res.get("sizes", [])
+            if line.startswith(("dataset", "training", "fno stage"))
+        ],
+    ]
 
 
 def commands() -> list[str]:
@@ -108,8 +118,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--evaluation", required=True)
     ap.add_argument("--latency", default=None)
     ap.add_argument("--notes", default=None, help="markdown file appended as is")
-    ap.add_argument("--reproduce", default=None,
-                    help="results.json of the `delay-comp reproduce` run that trained the models")
+    ap.add_argument(
+        "--reproduce",
+        default=None,
+        help="results.json of the `delay-comp reproduce` run that trained the models",
+    )
     args = ap.parse_args(argv)
     rows = json.loads(Path(args.evaluation).read_text())
     text = [
@@ -126,8 +139,11 @@ def main(argv: list[str] | None = None) -> int:
         "",
         *model_rows(),
         "",
-        *(["Models trained on several files, errors per file:", "", *by_data_rows(), ""]
-          if by_data_rows() else []),
+        *(
+            ["Models trained on several files, errors per file:", "", *by_data_rows(), ""]
+            if by_data_rows()
+            else []
+        ),
         "## Commands",
         "",
         *(reproduce_commands(Path(args.reproduce)) if args.reproduce else commands()),

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import pytest
 
-from delay_comp_ros.cli.run import cleanup_shm, shm_files
+from delay_comp_ros.cli.processes import cleanup_shm, shm_files
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 _DOMAIN_BASE = random.Random(os.getpid() ^ time.time_ns()).randrange(100)

@@ -37,10 +37,10 @@ import pytest
 from conftest import Child, cleanup_shm, next_domain_id, ros_environment
 from test_supervisor import tiny_fno
 
-from delay_comp_ros.core.bags import iter_messages
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.loop import DelayedPlant
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
+from delay_comp_ros.recording.run import iter_messages
 
 pytestmark = pytest.mark.ros
 shm_files = getattr(conftest, "shm_files", None) or conftest._shm_files
@@ -266,7 +266,7 @@ class PlantSide:
         from nav_msgs.msg import Odometry
         from std_msgs.msg import Float64MultiArray
 
-        from delay_comp_ros.nodes.common import make_odometry
+        from delay_comp_ros.nodes.convert import make_odometry
 
         self.probe = probe
         self.odom_pub = probe.publisher("odom", Odometry)
@@ -280,7 +280,7 @@ class PlantSide:
         self.last_sane_wall = 0.0
 
     def publish(self, k: int, x: np.ndarray, **fields: Any) -> None:
-        from delay_comp_ros.nodes.common import fill_odometry
+        from delay_comp_ros.nodes.convert import fill_odometry
 
         msg = self.msg
         fill_odometry(msg, k * 1_000_000, x)
@@ -297,7 +297,7 @@ class PlantSide:
 
     def state_as_seen(self) -> np.ndarray:
         """The state as the node decodes it from the message (yaw through the quaternion)."""
-        from delay_comp_ros.nodes.common import odometry_state
+        from delay_comp_ros.nodes.convert import odometry_state
 
         return odometry_state(self.msg, self.theta)
 
@@ -442,8 +442,11 @@ class TestPredictorFaults:
             with faults.fault(self.NAME, name) as note:
                 before = int(self._counter(probe, "odom_stamp_not_advancing"))
                 side.reject(k=stamp_k)
-                wait_diag(probe, "predictor_node: predictor",
-                          lambda v, b=before: int(v["odom_stamp_not_advancing"]) >= b + 1)
+                wait_diag(
+                    probe,
+                    "predictor_node: predictor",
+                    lambda v, b=before: int(v["odom_stamp_not_advancing"]) >= b + 1,
+                )
                 side.run(10)
                 note["note"] = "rejected, counted, exact after"
 
@@ -502,8 +505,13 @@ class TestPredictorFaults:
         """The realised-error check on a predictor known to be wrong (published, SPEC §3)."""
         side, probe = pstack["side"], pstack["probe"]
         with faults.fault(self.NAME, "wrong predictor (published), supervised") as note:
-            set_params(probe, "predictor_node", predictor="published", supervise=True,
-                       **{"supervisor.error_bound": 1e-3, "supervisor.window": 20})
+            set_params(
+                probe,
+                "predictor_node",
+                predictor="published",
+                supervise=True,
+                **{"supervisor.error_bound": 1e-3, "supervisor.window": 20},
+            )
             from delay_comp_ros.core.supervisor import SupervisedPredictor, SupervisorConfig
 
             twin = SupervisedPredictor(
@@ -593,8 +601,6 @@ def set_params(probe: Probe, target: str, **values: Any) -> None:
     assert result.successful, result.reason
 
 
-
-
 # ---------------------------------------------------------------------------------------------
 # lockstep simulator stack: this process is the controller
 
@@ -626,7 +632,7 @@ class ControllerSide:
 
     def step(self, fault: str | None = None) -> None:
         """Take odom X_k (checked against the twin plant), reply (or inject), step the twin."""
-        from delay_comp_ros.nodes.common import odometry_state
+        from delay_comp_ros.nodes.convert import odometry_state
 
         k = self.plant.k
         self.probe.spin_until(lambda: len(self.odoms) > k, 5.0, f"odom {k}")
@@ -686,8 +692,11 @@ class TestLockstepSimulatorFaults:
             side.step("nan")
             side.step()  # X_101 arrives after the lockstep timeout, the hold applied
             assert time.monotonic() - t0 >= 0.14
-            diag = wait_diag(probe, "simulator_node: plant",
-                             lambda v: int(v["rejected"]) >= 1 and int(v["misses"]) >= 1)
+            diag = wait_diag(
+                probe,
+                "simulator_node: plant",
+                lambda v: int(v["rejected"]) >= 1 and int(v["misses"]) >= 1,
+            )
             assert diag["_level"] == "1"
             for _ in range(30):
                 side.step()
@@ -746,15 +755,16 @@ class TestRealtimeSimulatorFaults:
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
 
-        from delay_comp_ros.nodes.common import odometry_state
+        from delay_comp_ros.nodes.convert import odometry_state
 
         tmp = tmp_path_factory.mktemp("realtime_stack")
         dt = 0.01
         delays = Delays((0.25, 0.6), dt)
         exact = make_predictor("exact", SYSTEM, CONTROLLER, delays)
-        with stack_env(tmp) as (domain, _env, spawn), faults.fault(
-            self.NAME, "controller silent 0.3 s (late commands)"
-        ) as note:
+        with (
+            stack_env(tmp) as (domain, _env, spawn),
+            faults.fault(self.NAME, "controller silent 0.3 s (late commands)") as note,
+        ):
             probe = Probe(domain)
             try:
                 pub = probe.publisher("cmd_vel", Twist)
@@ -837,8 +847,7 @@ class TestStartupValidation:
                 r"model: '.*corrupt.pt' is corrupt or not a checkpoint",
             ),
             "model for other delays": (
-                [*fno, "-p", f"model_paths:=[{models[0]},{models[1]}]",
-                 "-p", "delays:=[0.25,0.5]"],
+                [*fno, "-p", f"model_paths:=[{models[0]},{models[1]}]", "-p", "delays:=[0.25,0.5]"],
                 r"was trained for delays \[0.25, 0.6\] s, not \[0.25, 0.5\] s; train a model",
             ),  # fmt: skip
             "params file missing": (
@@ -882,13 +891,17 @@ class TestStartupValidation:
         (tmp / "typo.yaml").write_text(
             "predictor_node:\n  ros__parameters:\n    odom_timout: 0.5\n    max_v: 2.0\n"
         )
-        with stack_env(tmp) as (_domain, _env, spawn), faults.fault(
-            self.NAME, "unknown key in the parameter file"
-        ) as note:
+        with (
+            stack_env(tmp) as (_domain, _env, spawn),
+            faults.fault(self.NAME, "unknown key in the parameter file") as note,
+        ):
             child = spawn([*node("predictor_node"), "--params-file", str(tmp / "typo.yaml")],
                           "predictor")  # fmt: skip
             child.wait_for("predictor_node ready", 60)
-            child.wait_for(r"parameter 'odom_timout' is not a parameter of "
-                           r"predictor_node: ignored; did you mean 'odom_timeout'\?", 5)
+            child.wait_for(
+                r"parameter 'odom_timout' is not a parameter of "
+                r"predictor_node: ignored; did you mean 'odom_timeout'\?",
+                5,
+            )
             assert child.stop(10) == 0
             note["note"] = "warning naming the key and 'odom_timeout', the node runs"

@@ -125,11 +125,12 @@ def odometry(draw: st.DrawFn) -> dict[str, Any]:
     sane = draw(st.booleans())
     value = st.floats(-2.0, 2.0) if sane else weird_float
     return {
-        "pose": [draw(value) for _ in range(3)] + [draw(weird_float if not sane else
-                                                        st.floats(-1.0, 1.0)) for _ in range(4)],
+        "pose": [draw(value) for _ in range(3)]
+        + [draw(weird_float if not sane else st.floats(-1.0, 1.0)) for _ in range(4)],
         "twist": [draw(value) for _ in range(6)],
-        "dk": draw(st.one_of(st.integers(-3, 3), st.integers(-(10**9), 10**12),
-                             st.integers(0, 3))),  # fmt: skip
+        "dk": draw(
+            st.one_of(st.integers(-3, 3), st.integers(-(10**9), 10**12), st.integers(0, 3))
+        ),  # fmt: skip
         "sub_ns": draw(st.sampled_from([0, 0, 0, 1, 400_000, 499_999, 500_000, 999_999])),
         "frame": draw(frames) if draw(st.integers(0, 4)) == 0 else "odom",
         "child": draw(frames) if draw(st.integers(0, 4)) == 0 else "base_link",
@@ -209,9 +210,7 @@ TYPED: dict[str, st.SearchStrategy[Any]] = {
     "odom_frame": frames, "base_frame": frames,
     "model_paths": st.lists(st.sampled_from(["", "/nonexistent.pt", "README.md"]), max_size=2),
 }  # fmt: skip
-typed = st.sampled_from(NAMES).flatmap(
-    lambda n: st.tuples(st.just(n), TYPED.get(n, bad_float))
-)
+typed = st.sampled_from(NAMES).flatmap(lambda n: st.tuples(st.just(n), TYPED.get(n, bad_float)))
 
 
 @FUZZ
@@ -221,7 +220,7 @@ def test_parameter_fuzz(rclpy_ready: None, changes: list[tuple[str, Any]]) -> No
     from rclpy.exceptions import ParameterNotDeclaredException
     from rclpy.parameter import Parameter
 
-    from delay_comp_ros.nodes.common import make_odometry
+    from delay_comp_ros.nodes.convert import make_odometry
 
     node, recorder = new_node()
     try:

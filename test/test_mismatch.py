@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from delay_comp_ros.core.delays import Delays
-from delay_comp_ros.core.mismatch import make_cells, run_stats
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
+from delay_comp_ros.studies.mismatch import make_cells, run_stats
 
 CLI = [sys.executable, "-m", "delay_comp_ros.cli"]
 
@@ -31,10 +31,27 @@ def _png_ok(path):
 
 def test_tiny_grid_matched_cell_equals_plain_run_and_mismatch_errs(tmp_path):
     out = subprocess.run(
-        [*CLI, "mismatch", "--out", str(tmp_path), "--predictors", "exact,fixed_point",
-         "--scales=-0.2,0", "--slow-scales=-0.2,0", "--fixed-point-cells", "diagonal",
-         "--generalisation-scales", "none", "--T", "2", "--no-progress"],
-        capture_output=True, text=True, timeout=120, check=False,
+        [
+            *CLI,
+            "mismatch",
+            "--out",
+            str(tmp_path),
+            "--predictors",
+            "exact,fixed_point",
+            "--scales=-0.2,0",
+            "--slow-scales=-0.2,0",
+            "--fixed-point-cells",
+            "diagonal",
+            "--generalisation-scales",
+            "none",
+            "--T",
+            "2",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert out.returncode == 0, out.stderr
     data = json.loads((tmp_path / "mismatch.json").read_text())
@@ -88,7 +105,10 @@ def test_run_stats_marks_divergence_and_non_finite():
 def test_bad_scales_exit_2(tmp_path):
     out = subprocess.run(
         [*CLI, "mismatch", "--out", str(tmp_path), "--scales", "a,b", "--T", "1"],
-        capture_output=True, text=True, timeout=60, check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
     assert out.returncode == 2
     assert "scales" in out.stderr and "Traceback" not in out.stderr
@@ -97,19 +117,39 @@ def test_bad_scales_exit_2(tmp_path):
 def test_neural_generalisation_needs_the_opt_in_and_retargets(tmp_path):
     """A tiny FNO trained at (0.25, 0.6) s is refused at other delays unless opted in."""
     from delay_comp_ros.core.errors import ConfigError
-    from delay_comp_ros.core.mismatch import ALLOW_OTHER_DELAYS, Study, StudyConfig
+    from delay_comp_ros.studies.mismatch import ALLOW_OTHER_DELAYS, Study, StudyConfig
 
     data, models = tmp_path / "data", tmp_path / "models"
     steps = [
         ["dataset", "--out", str(data), "--trajectories", "4", "--T", "1", "--no-progress"],
-        *[["train", "--data", str(data / f"p{i}.npz"), "--kind", "fno", "--out",
-           str(models / f"fno_p{i}.pt"), "--epochs", "1", "--batch", "128", "--model-opt",
-           "width=8", "--model-opt", "modes=4", "--model-opt", "layers=1", "--no-progress"]
-          for i in (1, 2)],
+        *[
+            [
+                "train",
+                "--data",
+                str(data / f"p{i}.npz"),
+                "--kind",
+                "fno",
+                "--out",
+                str(models / f"fno_p{i}.pt"),
+                "--epochs",
+                "1",
+                "--batch",
+                "128",
+                "--model-opt",
+                "width=8",
+                "--model-opt",
+                "modes=4",
+                "--model-opt",
+                "layers=1",
+                "--no-progress",
+            ]
+            for i in (1, 2)
+        ],
     ]
     for argv in steps:
-        proc = subprocess.run([*CLI, *argv], capture_output=True, text=True, timeout=120,
-                              check=False)
+        proc = subprocess.run(
+            [*CLI, *argv], capture_output=True, text=True, timeout=120, check=False
+        )
         assert proc.returncode == 0, proc.stderr[-2000:]
     paths = [str(models / f"fno_p{i}.pt") for i in (1, 2)]
     study = Study(StudyConfig(T=1.0, options={"fno": {"model_paths": paths}}))

@@ -14,10 +14,11 @@ from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural import dataset as ds
 from delay_comp_ros.core.neural.checkpoint import load_checkpoint, save_checkpoint
-from delay_comp_ros.core.neural.evaluate import rollout_batch, serial
+from delay_comp_ros.core.neural.rollout import rollout_batch
 from delay_comp_ros.core.neural.train import Tensors, TrainConfig, ranges, train
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
 from delay_comp_ros.core.simulate import simulate_batch
+from delay_comp_ros.studies.evaluate import serial
 
 DELAYS = (0.25, 0.6)
 
@@ -232,10 +233,20 @@ def test_on_policy_dataset_pairs_the_networks_loop_with_exact_targets(
     from delay_comp_ros.core.neural.predictor import NeuralPredictor
 
     folder = tiny_models["paths"]["fno"][0].parent
-    cfg = ds.DatasetConfig(trajectories=6, T=1.5, sample_fraction=0.2, nx=33, seed=3,
-                           split=(0.5, 0.25, 0.25), rollout="fno", rollout_models=str(folder))
-    p1, p2 = (ds.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={})
-              for part in ds.generate(cfg, progress=False))
+    cfg = ds.DatasetConfig(
+        trajectories=6,
+        T=1.5,
+        sample_fraction=0.2,
+        nx=33,
+        seed=3,
+        split=(0.5, 0.25, 0.25),
+        rollout="fno",
+        rollout_models=str(folder),
+    )
+    p1, p2 = (
+        ds.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={})
+        for part in ds.generate(cfg, progress=False)
+    )
     base = ds.load(tiny_data[0])
     assert len(p1) == len(base)  # same seeds: same loops, steps and split, other commands
     np.testing.assert_array_equal(p1.split, base.split)
@@ -245,10 +256,19 @@ def test_on_policy_dataset_pairs_the_networks_loop_with_exact_targets(
     rng = np.random.default_rng(cfg.seed)
     x0 = np.asarray(cfg.x0_center) + rng.uniform(-0.2, 0.2, (6, 3))
     seeds = rng.integers(0, 2**31 - 1, 6)
-    net = NeuralPredictor(system, controller, delays, kind="fno",
-                          model_paths=tiny_models["paths"]["fno"])
-    xs, _, us = rollout_batch(system, controller, delays, x0, 1500,
-                              lambda x, k, h: net.predict_batch(x, k, h)[0], 0.2, seeds)
+    net = NeuralPredictor(
+        system, controller, delays, kind="fno", model_paths=tiny_models["paths"]["fno"]
+    )
+    xs, _, us = rollout_batch(
+        system,
+        controller,
+        delays,
+        x0,
+        1500,
+        lambda x, k, h: net.predict_batch(x, k, h)[0],
+        0.2,
+        seeds,
+    )
     exact = make_predictor("exact", system, controller, delays)
     for r in (0, 123, len(p1) - 1):
         b, k = int(p1.traj[r]), int(p1.step[r])
@@ -263,12 +283,36 @@ def test_on_policy_dataset_pairs_the_networks_loop_with_exact_targets(
 
 def test_training_on_several_files(tiny_data: list[Path], tmp_path: Path) -> None:
     out = tmp_path / "m.pt"
-    argv = ["train", "--data", str(tiny_data[0]), "--data", str(tiny_data[0]), "--kind", "fno",
-            "--out", str(out), "--epochs", "1", "--batch", "64", "--threads", "1",
-            "--model-opt", "width=8", "--model-opt", "layers=1", "--model-opt", 'head="integral"',
-            "--no-progress"]
-    proc = subprocess.run([sys.executable, "-m", "delay_comp_ros.cli", *argv],
-                          capture_output=True, text=True, timeout=300)
+    argv = [
+        "train",
+        "--data",
+        str(tiny_data[0]),
+        "--data",
+        str(tiny_data[0]),
+        "--kind",
+        "fno",
+        "--out",
+        str(out),
+        "--epochs",
+        "1",
+        "--batch",
+        "64",
+        "--threads",
+        "1",
+        "--model-opt",
+        "width=8",
+        "--model-opt",
+        "layers=1",
+        "--model-opt",
+        'head="integral"',
+        "--no-progress",
+    ]
+    proc = subprocess.run(
+        [sys.executable, "-m", "delay_comp_ros.cli", *argv],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     _, ck = load_checkpoint(out)
     base = len(ds.load(tiny_data[0]))
@@ -290,11 +334,20 @@ def test_on_policy_loops_fall_back_to_one_process(tiny_models: dict, tmp_path: P
         f"out = {str(tmp_path / 'target.npy')!r}\n"
         "np.save(out, ds.generate(cfg, progress=False)[1]['target'])\n"
     )
-    proc = subprocess.run([sys.executable, "-"], input=script, capture_output=True, text=True,
-                          timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-"], input=script, capture_output=True, text=True, timeout=300
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "closing the remaining loops in this process" in proc.stderr
-    cfg = ds.DatasetConfig(trajectories=3, T=0.8, nx=33, seed=4, split=(0.34, 0.33, 0.33),
-                           rollout="fno", rollout_models=str(folder))
-    np.testing.assert_array_equal(np.load(tmp_path / "target.npy"),
-                                  ds.generate(cfg, progress=False)[1]["target"])
+    cfg = ds.DatasetConfig(
+        trajectories=3,
+        T=0.8,
+        nx=33,
+        seed=4,
+        split=(0.34, 0.33, 0.33),
+        rollout="fno",
+        rollout_models=str(folder),
+    )
+    np.testing.assert_array_equal(
+        np.load(tmp_path / "target.npy"), ds.generate(cfg, progress=False)[1]["target"]
+    )

@@ -23,8 +23,9 @@ TOLERANCE = 2.0
 def check_sample(resampling: str) -> tuple[Tensors, ...]:
     """600 pairs per predictor from 3 closed loops with seeds unseen in training (seed 0), the
     inputs resampled as the model reads them."""
-    check = ds.DatasetConfig(trajectories=3, T=10.0, sample_fraction=0.02, seed=2024,
-                             input_resampling=resampling)
+    check = ds.DatasetConfig(
+        trajectories=3, T=10.0, sample_fraction=0.02, seed=2024, input_resampling=resampling
+    )
     return tuple(
         Tensors.of(ds.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={}))
         for part in ds.generate(check, progress=False)

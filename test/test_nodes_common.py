@@ -1,4 +1,4 @@
-"""Message conversions and parameter helpers of delay_comp_ros.nodes.common (no processes)."""
+"""Message conversions and parameter helpers of the nodes (no processes)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,20 @@ from hypothesis import strategies as st
 from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 
-from delay_comp_ros.nodes import common
+from delay_comp_ros.conventions import dt_to_ns, unwrap
+from delay_comp_ros.nodes.convert import (
+    OdometryWriter,
+    fill_odometry,
+    fill_twist,
+    make_odometry,
+    odom_sample,
+    parse_odometry_cdr,
+    set_stamp,
+    stamp_ns,
+    step_of,
+    twist_vector,
+)
+from delay_comp_ros.nodes.params import NodeConfigError, config_call
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
 anything = st.floats(allow_nan=True, allow_infinity=True)
@@ -27,14 +40,14 @@ def test_cdr_parse_equals_deserialised(
     ns: int, frame: str, child: str, values: list[float]
 ) -> None:
     msg = Odometry()
-    common.set_stamp(msg.header.stamp, ns)
+    set_stamp(msg.header.stamp, ns)
     msg.header.frame_id, msg.child_frame_id = frame, child
     p, q, t = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
     p.x, p.y, p.z, q.x, q.y, q.z, q.w = values[:7]
     t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z = values[7:]
     msg.pose.covariance[5] = 7.0
-    parsed = common.parse_odometry_cdr(serialize_message(msg))
-    reference = common.odom_sample(msg)
+    parsed = parse_odometry_cdr(serialize_message(msg))
+    reference = odom_sample(msg)
     assert (parsed.stamp_ns, parsed.frame_id, parsed.child_frame_id) == (ns, frame, child)
     np.testing.assert_array_equal(parsed.pose, reference.pose)
     np.testing.assert_array_equal(parsed.twist, reference.twist)
@@ -44,41 +57,41 @@ def test_cdr_parse_equals_deserialised(
 @settings(max_examples=200, deadline=None)
 @given(finite, finite, st.floats(-50.0, 50.0), st.floats(-3.0, 3.0))
 def test_state_roundtrip_with_unwrapping(x: float, y: float, theta: float, step: float) -> None:
-    msg = common.make_odometry("odom", "base_link")
-    common.fill_odometry(msg, 0, np.array([x, y, theta]))
-    back = common.odom_sample(msg).state(previous_theta=theta - step)
+    msg = make_odometry("odom", "base_link")
+    fill_odometry(msg, 0, np.array([x, y, theta]))
+    back = odom_sample(msg).state(previous_theta=theta - step)
     assert back[0] == x and back[1] == y
     assert abs(back[2] - theta) <= 1e-12 * max(1.0, abs(theta))
 
 
 def test_stamp_and_step() -> None:
-    dt_ns = common.dt_to_ns(1e-3)
+    dt_ns = dt_to_ns(1e-3)
     msg = Odometry()
     for k in (0, 1, 999, 10_000, 123_456_789):
-        common.set_stamp(msg.header.stamp, k * dt_ns)
-        assert common.step_of(msg.header.stamp, dt_ns) == k
-        assert common.stamp_ns(msg.header.stamp) == k * dt_ns
+        set_stamp(msg.header.stamp, k * dt_ns)
+        assert step_of(msg.header.stamp, dt_ns) == k
+        assert stamp_ns(msg.header.stamp) == k * dt_ns
 
 
 def test_twist_mapping() -> None:
     twist = Twist()
-    common.fill_twist(twist, [0.5, -2.0])
+    fill_twist(twist, [0.5, -2.0])
     assert twist.angular.z == 0.5 and twist.linear.x == -2.0
-    np.testing.assert_array_equal(common.twist_vector(twist, 2), [0.5, -2.0])
-    common.fill_twist(twist, [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(twist_vector(twist, 2), [0.5, -2.0])
+    fill_twist(twist, [1.0, 2.0, 3.0])
     assert twist.linear.y == 3.0
 
 
 def test_unwrap() -> None:
-    assert common.unwrap(-math.pi + 0.1, math.pi - 0.1) == pytest.approx(math.pi + 0.1)
-    assert common.unwrap(0.2, 4 * math.pi) == pytest.approx(4 * math.pi + 0.2)
+    assert unwrap(-math.pi + 0.1, math.pi - 0.1) == pytest.approx(math.pi + 0.1)
+    assert unwrap(0.2, 4 * math.pi) == pytest.approx(4 * math.pi + 0.2)
 
 
 def test_config_call_names_parameter() -> None:
     from delay_comp_ros.core.delays import Delays
 
-    with pytest.raises(common.NodeConfigError, match=r"^parameter 'delays': .*multiple of dt"):
-        common.config_call(lambda: Delays((0.25, 0.6005), 1e-3), "delays")
+    with pytest.raises(NodeConfigError, match=r"^parameter 'delays': .*multiple of dt"):
+        config_call(lambda: Delays((0.25, 0.6005), 1e-3), "delays")
 
 
 @settings(max_examples=100, deadline=None)
@@ -88,9 +101,9 @@ def test_odometry_writer_equals_serialised_message(
 ) -> None:
     from rclpy.serialization import deserialize_message
 
-    writer = common.OdometryWriter(frame, "base_link")
+    writer = OdometryWriter(frame, "base_link")
     state, twist = np.array([x, y, theta]), np.array([omega, v])
     raw = writer.write(ns, state, twist)
-    reference = common.make_odometry(frame, "base_link")
-    common.fill_odometry(reference, ns, state, twist)
+    reference = make_odometry(frame, "base_link")
+    fill_odometry(reference, ns, state, twist)
     assert deserialize_message(raw, Odometry) == reference

@@ -13,7 +13,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
 
-from delay_comp_ros.nodes import common
+from delay_comp_ros.nodes.convert import fill_odometry, make_odometry, set_stamp
 from delay_comp_ros.nodes.predictor_node import (
     FLAG_GAP,
     FLAG_LIMITED,
@@ -25,8 +25,8 @@ DT_NS = 1_000_000
 
 
 def odom(k: int, x: tuple[float, float, float], frame: str = "odom") -> Odometry:
-    msg = common.make_odometry(frame, "base_link")
-    common.fill_odometry(msg, k * DT_NS, np.array(x))
+    msg = make_odometry(frame, "base_link")
+    fill_odometry(msg, k * DT_NS, np.array(x))
     return msg
 
 
@@ -145,14 +145,14 @@ def test_predictor_with_sim_time_waits_out_a_paused_simulation(
     assert ros_probe.spin_until(lambda: clock_pub.get_subscription_count() > 0, 30)
     clock = Clock()
     for k in range(5):
-        common.set_stamp(clock.clock, k * DT_NS)
+        set_stamp(clock.clock, k * DT_NS)
         clock_pub.publish(clock)
         pub.publish(odom(k, (1.0, 1.0, 1.0)))
         ros_probe.spin(0.01)
     assert ros_probe.spin_until(lambda: len(cmds) == 5, 10), len(cmds)
     ros_probe.spin(0.8)  # paused: neither time nor odometry moves
     assert len(cmds) == 5
-    common.set_stamp(clock.clock, 5 * DT_NS)  # time moves on, odometry does not
+    set_stamp(clock.clock, 5 * DT_NS)  # time moves on, odometry does not
     clock_pub.publish(clock)
     assert ros_probe.spin_until(lambda: len(cmds) == 6, 3), len(cmds)
     assert cmds[5].angular.z == 0.0 and cmds[5].linear.x == 0.0

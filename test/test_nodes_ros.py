@@ -36,8 +36,14 @@ def test_lockstep_reproduces_offline_simulation(
     # a loaded machine can stall the episode's end past the default odometry timeout (0.5 s
     # wall), whose zero command is then one cmd_vel more than status rows: give it room
     summary = run_stack(
-        spawn, tmp_path, "--T", "2", "--bag-dir", str(tmp_path / "bags"),
-        "--param", "predictor_node:odom_timeout:=5.0",
+        spawn,
+        tmp_path,
+        "--T",
+        "2",
+        "--bag-dir",
+        str(tmp_path / "bags"),
+        "--param",
+        "predictor_node:odom_timeout:=5.0",
     )
     bag = Path(summary["bag"])
     data = read_bag_topics(bag, ["odom", "cmd_vel", "applied_cmd", "clock", "predictor/status"])

@@ -28,8 +28,13 @@ def _row(text: str, name: str) -> str:
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    proc = subprocess.run([*CLI, "reproduce", "--quick", "--out", str(out), "--no-progress"],
-                          capture_output=True, text=True, timeout=300, check=False)
+    proc = subprocess.run(
+        [*CLI, "reproduce", "--quick", "--out", str(out), "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
 
@@ -68,11 +73,29 @@ def test_figure_is_a_readable_png(quick):
 
 def test_results_json_and_readme(quick):
     res = json.loads((quick / "results.json").read_text())
-    for key in ("command", "wall_time_s", "config", "machine", "stages", "sizes", "seeds",
-                "dataset", "models", "table1", "table2", "figure1", "paper"):
+    for key in (
+        "command",
+        "wall_time_s",
+        "config",
+        "machine",
+        "stages",
+        "sizes",
+        "seeds",
+        "dataset",
+        "models",
+        "table1",
+        "table2",
+        "figure1",
+        "paper",
+    ):
         assert key in res, key
     assert [s["name"] for s in res["stages"]] == [
-        "dataset", "training", "table1", "table2", "figure1"]
+        "dataset",
+        "training",
+        "table1",
+        "table2",
+        "figure1",
+    ]
     assert res["machine"]["cores"] >= 1 and res["config"]["quick"] is True
     # one dataset per input resampling of the recipe (fno: cell averages, deeponet: points)
     assert sorted(res["dataset"]) == ["average", "point"]
@@ -94,8 +117,18 @@ def test_on_policy_recipe_trains_on_the_loops_of_its_first_stage(tmp_path):
     from delay_comp_ros.core.neural.checkpoint import read_checkpoint
 
     args = build_parser().parse_args(
-        ["reproduce", "--quick", "--recipe", "on_policy", "--kinds", "fno", "--out",
-         str(tmp_path), "--no-progress"])
+        [
+            "reproduce",
+            "--quick",
+            "--recipe",
+            "on_policy",
+            "--kinds",
+            "fno",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
     run = cli_rp.Run(args, cli_rp._config(args))
     cli_rp.stage_dataset(run)
     cli_rp.stage_training(run)

@@ -132,8 +132,11 @@ def test_out_of_range_switch_at_first_step_and_back_after_quiet_period(
     # commands equal the exact predictor's for the whole fallback stretch
     stretch = range(0, back.step)
     assert all(np.array_equal(run.u[k], run.u_fallback[k]) for k in stretch)
-    assert all(np.array_equal(run.u[k], run.u_primary[k]) for k in range(back.step, 4000)
-               if run.active[k] == PRIMARY)
+    assert all(
+        np.array_equal(run.u[k], run.u_primary[k])
+        for k in range(back.step, 4000)
+        if run.active[k] == PRIMARY
+    )
     # the quiet period is counted from the last violation: the primary was in range for 200 steps
     last_violation = max(k for k in stretch if _outside(sp, run, k))
     assert back.step - last_violation == 200

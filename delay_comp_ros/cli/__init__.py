@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from ..core.errors import ConfigError
+from delay_comp_ros.core.errors import ConfigError
 
 SUBCOMMAND_MODULES = (
     "simulate",

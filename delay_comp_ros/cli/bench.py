@@ -3,24 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import time
-from typing import Any
 
 import numpy as np
 
-from ..core.delays import CommandHistory
-from ..core.predictors import Predictor
-from ..core.registry import make_predictor
-from ..core.scenario import Scenario
-from ..core.simulate import build, simulate, simulate_batch
-
-PAPER_DX = (0.01, 0.005, 0.001, 0.0005)
-#: paper Table II, ms per prediction (fixed point on a laptop CPU, networks on a GPU)
-PAPER_TABLE_II = {
-    "fixed_point": (8.762, 17.735, 97.676, 218.740),
-    "fno": (30.850, 29.664, 34.653, 31.093),
-    "deeponet": (7.245, 9.704, 10.816, 23.126),
-}
+from delay_comp_ros.core.registry import make_predictor
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import build, simulate_batch
+from delay_comp_ros.studies.bench import PAPER_DX, PAPER_TABLE_II, sample_states, time_predictor
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -55,32 +44,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     b.add_argument("--T", type=float, default=10.0)
     b.add_argument("--noise", type=float, default=0.2)
     b.set_defaults(func=run_batch)
-
-
-def sample_states(scenario: Scenario, count: int) -> list[tuple[int, np.ndarray, CommandHistory]]:
-    """States and command histories taken along a closed-loop run (where predictors are used)."""
-    result = simulate(scenario)
-    _, _, delays, _ = build(scenario)
-    ks = np.linspace(delays.max_steps, result.u.shape[0] - 1, count).astype(int)
-    samples = []
-    for k in ks:
-        hist = CommandHistory(delays, result.u[k - delays.max_steps : k])
-        hist.next_step = int(k)
-        samples.append((int(k), result.x[k], hist))
-    return samples
-
-
-def time_predictor(predictor: Predictor, samples: list[Any]) -> tuple[float, np.ndarray, float]:
-    """Median ms per control step, the predictions, and mean iterations."""
-    predictor.warmup()
-    times, preds, iters = [], [], []
-    for k, x, hist in samples:
-        start = time.perf_counter()
-        _, prediction = predictor.control(x, k, hist)
-        times.append(time.perf_counter() - start)
-        preds.append(prediction.P)
-        iters.append(prediction.iterations)
-    return 1e3 * float(np.median(times)), np.array(preds), float(np.mean(iters))
 
 
 def run_predictors(args: argparse.Namespace) -> int:

@@ -162,8 +162,8 @@ def register(sub: Any) -> None:
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
-    from ..core.neural.dataset import DatasetConfig, generate_and_save
-    from ..core.registry import make_controller, make_system
+    from delay_comp_ros.core.neural.dataset import DatasetConfig, generate_and_save
+    from delay_comp_ros.core.registry import make_controller, make_system
 
     system = make_system(args.system)
     controller = args.controller or system.default_controller
@@ -193,9 +193,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from ..core.neural.checkpoint import save_checkpoint
-    from ..core.neural.dataset import concatenate, load
-    from ..core.neural.train import Tensors, TrainConfig, evaluate, ranges, train
+    from delay_comp_ros.core.neural.checkpoint import save_checkpoint
+    from delay_comp_ros.core.neural.dataset import concatenate, load
+    from delay_comp_ros.core.neural.train import Tensors, TrainConfig, evaluate, ranges, train
 
     cfg = TrainConfig(
         kind=args.kind,
@@ -218,9 +218,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     model, record = train(data, cfg, progress=not args.no_progress)
     if len(files) > 1:
         record["errors_by_data"] = [
-            {"path": path, "rollout": part.config.get("rollout", "exact"),
-             **{f"{s}_{k}": v for s in ("val", "test") if len(part.subset(s))
-                for k, v in evaluate(model, Tensors.of(part.subset(s))).items()}}
+            {
+                "path": path,
+                "rollout": part.config.get("rollout", "exact"),
+                **{
+                    f"{s}_{k}": v
+                    for s in ("val", "test")
+                    if len(part.subset(s))
+                    for k, v in evaluate(model, Tensors.of(part.subset(s))).items()
+                },
+            }
             for path, part in zip(args.data, files, strict=True)
         ]
     dc = data.config
@@ -253,7 +260,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from ..core.neural.evaluate import evaluate_models, format_table
+    from delay_comp_ros.studies.evaluate import evaluate_models, format_table
 
     names = [s.strip() for s in args.predictors.split(",") if s.strip()]
     rows = evaluate_models(
@@ -282,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """Run a parsed command; bad input exits 2 with one line."""
-    from ..core.errors import ConfigError
+    from delay_comp_ros.core.errors import ConfigError
 
     try:
         return int(args.func(args))

@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from ..core import reproduce as rp
-from ..core.errors import ConfigError
-from ..core.registry import NEURAL_PREDICTORS, make_predictor
-from ..core.scenario import Scenario
-from ..core.simulate import SimResult, build, simulate
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.registry import NEURAL_PREDICTORS, make_predictor
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import SimResult, build, simulate
+from delay_comp_ros.studies import reproduce as rp
 
 STAGES = ("dataset", "training", "table1", "table2", "figure1")
 
@@ -39,27 +39,48 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "figure1.png, results.json and README.md. --quick runs the same pipeline at a size CI "
         "affords.",
     )
-    p.add_argument("--out", default=None,
-                   help="results folder (default results/; with --quick a new temporary folder)")
-    p.add_argument("--quick", action="store_true",
-                   help="tiny sizes: 4 trajectories x 2 s, tiny models, 2 epochs, 3 test runs")
-    p.add_argument("--use-shipped-models", action="store_true",
-                   help="skip dataset and training; evaluate the shipped (or --models-dir) models")
-    p.add_argument("--models-dir", default=None,
-                   help="checkpoints {kind}_p{i}.pt: read with --use-shipped-models "
-                   "(default: the shipped ones), else written here (default: WORK/models)")
-    p.add_argument("--work-dir", default=None,
-                   help="dataset and trained models (default data/reproduce; quick: OUT/work)")
-    p.add_argument("--kinds", default="fno,deeponet",
-                   help="neural operators (default fno,deeponet)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="results folder (default results/; with --quick a new temporary folder)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="tiny sizes: 4 trajectories x 2 s, tiny models, 2 epochs, 3 test runs",
+    )
+    p.add_argument(
+        "--use-shipped-models",
+        action="store_true",
+        help="skip dataset and training; evaluate the shipped (or --models-dir) models",
+    )
+    p.add_argument(
+        "--models-dir",
+        default=None,
+        help="checkpoints {kind}_p{i}.pt: read with --use-shipped-models "
+        "(default: the shipped ones), else written here (default: WORK/models)",
+    )
+    p.add_argument(
+        "--work-dir",
+        default=None,
+        help="dataset and trained models (default data/reproduce; quick: OUT/work)",
+    )
+    p.add_argument(
+        "--kinds", default="fno,deeponet", help="neural operators (default fno,deeponet)"
+    )
     p.add_argument("--trajectories", type=int, default=None, help="dataset trajectories")
-    p.add_argument("--epochs", type=int, default=None,
-                   help="override the epochs of every training stage")
-    p.add_argument("--recipe", default="shipped", choices=sorted(rp.RECIPES),
-                   help="training recipe: shipped (that of the shipped models, the model card; "
-                   "default), on_policy (the shipped FNO's second stage replaced by an "
-                   "on-policy round) or paper (30 epochs, batch 32, lr 1e-3, gamma 0.93 for "
-                   "every kind)")
+    p.add_argument(
+        "--epochs", type=int, default=None, help="override the epochs of every training stage"
+    )
+    p.add_argument(
+        "--recipe",
+        default="shipped",
+        choices=sorted(rp.RECIPES),
+        help="training recipe: shipped (that of the shipped models, the model card; "
+        "default), on_policy (the shipped FNO's second stage replaced by an "
+        "on-policy round) or paper (30 epochs, batch 32, lr 1e-3, gamma 0.93 for "
+        "every kind)",
+    )
     p.add_argument("--test-trajectories", type=int, default=None, help="Table I closed loops")
     p.add_argument("--seed", type=int, default=0, help="dataset and training seed (default 0)")
     p.add_argument("--test-seed", type=int, default=1000, help="held-out test seed (default 1000)")
@@ -73,10 +94,15 @@ def _config(args: argparse.Namespace) -> rp.ReproduceConfig:
     cfg.kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
     bad = [k for k in cfg.kinds if k not in NEURAL_PREDICTORS]
     if bad:
-        raise ConfigError(f"kinds: unknown {bad}; accepted: {', '.join(NEURAL_PREDICTORS)} "
-                          "(or '' for exact and fixed_point only)")
-    for key, name in (("trajectories", "trajectories"), ("epochs", "epochs"),
-                      ("test_trajectories", "test-trajectories")):
+        raise ConfigError(
+            f"kinds: unknown {bad}; accepted: {', '.join(NEURAL_PREDICTORS)} "
+            "(or '' for exact and fixed_point only)"
+        )
+    for key, name in (
+        ("trajectories", "trajectories"),
+        ("epochs", "epochs"),
+        ("test_trajectories", "test-trajectories"),
+    ):
         value = getattr(args, key)
         if value is not None:
             if value < 1:
@@ -96,8 +122,9 @@ class Run:
 
     def __init__(self, args: argparse.Namespace, cfg: rp.ReproduceConfig) -> None:
         self.args, self.cfg = args, cfg
-        out = args.out or (tempfile.mkdtemp(prefix="delay_comp_reproduce_") if cfg.quick
-                           else "results")
+        out = args.out or (
+            tempfile.mkdtemp(prefix="delay_comp_reproduce_") if cfg.quick else "results"
+        )
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         default_work = self.out / "work" if cfg.quick else Path("data/reproduce")
@@ -115,7 +142,7 @@ class Run:
 
     def model_paths(self, kind: str, m: int = 2) -> list[Path]:
         """Checkpoints of one kind: the run's models folder or the shipped ones."""
-        from ..core.neural.predictor import default_model_paths
+        from delay_comp_ros.core.neural.predictor import default_model_paths
 
         paths = default_model_paths(kind, m)
         return [self.models_dir / p.name for p in paths] if self.models_dir else paths
@@ -145,37 +172,55 @@ def stage_dataset(run: Run) -> None:
             f"{c.T_data} s under the exact predictor, x0 = (1, 1, 1) + U(-0.2, 0.2)^3, "
             f"disturbance U(-{c.noise}, {c.noise}) on dX/dt, 20 % of the steps sampled, NX = "
             f"{c.nx}, seed {c.seed}; pairs per predictor: "
-            + "; ".join(f"P_{i + 1} {d['samples']:,} (train {d['train']:,} / val {d['val']:,} / "
-                        f"test {d['test']:,})" for i, d in enumerate(info)))
+            + "; ".join(
+                f"P_{i + 1} {d['samples']:,} (train {d['train']:,} / val {d['val']:,} / "
+                f"test {d['test']:,})"
+                for i, d in enumerate(info)
+            )
+        )
 
 
-def _make_dataset(run: Run, out: Path, resampling: str, rollout: str = "exact",
-                  rollout_models: str = "") -> tuple[list[dict[str, Any]], float, dict[str, Any]]:
+def _make_dataset(
+    run: Run, out: Path, resampling: str, rollout: str = "exact", rollout_models: str = ""
+) -> tuple[list[dict[str, Any]], float, dict[str, Any]]:
     """One ``delay-comp dataset`` into out; per-file split sizes, wall time, configuration."""
-    from ..core.neural.dataset import DatasetConfig, generate_and_save
+    from delay_comp_ros.core.neural.dataset import DatasetConfig, generate_and_save
 
     c = run.cfg
-    dcfg = DatasetConfig(trajectories=c.trajectories, T=c.T_data, noise=c.noise, nx=c.nx,
-                         seed=c.seed, input_resampling=resampling, rollout=rollout,
-                         rollout_models=rollout_models)
+    dcfg = DatasetConfig(
+        trajectories=c.trajectories,
+        T=c.T_data,
+        noise=c.noise,
+        nx=c.nx,
+        seed=c.seed,
+        input_resampling=resampling,
+        rollout=rollout,
+        rollout_models=rollout_models,
+    )
     paths, wall = generate_and_save(dcfg, out, progress=run.progress)
     info = []
     for path in paths:
         with np.load(path) as z:
             split = z["split"]
-        info.append({"path": _shown(path), "samples": int(split.size),
-                     "train": int((split == 0).sum()), "val": int((split == 1).sum()),
-                     "test": int((split == 2).sum())})
+        info.append(
+            {
+                "path": _shown(path),
+                "samples": int(split.size),
+                "train": int((split == 0).sum()),
+                "val": int((split == 1).sum()),
+                "test": int((split == 2).sum()),
+            }
+        )
     return info, wall, dcfg.__dict__
 
 
-def _train_argv(kind: str, data: list[Path], out: Path, st: dict[str, Any], seed: int,
-                init: Path | None) -> list[str]:
+def _train_argv(
+    kind: str, data: list[Path], out: Path, st: dict[str, Any], seed: int, init: Path | None
+) -> list[str]:
     """``delay-comp train`` arguments of one stage for one predictor."""
     argv = [a for d in data for a in ("--data", str(d))]
     argv = ["train", *argv, "--kind", kind, "--out", str(out), "--seed", str(seed)]
-    for key in ("epochs", "batch", "lr", "gamma", "epoch_fraction", "early_weight",
-                "early_steps"):
+    for key in ("epochs", "batch", "lr", "gamma", "epoch_fraction", "early_weight", "early_steps"):
         if key in st:
             argv += ["--" + key.replace("_", "-"), str(st[key])]
     for key, value in st.get("model", {}).items():
@@ -192,8 +237,10 @@ def _run_trainings(argvs: list[list[str]], threads: int) -> None:
 
     parallel = threads >= len(argvs)
     each = max(1, threads // len(argvs)) if parallel else threads
-    cmds = [[sys.executable, "-m", "delay_comp_ros.cli", *argv, "--threads", str(each),
-             "--no-progress"] for argv in argvs]
+    cmds = [
+        [sys.executable, "-m", "delay_comp_ros.cli", *argv, "--threads", str(each), "--no-progress"]
+        for argv in argvs
+    ]
     groups = [cmds] if parallel else [[cmd] for cmd in cmds]
     for group in groups:
         procs = [subprocess.Popen(cmd) for cmd in group]
@@ -201,8 +248,9 @@ def _run_trainings(argvs: list[list[str]], threads: int) -> None:
             if proc.wait() != 0:
                 for other in procs:
                     other.kill()
-                raise ConfigError(f"training: `delay-comp {' '.join(cmd[3:])}` failed "
-                                  f"(exit {proc.returncode})")
+                raise ConfigError(
+                    f"training: `delay-comp {' '.join(cmd[3:])}` failed (exit {proc.returncode})"
+                )
 
 
 def stage_training(run: Run) -> None:
@@ -220,30 +268,51 @@ def stage_training(run: Run) -> None:
         for n, st in enumerate(stages, start=1):
             if st.get("on_policy"):
                 if previous is None:
-                    raise ConfigError(f"recipe: {kind} stage {n} is on-policy but has no "
-                                      "previous stage to close the loops")
+                    raise ConfigError(
+                        f"recipe: {kind} stage {n} is on-policy but has no "
+                        "previous stage to close the loops"
+                    )
                 out = run.work / "on_policy" / f"{kind}_stage{n}"
-                info, wall, _ = _make_dataset(run, out, rp.resampling_of(c.recipe, kind),
-                                              rollout=kind, rollout_models=str(previous[0].parent))
+                info, wall, _ = _make_dataset(
+                    run,
+                    out,
+                    rp.resampling_of(c.recipe, kind),
+                    rollout=kind,
+                    rollout_models=str(previous[0].parent),
+                )
                 data = [[*d, out / f"p{i}.npz"] for i, d in enumerate(data, start=1)]
-                run.sizes.append(f"{kind} stage {n}: on-policy dataset ({wall:.1f} s), loops "
-                                 f"closed by the stage-{n - 1} {kind}: "
-                                 + "; ".join(f"P_{i} {d['samples']:,}"
-                                             for i, d in enumerate(info, start=1)))
-            outs = finals if n == len(stages) else [
-                run.work / "stages" / f"stage{n}" / p.name for p in finals]
+                run.sizes.append(
+                    f"{kind} stage {n}: on-policy dataset ({wall:.1f} s), loops "
+                    f"closed by the stage-{n - 1} {kind}: "
+                    + "; ".join(f"P_{i} {d['samples']:,}" for i, d in enumerate(info, start=1))
+                )
+            outs = (
+                finals
+                if n == len(stages)
+                else [run.work / "stages" / f"stage{n}" / p.name for p in finals]
+            )
             for path in outs:
                 path.parent.mkdir(parents=True, exist_ok=True)
-            argvs = [_train_argv(kind, d, o, st, c.seed, previous[i] if st.get("init") and
-                                 previous else None)
-                     for i, (d, o) in enumerate(zip(data, outs, strict=True))]
+            argvs = [
+                _train_argv(
+                    kind, d, o, st, c.seed, previous[i] if st.get("init") and previous else None
+                )
+                for i, (d, o) in enumerate(zip(data, outs, strict=True))
+            ]
             _run_trainings(argvs, c.train_threads)
-            trained += [{"path": _shown(o), "stage": n, "command": "delay-comp " + " ".join(a)}
-                        for a, o in zip(argvs, outs, strict=True)]
+            trained += [
+                {"path": _shown(o), "stage": n, "command": "delay-comp " + " ".join(a)}
+                for a, o in zip(argvs, outs, strict=True)
+            ]
             previous = outs
-        run.sizes.append(f"training {kind} ({c.recipe} recipe): " + "; ".join(
-            f"stage {n}: " + ", ".join(f"{k} {v}" for k, v in st.items() if v != {})
-            for n, st in enumerate(stages, start=1)) + f"; seed {c.seed}")
+        run.sizes.append(
+            f"training {kind} ({c.recipe} recipe): "
+            + "; ".join(
+                f"stage {n}: " + ", ".join(f"{k} {v}" for k, v in st.items() if v != {})
+                for n, st in enumerate(stages, start=1)
+            )
+            + f"; seed {c.seed}"
+        )
     run.results["trained_models"] = trained
 
 
@@ -258,7 +327,7 @@ def _shown(path: Path) -> str:
 
 def describe_models(run: Run) -> None:
     """Record what the evaluated checkpoints are (sizes, training record)."""
-    from ..core.neural.checkpoint import read_checkpoint
+    from delay_comp_ros.core.neural.checkpoint import read_checkpoint
 
     models = {}
     for kind in run.cfg.kinds:
@@ -266,10 +335,18 @@ def describe_models(run: Run) -> None:
         for path in run.model_paths(kind):
             ck = read_checkpoint(path)
             tr = ck["training"]
-            rows.append({"path": _shown(path), "parameters": int(ck["parameter_count"]),
-                         "config": ck["config"], "errors": tr.get("errors"),
-                         "train_wall_s": tr.get("wall_time_s"), "samples": tr.get("samples"),
-                         "recipe": tr.get("config"), "data": ck.get("data")})
+            rows.append(
+                {
+                    "path": _shown(path),
+                    "parameters": int(ck["parameter_count"]),
+                    "config": ck["config"],
+                    "errors": tr.get("errors"),
+                    "train_wall_s": tr.get("wall_time_s"),
+                    "samples": tr.get("samples"),
+                    "recipe": tr.get("config"),
+                    "data": ck.get("data"),
+                }
+            )
         models[kind] = rows
     run.results["models"] = models
     if run.cfg.use_shipped_models:
@@ -286,29 +363,38 @@ def describe_models(run: Run) -> None:
                     f"{rec.get('batch', '?')}, lr {rec.get('lr', '?')}, gamma "
                     f"{rec.get('gamma', '?')}, epoch fraction {rec.get('epoch_fraction', 1.0)}; "
                     "training wall time "
-                    f"{wall if wall is None else round(float(wall))} s")
+                    f"{wall if wall is None else round(float(wall))} s"
+                )
 
 
 def stage_table1(run: Run) -> None:
     """SPEC §5 Table I via ``evaluate_models``."""
-    from ..core.neural.evaluate import evaluate_models
+    from delay_comp_ros.studies.evaluate import evaluate_models
 
     c = run.cfg
     names = ["exact", "fixed_point", *c.kinds]
-    rows = evaluate_models(names, c.test_trajectories, c.test_seed, c.T_test, 0.0,
-                           str(run.models_dir) if run.models_dir else None, threads=1)
+    rows = evaluate_models(
+        names,
+        c.test_trajectories,
+        c.test_seed,
+        c.T_test,
+        0.0,
+        str(run.models_dir) if run.models_dir else None,
+        threads=1,
+    )
     run.results["table1"] = rows
     run.sizes.append(
         f"Table I: {c.test_trajectories} closed loops x {c.T_test} s per predictor from the "
         f"held-out seed {c.test_seed} (initial states (1, 1, 1) + U(-0.2, 0.2)^3, no "
-        "disturbance), fixed point at dx = 0.01")
+        "disturbance), fixed point at dx = 0.01"
+    )
 
 
 def stage_table2(run: Run) -> None:
     """ms per control step, all methods side by side on one thread (``bench`` timing)."""
     import torch
 
-    from .bench import sample_states, time_predictor
+    from delay_comp_ros.studies.bench import sample_states, time_predictor
 
     c = run.cfg
     torch.set_num_threads(1)
@@ -320,8 +406,17 @@ def stage_table2(run: Run) -> None:
 
     def timed(method: str, dx: float | None, predictor: Any, subset: list[Any]) -> None:
         ms, _, iters = time_predictor(predictor, subset)
-        rows.append({"method": method, "dx": dx, "nx": rp.grid_points(dx) if dx else None,
-                     "ms": ms, "samples": len(subset), "iterations": iters or None, "note": ""})
+        rows.append(
+            {
+                "method": method,
+                "dx": dx,
+                "nx": rp.grid_points(dx) if dx else None,
+                "ms": ms,
+                "samples": len(subset),
+                "iterations": iters or None,
+                "note": "",
+            }
+        )
 
     timed("exact", None, make_predictor("exact", system, controller, delays), samples)
     for dx in rp.PAPER_DX:
@@ -331,22 +426,33 @@ def stage_table2(run: Run) -> None:
         paths = run.model_paths(kind)
         for dx in rp.PAPER_DX:
             try:
-                pred = make_predictor(kind, system, controller, delays, model_paths=paths,
-                                      nx=rp.grid_points(dx))
+                pred = make_predictor(
+                    kind, system, controller, delays, model_paths=paths, nx=rp.grid_points(dx)
+                )
             except ConfigError as exc:
-                rows.append({"method": kind, "dx": dx, "nx": rp.grid_points(dx), "ms": None,
-                             "samples": 0, "note": "n/a (grid-bound)", "why": str(exc)})
+                rows.append(
+                    {
+                        "method": kind,
+                        "dx": dx,
+                        "nx": rp.grid_points(dx),
+                        "ms": None,
+                        "samples": 0,
+                        "note": "n/a (grid-bound)",
+                        "why": str(exc),
+                    }
+                )
                 continue
             timed(kind, dx, pred, samples)
     run.results["table2"] = rows
     run.sizes.append(
         f"Table II: {len(samples)} control steps along a {c.T_table2} s closed loop for exact "
-        f"and the networks, {len(samples[::every])} for fixed point; median ms, one thread")
+        f"and the networks, {len(samples[::every])} for fixed point; median ms, one thread"
+    )
 
 
 def stage_figure1(run: Run) -> None:
     """One test trajectory under each predictor, overlaid."""
-    from ..core.neural.evaluate import test_initial_states
+    from delay_comp_ros.studies.evaluate import test_initial_states
 
     c = run.cfg
     x0s, _ = test_initial_states(c.test_trajectories, c.test_seed)
@@ -358,11 +464,17 @@ def stage_figure1(run: Run) -> None:
             options = {"model_paths": [str(p) for p in run.model_paths(name)]}
         runs[name] = simulate(Scenario(predictor=name, x0=x0, T=c.T_test, options=options))
     system, _, _, _ = build(Scenario())
-    rp.plot_figure1(runs, system.state_names, system.input_names, run.out / "figure1.png",
-                    f"Figure 1: closed loop from x0 = ({x0[0]:.3f}, {x0[1]:.3f}, {x0[2]:.3f}) "
-                    "(test trajectory 1), D = (0.25, 0.6) s")
+    rp.plot_figure1(
+        runs,
+        system.state_names,
+        system.input_names,
+        run.out / "figure1.png",
+        f"Figure 1: closed loop from x0 = ({x0[0]:.3f}, {x0[1]:.3f}, {x0[2]:.3f}) "
+        "(test trajectory 1), D = (0.25, 0.6) s",
+    )
     run.results["figure1"] = {
-        "x0": list(x0), "predictors": list(runs),
+        "x0": list(x0),
+        "predictors": list(runs),
         "l2": {k: r.summary()["l2"] for k, r in runs.items()},
         "max_prediction_error": {k: r.summary()["max_prediction_error"] for k, r in runs.items()},
     }
@@ -382,20 +494,35 @@ def run_reproduce(args: argparse.Namespace) -> int:
     if not cfg.kinds:
         run.notes.append("no neural operators asked (--kinds ''): exact and fixed_point only")
     elif not cfg.use_shipped_models:
-        plan += [("dataset", "closed loops under exact, sampled into operator pairs",
-                  lambda: stage_dataset(run)),
-                 ("training", f"{len(cfg.kinds) * 2} operators ({', '.join(cfg.kinds)} x P_1, "
-                  "P_2)", lambda: stage_training(run))]
+        plan += [
+            (
+                "dataset",
+                "closed loops under exact, sampled into operator pairs",
+                lambda: stage_dataset(run),
+            ),
+            (
+                "training",
+                f"{len(cfg.kinds) * 2} operators ({', '.join(cfg.kinds)} x P_1, P_2)",
+                lambda: stage_training(run),
+            ),
+        ]
     else:
-        run.notes.append("dataset and training skipped (--use-shipped-models): the evaluated "
-                         "checkpoints and their training records are listed under sizes")
-    plan += [("table1", "closed-loop test of exact, fixed_point and the networks",
-              lambda: (describe_models(run), stage_table1(run))[-1]),
-             ("table2", "ms per control step, one thread, side by side",
-              lambda: stage_table2(run)),
-             ("figure1", "one test trajectory per predictor", lambda: stage_figure1(run))]
-    bar = tqdm(total=len(plan), desc="reproduce", unit="stage", disable=not run.progress,
-               file=sys.stderr)
+        run.notes.append(
+            "dataset and training skipped (--use-shipped-models): the evaluated "
+            "checkpoints and their training records are listed under sizes"
+        )
+    plan += [
+        (
+            "table1",
+            "closed-loop test of exact, fixed_point and the networks",
+            lambda: (describe_models(run), stage_table1(run))[-1],
+        ),
+        ("table2", "ms per control step, one thread, side by side", lambda: stage_table2(run)),
+        ("figure1", "one test trajectory per predictor", lambda: stage_figure1(run)),
+    ]
+    bar = tqdm(
+        total=len(plan), desc="reproduce", unit="stage", disable=not run.progress, file=sys.stderr
+    )
     for name, what, fn in plan:
         bar.set_postfix_str(name)
         run.stage(name, what, fn)
@@ -412,15 +539,25 @@ def write_results(run: Run, wall: float) -> None:
     """results.json, then the Markdown pages rendered from it."""
     command = "delay-comp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     if run.cfg.quick:
-        run.notes.append("quick run: sizes far below the paper's; the numbers only show that "
-                         "the pipeline works end to end")
+        run.notes.append(
+            "quick run: sizes far below the paper's; the numbers only show that "
+            "the pipeline works end to end"
+        )
     res = {
-        "command": command, "wall_time_s": wall, "config": run.cfg.to_dict(),
-        "machine": rp.machine(), "stages": run.stages, "sizes": run.sizes, "notes": run.notes,
+        "command": command,
+        "wall_time_s": wall,
+        "config": run.cfg.to_dict(),
+        "machine": rp.machine(),
+        "stages": run.stages,
+        "sizes": run.sizes,
+        "notes": run.notes,
         "seeds": {"dataset": run.cfg.seed, "training": run.cfg.seed, "test": run.cfg.test_seed},
         "models_dir": str(run.models_dir) if run.models_dir else "shipped",
-        "paper": {"table1": rp.PAPER_TABLE_I, "table2_ms": rp.PAPER_TABLE_II,
-                  "table2_dx": list(rp.PAPER_DX)},
+        "paper": {
+            "table1": rp.PAPER_TABLE_I,
+            "table2_ms": rp.PAPER_TABLE_II,
+            "table2_dx": list(rp.PAPER_DX),
+        },
         **run.results,
     }
     (run.out / "results.json").write_text(json.dumps(rp.clean_json(res), indent=2))
@@ -433,14 +570,25 @@ def render(out: Path) -> None:
     command = res["command"]
     t1 = rp.table1_markdown(res["table1"])
     t2 = rp.table2_markdown(res["table2"])
-    (out / "table1.md").write_text(rp.table_file(
-        "Table I: accuracy of the predictor approximations", t1, rp.TABLE1_NOTE, command))
-    (out / "table2.md").write_text(rp.table_file(
-        "Table II: computation time (ms)", t2, rp.TABLE2_NOTE, command))
+    (out / "table1.md").write_text(
+        rp.table_file(
+            "Table I: accuracy of the predictor approximations", t1, rp.TABLE1_NOTE, command
+        )
+    )
+    (out / "table2.md").write_text(
+        rp.table_file("Table II: computation time (ms)", t2, rp.TABLE2_NOTE, command)
+    )
     fig = res["figure1"]
-    caption = ("Closed loop from test initial state 1 under " + ", ".join(fig["predictors"])
-               + "; trajectory L2: " + ", ".join(f"{k} {v:.4f}" for k, v in fig["l2"].items())
-               + ".")
-    md = {"table1_md": t1 + "\n\n" + rp.TABLE1_NOTE, "table2_md": t2 + "\n\n" + rp.TABLE2_NOTE,
-          "figure1_caption": caption}
+    caption = (
+        "Closed loop from test initial state 1 under "
+        + ", ".join(fig["predictors"])
+        + "; trajectory L2: "
+        + ", ".join(f"{k} {v:.4f}" for k, v in fig["l2"].items())
+        + "."
+    )
+    md = {
+        "table1_md": t1 + "\n\n" + rp.TABLE1_NOTE,
+        "table2_md": t2 + "\n\n" + rp.TABLE2_NOTE,
+        "figure1_caption": caption,
+    }
     (out / "README.md").write_text(rp.readme_markdown({**res, **md}))

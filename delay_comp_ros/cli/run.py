@@ -15,14 +15,10 @@ import contextlib
 import importlib.util
 import json
 import math
-import os
-import random
 import re
-import signal
 import subprocess
 import sys
 import tempfile
-import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -30,10 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import ConfigError
+from delay_comp_ros.cli.processes import NodeProcess, cleanup_shm, ros_env, shm_files
+from delay_comp_ros.core.errors import ConfigError
 
 NODES_PKG = "delay_comp_ros.nodes"
+
+
 MODES = ("lockstep", "realtime")
+
+
 EPISODE_DONE = re.compile(r"episode done: (\d+) steps in ([0-9.]+) s wall")
 
 
@@ -95,10 +96,6 @@ def default_config() -> Path:
         )
     except Exception:  # noqa: BLE001 - no ament index: fall back to the relative path
         return Path("config/paper_scenario.yaml")
-
-
-# ---------------------------------------------------------------------------------------------
-# configuration
 
 
 def load_config(path: Path) -> dict[str, dict[str, Any]]:
@@ -201,70 +198,6 @@ def make_plan(args: argparse.Namespace) -> Plan:
     return plan
 
 
-# ---------------------------------------------------------------------------------------------
-# processes
-
-
-class NodeProcess:
-    """One node as a child process, its output in a file."""
-
-    def __init__(self, exe: str, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
-        self.exe, self.log_path = exe, log_path
-        with log_path.open("wb") as log:
-            self.proc = subprocess.Popen(
-                cmd,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                env=env,
-                start_new_session=True,
-            )
-
-    def output(self) -> str:
-        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
-
-    def tail(self, n: int = 15) -> str:
-        return "\n".join(f"  {self.exe}| {line}" for line in self.output().splitlines()[-n:])
-
-    def wait_for(self, pattern: re.Pattern[str], timeout: float) -> re.Match[str] | None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            match = pattern.search(self.output())
-            if match or self.proc.poll() is not None:
-                return match or pattern.search(self.output())
-            time.sleep(0.01)
-        return None
-
-    def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT, then SIGTERM, then SIGKILL; the exit code."""
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            if self.proc.poll() is not None:
-                break
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                continue
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(5)
-        return int(self.proc.returncode)
-
-
-def ros_env() -> dict[str, str]:
-    """The environment for the nodes: defaults for what the caller has not set."""
-    env = dict(os.environ)
-    if not env.get("AMENT_PREFIX_PATH"):
-        env["AMENT_PREFIX_PATH"] = sys.prefix
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env.setdefault("ROS_DOMAIN_ID", str(random.Random().randint(1, 100)))
-    if not env.get("ROS_LOG_DIR"):
-        env["ROS_LOG_DIR"] = tempfile.mkdtemp(prefix="delay_comp_ros_log_")
-    env["PYTHONUNBUFFERED"] = "1"
-    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
-    return env
-
-
 def node_command(exe: str, plan: Plan) -> list[str]:
     cmd = [
         sys.executable,
@@ -285,58 +218,6 @@ def episode_timeout(plan: Plan, given: float) -> float:
     length = float(plan.value("simulator_node", "T", 10.0))
     mode = plan.value("simulator_node", "mode", "lockstep")
     return 60.0 + (2.0 * length if mode == "realtime" else 10.0 * length)
-
-
-# ---------------------------------------------------------------------------------------------
-# Fast DDS shared memory: files left by processes that did not exit cleanly
-
-SHM_DIR = Path("/dev/shm")
-
-
-def shm_files() -> set[str]:
-    """Names of the Fast DDS shared-memory files in /dev/shm."""
-    if not SHM_DIR.is_dir():
-        return set()
-    return {p.name for p in SHM_DIR.iterdir() if "fastrtps" in p.name}
-
-
-def _open_shm_paths() -> set[str]:
-    """Basenames of /dev/shm files any process here has open or mapped."""
-    held: set[str] = set()
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            for fd in (proc / "fd").iterdir():
-                target = os.readlink(fd)
-                if target.startswith("/dev/shm/"):
-                    held.add(target.rsplit("/", 1)[1])
-            for line in (proc / "maps").read_text().splitlines():
-                if "/dev/shm/" in line:
-                    held.add(line.rsplit("/", 1)[1].removesuffix(" (deleted)"))
-        except (OSError, PermissionError):
-            continue
-    return held
-
-
-def cleanup_shm(before: set[str]) -> list[str]:
-    """Remove Fast DDS shared-memory files created since ``before`` that nobody holds."""
-    new = shm_files() - before
-    if not new:
-        return []
-    held = _open_shm_paths()
-    removed = []
-    for name in sorted(new - held):
-        try:
-            (SHM_DIR / name).unlink()
-            removed.append(name)
-        except OSError:
-            pass
-    return removed
-
-
-# ---------------------------------------------------------------------------------------------
-# the run
 
 
 def run_stack(args: argparse.Namespace) -> int:
@@ -476,10 +357,6 @@ def _final_norm(text: str) -> float | None:
     return float(match.group(1)) if match else None
 
 
-# ---------------------------------------------------------------------------------------------
-# summary
-
-
 def read_bag_topics(path: Path, topics: list[str]) -> dict[str, list[Any]]:
     """Deserialised messages of some topics of a bag, in log order (rosbags AnyReader)."""
     from rosbags.highlevel import AnyReader
@@ -508,7 +385,7 @@ def odom_states(msgs: list[Any]) -> np.ndarray:
 
 def summarise(plan: Plan, result: dict[str, Any]) -> dict[str, Any]:
     """Final |X|, trajectory L2, max realised prediction error from the bag."""
-    from ..core.metrics import trajectory_l2
+    from delay_comp_ros.core.metrics import trajectory_l2
 
     out: dict[str, Any] = {}
     if plan.bag_path is None or not plan.bag_path.exists():

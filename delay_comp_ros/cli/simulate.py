@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import ConfigError
-from ..core.registry import PREDICTORS, SYSTEMS
-from ..core.scenario import Scenario
-from ..core.simulate import SimResult, simulate
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.registry import PREDICTORS, SYSTEMS
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import SimResult, simulate
 
 
 def _float_list(text: str) -> list[float]:
@@ -114,7 +114,7 @@ def write_csv(
 
 def run_simulate(args: argparse.Namespace) -> int:
     """Run, print the summary, write the requested outputs."""
-    from ..core.registry import make_system
+    from delay_comp_ros.core.registry import make_system
 
     scenario = scenario_from_args(args)
     for path in (args.csv, args.json, args.plot):
@@ -130,7 +130,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.json:
         args.json.write_text(json.dumps(summary, indent=2) + "\n")
     if args.plot:
-        from ..core.plots import plot_run
+        from delay_comp_ros.studies.plots import plot_run
 
         plot_run(
             result,

@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import ConfigError
-from ..core.mismatch import (
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.registry import NEURAL_PREDICTORS, PREDICTORS
+from delay_comp_ros.studies.mismatch import (
     ALLOW_OTHER_DELAYS,
     DEFAULT_SCALES,
     DIVERGENCE_BOUND,
@@ -34,7 +35,6 @@ from ..core.mismatch import (
     plot_heatmap,
     results_json,
 )
-from ..core.registry import NEURAL_PREDICTORS, PREDICTORS
 
 NEURAL_OTHER_DELAYS_OPTION = ALLOW_OTHER_DELAYS
 
@@ -55,27 +55,50 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "assumed), compared with exact there.",
     )
     p.add_argument("--out", default="results/mismatch", help="output folder")
-    p.add_argument("--predictors", default="exact,fixed_point,fno,deeponet",
-                   help=f"comma list from {', '.join(PREDICTORS)}; neural ones without models "
-                   "are skipped with a note")
-    p.add_argument("--scales", default=",".join(str(s) for s in DEFAULT_SCALES),
-                   help="relative delay changes per input for exact (grid over all inputs)")
-    p.add_argument("--slow-scales", default="-0.4,0.4",
-                   help="grid for the step-by-step predictors (fixed_point, neural); the "
-                   "matched cell is always added")
-    p.add_argument("--fixed-point-cells", choices=("diagonal", "grid", "none"),
-                   default="diagonal",
-                   help="fixed_point runs on the diagonal of --slow-scales (default) or all of it")
-    p.add_argument("--generalisation-scales", default="-0.4,-0.2,0.2,0.4",
-                   help="assumed delay changes for the neural generalisation study, or 'none'")
-    p.add_argument("--generalisation-cells", choices=("diagonal", "grid"), default="diagonal",
-                   help="the diagonal (both delays scaled alike, default) or the whole grid")
+    p.add_argument(
+        "--predictors",
+        default="exact,fixed_point,fno,deeponet",
+        help=f"comma list from {', '.join(PREDICTORS)}; neural ones without models "
+        "are skipped with a note",
+    )
+    p.add_argument(
+        "--scales",
+        default=",".join(str(s) for s in DEFAULT_SCALES),
+        help="relative delay changes per input for exact (grid over all inputs)",
+    )
+    p.add_argument(
+        "--slow-scales",
+        default="-0.4,0.4",
+        help="grid for the step-by-step predictors (fixed_point, neural); the "
+        "matched cell is always added",
+    )
+    p.add_argument(
+        "--fixed-point-cells",
+        choices=("diagonal", "grid", "none"),
+        default="diagonal",
+        help="fixed_point runs on the diagonal of --slow-scales (default) or all of it",
+    )
+    p.add_argument(
+        "--generalisation-scales",
+        default="-0.4,-0.2,0.2,0.4",
+        help="assumed delay changes for the neural generalisation study, or 'none'",
+    )
+    p.add_argument(
+        "--generalisation-cells",
+        choices=("diagonal", "grid"),
+        default="diagonal",
+        help="the diagonal (both delays scaled alike, default) or the whole grid",
+    )
     p.add_argument("--system", default="unicycle")
     p.add_argument("--delays", default=None, help="nominal D_1..D_m in s (default: the system's)")
     p.add_argument("--dt", type=float, default=1e-3)
     p.add_argument("--T", type=float, default=10.0)
-    p.add_argument("--trajectories", type=int, default=1,
-                   help="initial states: 1 = the system's x0; more = x0 + U(-0.2, 0.2) seeded")
+    p.add_argument(
+        "--trajectories",
+        type=int,
+        default=1,
+        help="initial states: 1 = the system's x0; more = x0 + U(-0.2, 0.2) seeded",
+    )
     p.add_argument("--noise", type=float, default=0.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dx", type=float, default=0.01, help="fixed_point grid (default 0.01)")
@@ -88,8 +111,15 @@ def _config(args: argparse.Namespace) -> StudyConfig:
     if args.trajectories < 1:
         raise ConfigError(f"trajectories: {args.trajectories} not accepted; give an integer >= 1")
     delays = _delays(args.delays) if args.delays else None
-    cfg = StudyConfig(system=args.system, delays=delays, dt=args.dt, T=args.T, noise=args.noise,
-                      seed=args.seed, dx=args.dx)
+    cfg = StudyConfig(
+        system=args.system,
+        delays=delays,
+        dt=args.dt,
+        T=args.T,
+        noise=args.noise,
+        seed=args.seed,
+        dx=args.dx,
+    )
     study = Study(cfg)
     x0 = np.asarray(study.system.default_x0, dtype=np.float64)
     if args.trajectories > 1:
@@ -98,8 +128,12 @@ def _config(args: argparse.Namespace) -> StudyConfig:
         cfg.x0 = tuple(tuple(float(v) for v in row) for row in x0s)
     if args.models_dir:
         for name in NEURAL_PREDICTORS:
-            cfg.options[name] = {"model_paths": [str(Path(args.models_dir) / f"{name}_p{i}.pt")
-                                                 for i in range(1, study.nominal.m + 1)]}
+            cfg.options[name] = {
+                "model_paths": [
+                    str(Path(args.models_dir) / f"{name}_p{i}.pt")
+                    for i in range(1, study.nominal.m + 1)
+                ]
+            }
     return cfg
 
 
@@ -113,8 +147,9 @@ def _delays(text: str) -> tuple[float, ...]:
 def _bar(total: int, desc: str, disable: bool) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="cell", disable=disable, file=sys.stderr,
-                mininterval=0.5)
+    return tqdm(
+        total=total, desc=desc, unit="cell", disable=disable, file=sys.stderr, mininterval=0.5
+    )
 
 
 def _neural_available(study: Study, name: str) -> str:
@@ -168,8 +203,7 @@ def run_mismatch(args: argparse.Namespace) -> int:
         if name in NEURAL_PREDICTORS and gen_cells:
             cfg.options.setdefault(name, {})[NEURAL_OTHER_DELAYS_OPTION] = True
             bar = _bar(len(gen_cells), f"generalisation {name}", args.no_progress)
-            general[name] = study.generalisation(name, gen_cells,
-                                                 progress=lambda b=bar: b.update())
+            general[name] = study.generalisation(name, gen_cells, progress=lambda b=bar: b.update())
             bar.close()
             cfg.options[name].pop(NEURAL_OTHER_DELAYS_OPTION)
     wall = time.perf_counter() - start
@@ -196,38 +230,63 @@ def _cells_for(name: str, full: list[Cell], slow: list[Cell], fp_cells: str) -> 
     return slow
 
 
-def _write(out: Path, args: argparse.Namespace, study: Study,
-           mismatch: dict[str, list[CellResult]], general: dict[str, list[CellResult]],
-           notes: list[str], wall: float) -> None:
+def _write(
+    out: Path,
+    args: argparse.Namespace,
+    study: Study,
+    mismatch: dict[str, list[CellResult]],
+    general: dict[str, list[CellResult]],
+    notes: list[str],
+    wall: float,
+) -> None:
     images = []
     for name, rows in mismatch.items():
         if study.nominal.m == 2:
             path = out / f"heatmap_{name}.png"
-            plot_heatmap(rows, path, f"{name}: predictor assumes D = {study.nominal.seconds} s, "
-                         "plant has the delays on the axes")
+            plot_heatmap(
+                rows,
+                path,
+                f"{name}: predictor assumes D = {study.nominal.seconds} s, "
+                "plant has the delays on the axes",
+            )
             images.append(path.name)
     for name, rows in general.items():
         if study.nominal.m == 2 and any(r.trajectories for r in rows):
             path = out / f"generalisation_{name}.png"
-            title = (f"{name} trained at D = {study.nominal.seconds} s, assuming (and the "
-                     "plant having) other delays")
+            title = (
+                f"{name} trained at D = {study.nominal.seconds} s, assuming (and the "
+                "plant having) other delays"
+            )
             if all(len(set(r.scales)) == 1 for r in rows):
                 plot_diagonal(rows, path, title)
             else:
-                plot_heatmap(rows, path, title, label="L2 / L2 of exact at these delays",
-                             who="assumed = plant")
+                plot_heatmap(
+                    rows,
+                    path,
+                    title,
+                    label="L2 / L2 of exact at these delays",
+                    who="assumed = plant",
+                )
             images.append(path.name)
     command = "delay-comp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     data = {
-        "command": command, "wall_time_s": wall, "config": {
-            "system": study.system.name, "nominal_delays": list(study.nominal.seconds),
-            "dt": study.cfg.dt, "T": study.cfg.T, "x0": study.x0.tolist(),
-            "noise": study.cfg.noise, "seed": study.cfg.seed, "dx": study.cfg.dx,
+        "command": command,
+        "wall_time_s": wall,
+        "config": {
+            "system": study.system.name,
+            "nominal_delays": list(study.nominal.seconds),
+            "dt": study.cfg.dt,
+            "T": study.cfg.T,
+            "x0": study.x0.tolist(),
+            "noise": study.cfg.noise,
+            "seed": study.cfg.seed,
+            "dx": study.cfg.dx,
             "divergence_bound": DIVERGENCE_BOUND,
         },
         "mismatch": {k: results_json(v) for k, v in mismatch.items()},
         "generalisation": {k: results_json(v) for k, v in general.items()},
-        "notes": notes, "machine": _machine(),
+        "notes": notes,
+        "machine": _machine(),
     }
     (out / "mismatch.json").write_text(json.dumps(data, indent=2))
     (out / "README.md").write_text(_readme(data, mismatch, general, images))
@@ -236,38 +295,53 @@ def _write(out: Path, args: argparse.Namespace, study: Study,
 def _machine() -> dict[str, Any]:
     import os
 
-    return {"cpus": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version()}
+    return {
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+    }
 
 
-def _readme(data: dict[str, Any], mismatch: dict[str, list[CellResult]],
-            general: dict[str, list[CellResult]], images: list[str]) -> str:
+def _readme(
+    data: dict[str, Any],
+    mismatch: dict[str, list[CellResult]],
+    general: dict[str, list[CellResult]],
+    images: list[str],
+) -> str:
     c = data["config"]
     lines = [
-        "# Delay mismatch study", "",
+        "# Delay mismatch study",
+        "",
         f"Command: `{data['command']}`  ",
         f"Wall time: {data['wall_time_s']:.1f} s on {data['machine']['cpus']} cores "
-        f"({data['machine']['platform']})", "",
+        f"({data['machine']['platform']})",
+        "",
         f"{c['system']}, nominal delays {c['nominal_delays']} s, dt {c['dt']} s, T {c['T']} s, "
         f"{len(c['x0'])} initial state(s) {c['x0']}, noise {c['noise']}, fixed_point dx "
-        f"{c['dx']}.", "",
+        f"{c['dx']}.",
+        "",
         "A change s_i sets the plant's delay to (1 + s_i) D_i rounded to whole steps (the "
         "actual delays are listed). L2 is the trajectory norm sqrt(int |X|^2 dt) (mean over "
         "the initial states); e_i = |P_i,k - X_{k+d_i}| is the realised prediction error at "
         "the horizon the predictor assumes. A run is 'diverged' when |X| exceeds "
-        f"{c['divergence_bound']} or is not finite.", "",
-        "## Mismatch: predictor assumes the nominal delays, the plant has others", "",
+        f"{c['divergence_bound']} or is not finite.",
+        "",
+        "## Mismatch: predictor assumes the nominal delays, the plant has others",
+        "",
     ]
     rows = [r for v in mismatch.values() for r in v]
     lines += [mismatch_table(rows) if rows else "(nothing ran)", ""]
     if general:
         lines += [
-            "## Generalisation: neural predictor assumes delays it was not trained at", "",
+            "## Generalisation: neural predictor assumes delays it was not trained at",
+            "",
             "The model trained at the nominal delays is asked to predict over other windows "
             f"(option `{NEURAL_OTHER_DELAYS_OPTION}`); the plant has the assumed delays, so an "
             "exact predictor would be exact. L2 / exact compares with `exact` at the same "
-            "delays.", "",
-            generalisation_table([r for v in general.values() for r in v]), "",
+            "delays.",
+            "",
+            generalisation_table([r for v in general.values() for r in v]),
+            "",
         ]
     if data["notes"]:
         lines += ["## Notes", ""] + [f"* {n}" for n in data["notes"]] + [""]

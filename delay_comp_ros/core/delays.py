@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ConfigError
+from delay_comp_ros.core.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .controllers import Controller
-from .delays import CommandHistory, Delays
-from .predictors import Prediction, Predictor
-from .systems import System
+from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.predictors import Prediction, Predictor
+from delay_comp_ros.core.systems import System
 
 FloatArray = NDArray[np.float64]
 

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import kernels
-from .controllers import Controller
-from .delays import CommandHistory, Delays
-from .errors import ConfigError
-from .systems import System
+from delay_comp_ros.core import kernels
+from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.systems import System
 
 FloatArray = NDArray[np.float64]
 

@@ -5,11 +5,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from .controllers import Chain3Controller, Controller, Pomet
-from .delays import Delays
-from .errors import ConfigError
-from .predictors import ExactPredictor, FixedPointPredictor, Predictor, PublishedPredictor
-from .systems import Chain3, System, Unicycle
+from delay_comp_ros.core.controllers import Chain3Controller, Controller, Pomet
+from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.predictors import (
+    ExactPredictor,
+    FixedPointPredictor,
+    Predictor,
+    PublishedPredictor,
+)
+from delay_comp_ros.core.systems import Chain3, System, Unicycle
 
 SYSTEMS: dict[str, Callable[[], System]] = {"unicycle": Unicycle, "chain3": Chain3}
 CONTROLLERS: dict[str, Callable[[], Controller]] = {"pomet": Pomet, "chain3": Chain3Controller}
@@ -57,7 +62,7 @@ def make_predictor(
             system, controller, delays, **{k: options[k] for k in keys if k in options}
         )
     if name in NEURAL_PREDICTORS:
-        from .neural.predictor import make_neural_predictor  # torch is imported only when needed
+        from delay_comp_ros.core.neural.predictor import make_neural_predictor
 
         return make_neural_predictor(name, system, controller, delays, **options)
     raise _unknown("predictor", name, PREDICTORS)

@@ -6,9 +6,9 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from .delays import Delays, validate_dt
-from .errors import ConfigError
-from .registry import PREDICTORS, make_controller, make_system
+from delay_comp_ros.core.delays import Delays, validate_dt
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.registry import PREDICTORS, make_controller, make_system
 
 __all__ = ["ConfigError", "Scenario"]
 

@@ -9,16 +9,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import kernels
-from .controllers import Controller
-from .delays import Delays, initial_history_array
-from .errors import ConfigError
-from .loop import DelayedPlant, PredictorFeedback
-from .metrics import prediction_errors, trajectory_l2, trajectory_l2_published
-from .predictors import Predictor
-from .registry import make_controller, make_predictor, make_system
-from .scenario import Scenario
-from .systems import System
+from delay_comp_ros.core import kernels
+from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core.delays import Delays, initial_history_array
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
+from delay_comp_ros.core.metrics import prediction_errors, trajectory_l2, trajectory_l2_published
+from delay_comp_ros.core.predictors import Predictor
+from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.systems import System
 
 FloatArray = NDArray[np.float64]
 

@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .delays import CommandHistory
-from .errors import ConfigError
-from .predictors import Prediction, Predictor
+from delay_comp_ros.core.delays import CommandHistory
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.predictors import Prediction, Predictor
 
 FloatArray = NDArray[np.float64]
 
@@ -55,14 +55,32 @@ class SupervisorConfig:
     def validate(self) -> SupervisorConfig:
         """Self, or ConfigError naming the first bad field."""
         checks = [
-            ("error_bound", _is_num(self.error_bound) and self.error_bound > 0,
-             "a positive number (inf = off)"),
-            ("window", isinstance(self.window, int) and not isinstance(self.window, bool)
-             and 1 <= self.window <= 100_000, "an integer in [1, 100000]"),
-            ("quiet_period", _is_num(self.quiet_period) and math.isfinite(self.quiet_period)
-             and self.quiet_period >= 0, "a number of seconds >= 0 (0 = only reset)"),
-            ("range_margin", _is_num(self.range_margin) and math.isfinite(self.range_margin)
-             and self.range_margin >= 0, "a number >= 0 (fraction of each range's span)"),
+            (
+                "error_bound",
+                _is_num(self.error_bound) and self.error_bound > 0,
+                "a positive number (inf = off)",
+            ),
+            (
+                "window",
+                isinstance(self.window, int)
+                and not isinstance(self.window, bool)
+                and 1 <= self.window <= 100_000,
+                "an integer in [1, 100000]",
+            ),
+            (
+                "quiet_period",
+                _is_num(self.quiet_period)
+                and math.isfinite(self.quiet_period)
+                and self.quiet_period >= 0,
+                "a number of seconds >= 0 (0 = only reset)",
+            ),
+            (
+                "range_margin",
+                _is_num(self.range_margin)
+                and math.isfinite(self.range_margin)
+                and self.range_margin >= 0,
+                "a number >= 0 (fraction of each range's span)",
+            ),
         ]
         for name, ok, accepted in checks:
             if not ok:

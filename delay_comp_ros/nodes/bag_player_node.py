@@ -23,11 +23,13 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from delay_comp_ros.core.bags import BagError, bag_topics, jazzy_typestore
-from delay_comp_ros.nodes.common import NodeConfigError, run_node
 from delay_comp_ros.nodes.logger_node import LoggerError, import_msg_class, parse_topic_entry
+from delay_comp_ros.nodes.params import NodeConfigError
+from delay_comp_ros.nodes.spin import run_node
+from delay_comp_ros.recording.run import bag_topics
+from delay_comp_ros.recording.storage import BagError, jazzy_typestore
 
-CLOCK = '/clock'
+CLOCK = "/clock"
 
 
 def _descr(text: str, **ranges: Any) -> ParameterDescriptor:
@@ -38,73 +40,112 @@ class BagPlayerNode(Node):
     """Publishes the messages of a bag in their recorded order and timing."""
 
     def __init__(self) -> None:
-        super().__init__('bag_player_node')
+        super().__init__("bag_player_node")
         d = self.declare_parameter
-        d('bag', '', _descr('bag folder to play'))
-        d('topics', [''], _descr('topics to play (empty: all of the bag)'))
-        d('exclude', [''], _descr('topics not to play'))
-        d('rate', 1.0, _descr('playback speed; 0: no pacing', floating_point_range=[
-            FloatingPointRange(from_value=0.0, to_value=1000.0)]))
-        d('publish_clock', True, _descr('publish /clock from bag time if the bag has none'))
-        d('lockstep_topic', '/odom', _descr('topic after whose messages the reply is awaited'))
-        d('lockstep_reply', '', _descr("'name:pkg/msg/Type' to await after each lockstep_topic "
-                                       "message (empty: off)"))
-        d('lockstep_timeout', 1.0, _descr('s to wait for a reply', floating_point_range=[
-            FloatingPointRange(from_value=0.001, to_value=60.0)]))
-        d('wait_for_subscribers', 1, _descr('subscribers of lockstep_topic to wait for',
-                                            integer_range=[IntegerRange(from_value=0,
-                                                                        to_value=100)]))
-        d('startup_timeout', 30.0, _descr('s to wait for them', floating_point_range=[
-            FloatingPointRange(from_value=0.0, to_value=3600.0)]))
-        d('qos_depth', 1000, _descr('publisher history depth', integer_range=[
-            IntegerRange(from_value=1, to_value=1000000)]))
+        d("bag", "", _descr("bag folder to play"))
+        d("topics", [""], _descr("topics to play (empty: all of the bag)"))
+        d("exclude", [""], _descr("topics not to play"))
+        d(
+            "rate",
+            1.0,
+            _descr(
+                "playback speed; 0: no pacing",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0)],
+            ),
+        )
+        d("publish_clock", True, _descr("publish /clock from bag time if the bag has none"))
+        d("lockstep_topic", "/odom", _descr("topic after whose messages the reply is awaited"))
+        d(
+            "lockstep_reply",
+            "",
+            _descr("'name:pkg/msg/Type' to await after each lockstep_topic message (empty: off)"),
+        )
+        d(
+            "lockstep_timeout",
+            1.0,
+            _descr(
+                "s to wait for a reply",
+                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=60.0)],
+            ),
+        )
+        d(
+            "wait_for_subscribers",
+            1,
+            _descr(
+                "subscribers of lockstep_topic to wait for",
+                integer_range=[IntegerRange(from_value=0, to_value=100)],
+            ),
+        )
+        d(
+            "startup_timeout",
+            30.0,
+            _descr(
+                "s to wait for them",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
+            ),
+        )
+        d(
+            "qos_depth",
+            1000,
+            _descr(
+                "publisher history depth",
+                integer_range=[IntegerRange(from_value=1, to_value=1000000)],
+            ),
+        )
         self._configure()
 
     def _configure(self) -> None:
         gp = self.get_parameter
-        self.bag = Path(str(gp('bag').value))
-        if not str(gp('bag').value):
+        self.bag = Path(str(gp("bag").value))
+        if not str(gp("bag").value):
             raise NodeConfigError("parameter 'bag': give the bag folder to play")
         try:
             found = bag_topics(self.bag)
         except BagError as err:
             raise NodeConfigError(f"parameter 'bag': {err}") from err
-        wanted = [self._full(t) for t in gp('topics').value if t]
+        wanted = [self._full(t) for t in gp("topics").value if t]
         unknown = [t for t in wanted if t not in found]
         if unknown:
-            msg = (f"parameter 'topics': {unknown} not in the bag; it has {sorted(found)}")
+            msg = f"parameter 'topics': {unknown} not in the bag; it has {sorted(found)}"
             raise NodeConfigError(msg)
-        excluded = {self._full(t) for t in gp('exclude').value if t}
+        excluded = {self._full(t) for t in gp("exclude").value if t}
         self.play = [t for t in (wanted or sorted(found)) if t not in excluded]
         self.types = {t: found[t][0] for t in self.play}
-        self.rate = float(gp('rate').value)
-        self.lock_topic = self._full(str(gp('lockstep_topic').value))
-        self.lock_timeout = float(gp('lockstep_timeout').value)
-        self.wait_subs = int(gp('wait_for_subscribers').value)
-        self.startup_timeout = float(gp('startup_timeout').value)
-        self.synth_clock = bool(gp('publish_clock').value) and CLOCK not in self.play
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(gp('qos_depth').value),
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+        self.rate = float(gp("rate").value)
+        self.lock_topic = self._full(str(gp("lockstep_topic").value))
+        self.lock_timeout = float(gp("lockstep_timeout").value)
+        self.wait_subs = int(gp("wait_for_subscribers").value)
+        self.startup_timeout = float(gp("startup_timeout").value)
+        self.synth_clock = bool(gp("publish_clock").value) and CLOCK not in self.play
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=int(gp("qos_depth").value),
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
         try:
-            self.pubs = {t: self.create_publisher(import_msg_class(ty), t, qos)
-                         for t, ty in self.types.items()}
+            self.pubs = {
+                t: self.create_publisher(import_msg_class(ty), t, qos)
+                for t, ty in self.types.items()
+            }
             if self.synth_clock:
                 self.pubs[CLOCK] = self.create_publisher(
-                    import_msg_class('rosgraph_msgs/msg/Clock'), CLOCK, qos)
+                    import_msg_class("rosgraph_msgs/msg/Clock"), CLOCK, qos
+                )
             self.replies = 0
-            reply = str(gp('lockstep_reply').value)
+            reply = str(gp("lockstep_reply").value)
             self.lockstep = bool(reply)
             if reply:
                 name, rtype = parse_topic_entry(reply)
                 if rtype is None:
                     raise NodeConfigError("parameter 'lockstep_reply': give 'name:pkg/msg/Type'")
-                self.create_subscription(import_msg_class(rtype), name, self._on_reply, qos,
-                                         raw=True)
+                self.create_subscription(
+                    import_msg_class(rtype), name, self._on_reply, qos, raw=True
+                )
         except LoggerError as err:
             raise NodeConfigError(str(err)) from err
         self._clock_ts = jazzy_typestore()
-        self.get_logger().info(f'playing {self.bag}: {", ".join(self.play)}')
+        self.get_logger().info(f"playing {self.bag}: {', '.join(self.play)}")
 
     def _full(self, name: str) -> str:
         return self.resolve_topic_name(name)
@@ -115,9 +156,10 @@ class BagPlayerNode(Node):
     def _clock_bytes(self, ns: int) -> bytes:
         t = self._clock_ts.types
         sec, nsec = divmod(ns, 1_000_000_000)
-        msg = t['rosgraph_msgs/msg/Clock'](clock=t['builtin_interfaces/msg/Time'](sec=sec,
-                                                                                  nanosec=nsec))
-        return bytes(self._clock_ts.serialize_cdr(msg, 'rosgraph_msgs/msg/Clock'))
+        msg = t["rosgraph_msgs/msg/Clock"](
+            clock=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+        )
+        return bytes(self._clock_ts.serialize_cdr(msg, "rosgraph_msgs/msg/Clock"))
 
     def wait_for_subscribers(self) -> bool:
         pub = self.pubs.get(self.lock_topic)
@@ -138,8 +180,9 @@ class BagPlayerNode(Node):
 
         if not self.wait_for_subscribers():
             self.get_logger().error(
-                f'{self.lock_topic}: fewer than {self.wait_subs} subscribers after '
-                f'{self.startup_timeout:g} s')
+                f"{self.lock_topic}: fewer than {self.wait_subs} subscribers after "
+                f"{self.startup_timeout:g} s"
+            )
             return 1
         count, missed, last_clock = 0, 0, -1
         start_wall, start_bag = time.monotonic(), None
@@ -160,8 +203,10 @@ class BagPlayerNode(Node):
                 if self.lockstep and conn.topic == self.lock_topic:
                     missed += not self._await_reply(expected)
         rclpy.spin_once(self, timeout_sec=0.2)
-        self.get_logger().info(f'played {count} messages in {time.monotonic() - start_wall:.2f} s'
-                               f'{f", {missed} replies missed" if self.lockstep else ""}')
+        self.get_logger().info(
+            f"played {count} messages in {time.monotonic() - start_wall:.2f} s"
+            f"{f', {missed} replies missed' if self.lockstep else ''}"
+        )
         return 0
 
     def _await_reply(self, expected: int) -> bool:
@@ -183,5 +228,5 @@ def main(args: list[str] | None = None) -> int:
     return run_node(BagPlayerNode, args, spin=_spin)
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

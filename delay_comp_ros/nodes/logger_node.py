@@ -30,17 +30,18 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from delay_comp_ros.core.bags import BagError, BagRecorder
+from delay_comp_ros.recording.storage import BagError
+from delay_comp_ros.recording.writer import BagRecorder
 
 DEFAULT_TOPICS = [
-    '/clock:rosgraph_msgs/msg/Clock',
-    'odom:nav_msgs/msg/Odometry',
-    'cmd_vel',
-    'applied_cmd:geometry_msgs/msg/TwistStamped',
-    'prediction_1:nav_msgs/msg/Odometry',
-    'prediction_2:nav_msgs/msg/Odometry',
-    '/diagnostics:diagnostic_msgs/msg/DiagnosticArray',
-    'predictor/status:std_msgs/msg/Float64MultiArray',
+    "/clock:rosgraph_msgs/msg/Clock",
+    "odom:nav_msgs/msg/Odometry",
+    "cmd_vel",
+    "applied_cmd:geometry_msgs/msg/TwistStamped",
+    "prediction_1:nav_msgs/msg/Odometry",
+    "prediction_2:nav_msgs/msg/Odometry",
+    "/diagnostics:diagnostic_msgs/msg/DiagnosticArray",
+    "predictor/status:std_msgs/msg/Float64MultiArray",
 ]
 EXIT_CONFIG, EXIT_WRITE = 2, 1
 
@@ -55,8 +56,8 @@ class LoggerError(Exception):
 
 def parse_topic_entry(entry: str) -> tuple[str, str | None]:
     """Split 'name' or 'name:pkg/msg/Type' into (name, type or None)."""
-    name, _, msgtype = entry.strip().partition(':')
-    if not name or (msgtype and msgtype.count('/') != 2):
+    name, _, msgtype = entry.strip().partition(":")
+    if not name or (msgtype and msgtype.count("/") != 2):
         msg = f"parameter 'topics': bad entry {entry!r}; expected 'name' or 'name:pkg/msg/Type'"
         raise LoggerError(msg, EXIT_CONFIG)
     return name, msgtype or None
@@ -64,11 +65,11 @@ def parse_topic_entry(entry: str) -> tuple[str, str | None]:
 
 def import_msg_class(msgtype: str) -> Any:
     """The Python class of 'pkg/msg/Type'."""
-    pkg, sub, name = msgtype.split('/')
+    pkg, sub, name = msgtype.split("/")
     try:
-        return getattr(importlib.import_module(f'{pkg}.{sub}'), name)
+        return getattr(importlib.import_module(f"{pkg}.{sub}"), name)
     except (ImportError, AttributeError) as err:
-        msg = f'message type {msgtype!r} cannot be imported: {err}'
+        msg = f"message type {msgtype!r} cannot be imported: {err}"
         raise LoggerError(msg, EXIT_CONFIG) from err
 
 
@@ -80,8 +81,10 @@ def _check_free(folder: Path, min_mb: float) -> None:
     """LoggerError when ``folder`` has less than ``min_mb`` MB free."""
     free_mb = shutil.disk_usage(folder).free / 1e6
     if free_mb < min_mb:
-        msg = (f"parameter 'output_dir': {str(folder)!r} has {free_mb:.1f} MB free, less than "
-               f"min_free_mb = {min_mb:g}")
+        msg = (
+            f"parameter 'output_dir': {str(folder)!r} has {free_mb:.1f} MB free, less than "
+            f"min_free_mb = {min_mb:g}"
+        )
         raise LoggerError(msg, EXIT_CONFIG)
 
 
@@ -100,19 +103,19 @@ class LoggerNode(Node):
     """Raw subscriptions to a list of topics, written into one MCAP bag."""
 
     def __init__(self) -> None:
-        super().__init__('logger_node')
+        super().__init__("logger_node")
         try:
             self._declare()
         except (ParameterException, InvalidTopicNameException) as err:
             raise LoggerError(str(err), EXIT_CONFIG) from err
         gp = self.get_parameter
-        self.flush_period = float(gp('flush_period').value)
-        self._pending = self._topics(gp('topics').value)
-        self.qos = self._make_qos(int(gp('qos_depth').value), str(gp('reliability').value))
-        self.path = self._bag_path(str(gp('output_dir').value), str(gp('bag_name').value))
-        _check_free(self.path.parent, float(gp('min_free_mb').value))
+        self.flush_period = float(gp("flush_period").value)
+        self._pending = self._topics(gp("topics").value)
+        self.qos = self._make_qos(int(gp("qos_depth").value), str(gp("reliability").value))
+        self.path = self._bag_path(str(gp("output_dir").value), str(gp("bag_name").value))
+        _check_free(self.path.parent, float(gp("min_free_mb").value))
         try:
-            self.recorder = BagRecorder(self.path, fsync=bool(gp('fsync').value))
+            self.recorder = BagRecorder(self.path, fsync=bool(gp("fsync").value))
         except BagError as err:
             raise LoggerError(f"parameter 'output_dir': {err}", EXIT_CONFIG) from err
         self.error: LoggerError | None = None
@@ -120,39 +123,75 @@ class LoggerNode(Node):
         self._polled = _PolledGroup()
         self._takers: list[tuple[Any, Any, Any]] = []
         self._matched: dict[str, int] = {}
-        self.poll_period = float(gp('poll_period').value)
-        self.discovery_period = float(gp('discovery_period').value)
+        self.poll_period = float(gp("poll_period").value)
+        self.discovery_period = float(gp("discovery_period").value)
         try:
             self._resolve()
         except LoggerError:
             self.recorder.close()
             raise
         self.get_logger().info(
-            f'recording {len(self._pending) + len(self._subs)} topics to {self.path} '
-            f'(flush every {self.flush_period:g} s)')
+            f"recording {len(self._pending) + len(self._subs)} topics to {self.path} "
+            f"(flush every {self.flush_period:g} s)"
+        )
 
     def _declare(self) -> None:
         d = self.declare_parameter
-        d('output_dir', 'runs/bags', _descr('folder that receives one bag folder per run'))
-        d('bag_name', '', _descr('bag folder name; empty: UTC time stamp'))
-        d('topics', DEFAULT_TOPICS, _descr(
-            "topics to record: 'name' (type discovered from the graph) or 'name:pkg/msg/Type'"))
-        d('flush_period', 1.0, _descr('seconds between flushes to disk', floating_point_range=[
-            FloatingPointRange(from_value=0.01, to_value=60.0)]))
-        d('fsync', True, _descr('fsync the bag file at every flush'))
-        d('min_free_mb', 10.0, _descr('refuse to start with less free space in output_dir (MB)',
-                                      floating_point_range=[
-                                          FloatingPointRange(from_value=0.0, to_value=1e7)]))
-        d('qos_depth', 10000, _descr('subscription history depth', integer_range=[
-            IntegerRange(from_value=1, to_value=1000000)]))
-        d('reliability', 'reliable',
-          _descr("subscription reliability: 'reliable' or 'best_effort'"))
-        d('poll_period', 0.01, _descr(
-            'seconds between takes of the queued messages',
-            floating_point_range=[FloatingPointRange(from_value=0.0005, to_value=1.0)]))
-        d('discovery_period', 0.1, _descr(
-            'seconds between graph queries for topics of unknown type',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)]))
+        d("output_dir", "runs/bags", _descr("folder that receives one bag folder per run"))
+        d("bag_name", "", _descr("bag folder name; empty: UTC time stamp"))
+        d(
+            "topics",
+            DEFAULT_TOPICS,
+            _descr(
+                "topics to record: 'name' (type discovered from the graph) or 'name:pkg/msg/Type'"
+            ),
+        )
+        d(
+            "flush_period",
+            1.0,
+            _descr(
+                "seconds between flushes to disk",
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
+            ),
+        )
+        d("fsync", True, _descr("fsync the bag file at every flush"))
+        d(
+            "min_free_mb",
+            10.0,
+            _descr(
+                "refuse to start with less free space in output_dir (MB)",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)],
+            ),
+        )
+        d(
+            "qos_depth",
+            10000,
+            _descr(
+                "subscription history depth",
+                integer_range=[IntegerRange(from_value=1, to_value=1000000)],
+            ),
+        )
+        d(
+            "reliability",
+            "reliable",
+            _descr("subscription reliability: 'reliable' or 'best_effort'"),
+        )
+        d(
+            "poll_period",
+            0.01,
+            _descr(
+                "seconds between takes of the queued messages",
+                floating_point_range=[FloatingPointRange(from_value=0.0005, to_value=1.0)],
+            ),
+        )
+        d(
+            "discovery_period",
+            0.1,
+            _descr(
+                "seconds between graph queries for topics of unknown type",
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
+            ),
+        )
 
     def _topics(self, entries: list[str]) -> dict[str, str | None]:
         """Resolved topic name -> configured type (None: discover); types checked at once."""
@@ -174,20 +213,26 @@ class LoggerNode(Node):
 
     @staticmethod
     def _make_qos(depth: int, reliability: str) -> QoSProfile:
-        policies = {'reliable': ReliabilityPolicy.RELIABLE,
-                    'best_effort': ReliabilityPolicy.BEST_EFFORT}
+        policies = {
+            "reliable": ReliabilityPolicy.RELIABLE,
+            "best_effort": ReliabilityPolicy.BEST_EFFORT,
+        }
         if reliability not in policies:
             msg = f"parameter 'reliability': {reliability!r}; accepted: 'reliable', 'best_effort'"
             raise LoggerError(msg, EXIT_CONFIG)
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                          reliability=policies[reliability], durability=DurabilityPolicy.VOLATILE)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=depth,
+            reliability=policies[reliability],
+            durability=DurabilityPolicy.VOLATILE,
+        )
 
     @staticmethod
     def _bag_path(output_dir: str, bag_name: str) -> Path:
         base = Path(output_dir).expanduser()
         if not bag_name:
-            bag_name = datetime.now(UTC).strftime('%Y%m%dT%H%M%S_%fZ')
-        if '/' in bag_name:
+            bag_name = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%fZ")
+        if "/" in bag_name:
             msg = f"parameter 'bag_name': {bag_name!r} must not contain '/'"
             raise LoggerError(msg, EXIT_CONFIG)
         try:
@@ -209,12 +254,13 @@ class LoggerNode(Node):
                     continue
                 if len(types) > 1:
                     self.get_logger().warning(
-                        f'{topic} has several types {types}; recording {types[0]}')
+                        f"{topic} has several types {types}; recording {types[0]}"
+                    )
                 msgtype = types[0]
                 try:
                     self._subscribe(topic, msgtype)
                 except LoggerError as err:  # a discovered type this node cannot record
-                    self.get_logger().error(f'{topic} not recorded: {err}')
+                    self.get_logger().error(f"{topic} not recorded: {err}")
             else:
                 self._subscribe(topic, msgtype)
             del self._pending[topic]
@@ -225,11 +271,12 @@ class LoggerNode(Node):
             conn = self.recorder.add_topic(topic, msgtype)
         except BagError as err:
             raise LoggerError(f"parameter 'topics': {err}", EXIT_CONFIG) from err
-        sub = self.create_subscription(cls, topic, _never_called, self.qos, raw=True,
-                                       callback_group=self._polled)
+        sub = self.create_subscription(
+            cls, topic, _never_called, self.qos, raw=True, callback_group=self._polled
+        )
         self._subs[topic] = sub
         self._takers.append((sub.handle, cls, conn))
-        self.get_logger().debug(f'subscribed {topic} [{msgtype}]')
+        self.get_logger().debug(f"subscribed {topic} [{msgtype}]")
 
     def report_matches(self) -> None:
         """Log each change of a recorded topic's publisher count (start-up tools wait for it)."""
@@ -237,14 +284,14 @@ class LoggerNode(Node):
             count = sub.get_publisher_count()
             if count != self._matched.get(topic, 0):
                 self._matched[topic] = count
-                self.get_logger().info(f'{topic}: {count} publisher(s)')
+                self.get_logger().info(f"{topic}: {count} publisher(s)")
 
     def poll(self) -> None:
         """Take and write every message queued on every topic (receive time from rmw)."""
         write = self.recorder.write
         for handle, cls, conn in self._takers:
             while (taken := handle.take_message(cls, True)) is not None:
-                write(conn, taken[1]['received_timestamp'], taken[0])
+                write(conn, taken[1]["received_timestamp"], taken[0])
 
     def _guarded(self, func: Callable[..., Any], *args: Any) -> None:
         if self.error is not None:
@@ -258,14 +305,15 @@ class LoggerNode(Node):
         n = self.recorder.flushed
         self._guarded(self.recorder.flush)
         if self.recorder.flushed != n:
-            self.get_logger().debug(f'flushed {self.recorder.flushed} messages')
+            self.get_logger().debug(f"flushed {self.recorder.flushed} messages")
 
     def finish(self) -> None:
         """Close the bag (summary + metadata.yaml)."""
         self.recorder.close()
-        counts = ', '.join(f'{t}={c}' for t, c in self.recorder.counts.items())
+        counts = ", ".join(f"{t}={c}" for t, c in self.recorder.counts.items())
         self.get_logger().info(
-            f'bag closed: {self.path} ({self.recorder.written} messages: {counts})')
+            f"bag closed: {self.path} ({self.recorder.written} messages: {counts})"
+        )
 
 
 class _Stop:
@@ -331,7 +379,7 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except LoggerError as err:
-        print(f'logger_node: error: {err}', file=sys.stderr)
+        print(f"logger_node: error: {err}", file=sys.stderr)
         code = err.code
     if node is not None:
         code = _finish(node) or code
@@ -347,12 +395,10 @@ def _finish(node: LoggerNode) -> int:
     except BagError as exc:
         err = err or LoggerError(str(exc), EXIT_WRITE)
     if err is not None:
-        print(f'logger_node: error: {err} (output_dir {node.path.parent})', file=sys.stderr)
+        print(f"logger_node: error: {err} (output_dir {node.path.parent})", file=sys.stderr)
         return err.code
     return 0
 
 
-
-
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

@@ -38,6 +38,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from delay_comp_ros.conventions import dt_to_ns
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import PredictorFeedback
@@ -50,27 +51,26 @@ from delay_comp_ros.core.registry import (
     make_predictor,
     make_system,
 )
-
-from .common import (
-    NodeConfigError,
+from delay_comp_ros.nodes.convert import (
     OdometryWriter,
     OdomSample,
+    fill_twist,
+    odom_sample,
+    parse_odometry_cdr,
+    set_stamp,
+)
+from delay_comp_ros.nodes.params import (
+    NodeConfigError,
     check_range,
     check_system,
     config_call,
     declare,
     describe,
-    dt_to_ns,
-    fill_twist,
-    odom_sample,
-    parse_odometry_cdr,
-    run_node,
     set_result,
-    set_stamp,
-    spin_waiting,
 )
-from .supervision import Supervision
-from .validation import warn_unknown_parameters
+from delay_comp_ros.nodes.spin import run_node, spin_waiting
+from delay_comp_ros.nodes.supervision import Supervision
+from delay_comp_ros.nodes.validation import warn_unknown_parameters
 
 QOS_DEPTH = 1000
 #: fault_flags bits in predictor/status (README, "Faults and safety")

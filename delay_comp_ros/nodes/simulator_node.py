@@ -41,28 +41,27 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from delay_comp_ros.conventions import dt_to_ns
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.loop import DelayedPlant
 from delay_comp_ros.core.registry import SYSTEMS, make_system
-
-from .common import (
-    EXIT_RUNTIME,
-    NodeConfigError,
+from delay_comp_ros.nodes.convert import (
     OdometryWriter,
-    SubscriptionWaiter,
-    check_system,
-    config_call,
-    declare,
-    describe,
-    dt_to_ns,
     fill_twist,
-    run_node,
-    set_result,
     set_stamp,
     step_of,
     twist_vector,
 )
-from .validation import warn_unknown_parameters
+from delay_comp_ros.nodes.params import (
+    NodeConfigError,
+    check_system,
+    config_call,
+    declare,
+    describe,
+    set_result,
+)
+from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SubscriptionWaiter, run_node
+from delay_comp_ros.nodes.validation import warn_unknown_parameters
 
 MODES = ("lockstep", "realtime")
 HOLD_POLICIES = ("hold_last", "zero")

@@ -32,8 +32,7 @@ from delay_comp_ros.core.supervisor import (
     SupervisorConfig,
     SupervisorEvent,
 )
-
-from .common import declare, describe
+from delay_comp_ros.nodes.params import declare, describe
 
 FLAG_FALLBACK = 16  # the fallback (exact) predictor computed this step's command
 FLAG_SWITCH = 32  # the supervisor switched on this step
@@ -80,9 +79,7 @@ class Supervision:
         primary = predictor.primary if isinstance(predictor, SupervisedPredictor) else predictor
         if not self.enabled or primary.name == "exact":
             return primary
-        fallback = make_predictor(
-            "exact", primary.system, primary.controller, primary.delays
-        )
+        fallback = make_predictor("exact", primary.system, primary.controller, primary.delays)
         fallback.warmup()
         return SupervisedPredictor(primary, fallback, self.config)
 

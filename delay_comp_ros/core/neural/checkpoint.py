@@ -20,8 +20,8 @@ from typing import Any
 
 import torch
 
-from ..errors import ConfigError
-from .models import KINDS, OperatorModel, build_model
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.neural.models import KINDS, OperatorModel, build_model
 
 FORMAT = "delay_comp_ros.neural/1"
 REQUIRED = (

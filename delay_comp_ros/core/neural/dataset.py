@@ -30,14 +30,14 @@ import numpy as np
 from numba import prange
 from numpy.typing import NDArray
 
-from .. import kernels
-from ..controllers import Controller
-from ..delays import Delays
-from ..errors import ConfigError
-from ..registry import make_controller, make_system
-from ..simulate import simulate_batch
-from ..systems import System
-from . import grids
+from delay_comp_ros.core import kernels
+from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.neural import grids
+from delay_comp_ros.core.registry import make_controller, make_system
+from delay_comp_ros.core.simulate import simulate_batch
+from delay_comp_ros.core.systems import System
 
 
 def command_line() -> str:
@@ -46,6 +46,7 @@ def command_line() -> str:
     if prog.endswith(".py") or prog in ("-c", "-m"):
         prog = "delay-comp"
     return " ".join([prog, *sys.argv[1:]])
+
 
 FloatArray = NDArray[np.float64]
 SPLITS = {"train": 0, "val": 1, "test": 2}
@@ -95,7 +96,7 @@ class DatasetConfig:
             if not ok:
                 raise ConfigError(f"{name}: {getattr(self, name)!r} not accepted; give {accepted}")
         grids.check_resampling(self.input_resampling)
-        from .models import KINDS
+        from delay_comp_ros.core.neural.models import KINDS
 
         if self.rollout != "exact" and self.rollout not in KINDS:
             raise ConfigError(
@@ -207,7 +208,7 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
 
 def _diverged(xs: FloatArray) -> NDArray[np.bool_]:
     """Loops (B, N+1, n) that left |X| <= DIVERGED_NORM, as Table I counts them."""
-    from .evaluate import DIVERGED_NORM
+    from delay_comp_ros.core.neural.rollout import DIVERGED_NORM
 
     norms = np.linalg.norm(np.nan_to_num(xs, nan=np.inf), axis=-1)
     return np.asarray(norms.max(axis=1) > DIVERGED_NORM)
@@ -265,9 +266,12 @@ def _neural_loops(
     except BrokenProcessPool as exc:
         # e.g. a calling script without an `if __name__ == "__main__":` guard, or one read from
         # stdin: spawned workers cannot start from it
-        print(f"dataset: worker processes could not run ({exc}); closing the remaining loops "
-              "in this process (slower)", file=sys.stderr)
-        for p in parts[len(results):]:
+        print(
+            f"dataset: worker processes could not run ({exc}); closing the remaining loops "
+            "in this process (slower)",
+            file=sys.stderr,
+        )
+        for p in parts[len(results) :]:
             results.append(_rollout_chunk(asdict(cfg), x0[p], seeds[p]))
             bar.update(results[-1][0].shape[0])
     finally:
@@ -288,8 +292,8 @@ def _rollout_chunk(
 ) -> tuple[FloatArray, FloatArray]:
     """(xs, us) of the loops from x0 closed by the configuration's neural predictor (one
     worker process, one torch thread)."""
-    from .evaluate import rollout_batch
-    from .predictor import NeuralPredictor, default_model_paths
+    from delay_comp_ros.core.neural.predictor import NeuralPredictor, default_model_paths
+    from delay_comp_ros.core.neural.rollout import rollout_batch
 
     cfg = DatasetConfig(**cfg_dict)
     system = make_system(cfg.system)
@@ -482,7 +486,13 @@ def load(path: str | Path) -> OperatorData:
 
 #: configuration keys that must agree for datasets to be trained on together
 COMPATIBLE_KEYS = (
-    "system", "controller", "delays", "dt", "nx", "predictor_index", "window_steps",
+    "system",
+    "controller",
+    "delays",
+    "dt",
+    "nx",
+    "predictor_index",
+    "window_steps",
     "input_resampling",
 )
 
@@ -505,8 +515,13 @@ def concatenate(parts: list[OperatorData], names: list[str]) -> OperatorData:
         key: np.concatenate([getattr(p, key) for p in parts])
         for key in ("q", "fields", "phi", "t0", "target", "traj", "step", "split")
     }
-    config = {**first, "sources": [{"path": n, "rollout": p.config.get("rollout", "exact"),
-                                    "size": len(p)} for p, n in zip(parts, names, strict=True)]}
+    config = {
+        **first,
+        "sources": [
+            {"path": n, "rollout": p.config.get("rollout", "exact"), "size": len(p)}
+            for p, n in zip(parts, names, strict=True)
+        ],
+    }
     return OperatorData(**arrays, config=config)
 
 

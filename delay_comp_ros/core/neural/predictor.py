@@ -17,14 +17,14 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from ..controllers import Controller
-from ..delays import CommandHistory, Delays
-from ..errors import ConfigError
-from ..predictors import Prediction, Predictor
-from ..systems import System
-from . import grids
-from .checkpoint import load_checkpoint
-from .models import KINDS, FastInference, OperatorModel, fast_inference
+from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.neural import grids
+from delay_comp_ros.core.neural.checkpoint import load_checkpoint
+from delay_comp_ros.core.neural.models import KINDS, FastInference, OperatorModel, fast_inference
+from delay_comp_ros.core.predictors import Prediction, Predictor
+from delay_comp_ros.core.systems import System
 
 FloatArray = NDArray[np.float64]
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"

@@ -18,9 +18,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..errors import ConfigError
-from .dataset import OperatorData, command_line
-from .models import KINDS, OperatorModel, build_model
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.neural.dataset import OperatorData, command_line
+from delay_comp_ros.core.neural.models import KINDS, OperatorModel, build_model
 
 
 @dataclass
@@ -172,7 +172,7 @@ def train(
         )
     n, c, nx = tr.q.shape[1], tr.fields.shape[2], tr.fields.shape[1]
     if cfg.init:
-        from .checkpoint import load_checkpoint
+        from delay_comp_ros.core.neural.checkpoint import load_checkpoint
 
         model, _ = load_checkpoint(cfg.init, kind=cfg.kind)
         if (model.n, model.c, model.nx) != (n, c, nx):

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .neural.evaluate import PAPER as PAPER_TABLE_I  # the paper's Table I figures
-from .simulate import SimResult
+from delay_comp_ros.core.simulate import SimResult
+from delay_comp_ros.studies.evaluate import PAPER as PAPER_TABLE_I
 
 #: paper Table II: ms per prediction at dx = 0.01, 0.005, 0.001, 0.0005 (mean over 1,000;
 #: fixed point on a laptop CPU, the networks on a GPU) and the speed-up column
@@ -30,9 +30,14 @@ PAPER_TABLE_II: dict[str, tuple[float, ...]] = {
     "deeponet": (7.245, 9.704, 10.816, 23.126),
 }
 PAPER_SPEEDUP = {"fno": 7.04, "deeponet": 9.46}
-FIGURE_COLOURS = {"exact": "black", "fixed_point": "tab:green", "fno": "tab:blue",
-                  "deeponet": "tab:orange", "deeponet_compact": "tab:purple",
-                  "published": "tab:red"}
+FIGURE_COLOURS = {
+    "exact": "black",
+    "fixed_point": "tab:green",
+    "fno": "tab:blue",
+    "deeponet": "tab:orange",
+    "deeponet_compact": "tab:purple",
+    "published": "tab:red",
+}
 
 
 #: One training recipe = the stages of ``delay-comp train`` per kind, in order. Keys are train
@@ -47,19 +52,47 @@ RECIPES: dict[str, dict[str, list[dict[str, Any]]]] = {
     },
     "shipped": {
         "fno": [
-            {"epochs": 20, "batch": 32, "lr": 4e-3, "gamma": 0.78, "epoch_fraction": 0.25,
-             "model": {"head": "integral"}, "input_resampling": "average"},
-            {"init": True, "epochs": 30, "batch": 64, "lr": 2e-3, "gamma": 0.85,
-             "epoch_fraction": 0.25},
+            {
+                "epochs": 20,
+                "batch": 32,
+                "lr": 4e-3,
+                "gamma": 0.78,
+                "epoch_fraction": 0.25,
+                "model": {"head": "integral"},
+                "input_resampling": "average",
+            },
+            {
+                "init": True,
+                "epochs": 30,
+                "batch": 64,
+                "lr": 2e-3,
+                "gamma": 0.85,
+                "epoch_fraction": 0.25,
+            },
         ],
         "deeponet": [
             {"epochs": 12, "batch": 128, "lr": 1e-3, "gamma": 0.75, "epoch_fraction": 0.25},
-            {"init": True, "epochs": 12, "batch": 128, "lr": 5e-4, "gamma": 0.8,
-             "epoch_fraction": 0.25, "early_weight": 10, "early_steps": 1500},
+            {
+                "init": True,
+                "epochs": 12,
+                "batch": 128,
+                "lr": 5e-4,
+                "gamma": 0.8,
+                "epoch_fraction": 0.25,
+                "early_weight": 10,
+                "early_steps": 1500,
+            },
         ],
         "deeponet_compact": [
-            {"epochs": 60, "batch": 128, "lr": 2e-3, "gamma": 0.93, "epoch_fraction": 0.5,
-             "early_weight": 10, "early_steps": 1500},
+            {
+                "epochs": 60,
+                "batch": 128,
+                "lr": 2e-3,
+                "gamma": 0.93,
+                "epoch_fraction": 0.5,
+                "early_weight": 10,
+                "early_steps": 1500,
+            },
         ],
     },
 }
@@ -75,8 +108,11 @@ RECIPES["on_policy"] = {
 }
 #: options of every stage of a quick run (tiny models, 2 epochs)
 QUICK_STAGE = {"epochs": 2, "batch": 64, "epoch_fraction": 1.0}
-QUICK_MODELS = {"fno": {"width": 8, "modes": 4, "layers": 2}, "deeponet": {"width": 8},
-                "deeponet_compact": {"width": 8}}
+QUICK_MODELS = {
+    "fno": {"width": 8, "modes": 4, "layers": 2},
+    "deeponet": {"width": 8},
+    "deeponet_compact": {"width": 8},
+}
 
 
 def recipe_stages(recipe: str, kind: str, quick: bool, epochs: int | None) -> list[dict[str, Any]]:
@@ -127,8 +163,14 @@ class ReproduceConfig:
     def quick_run(cls) -> ReproduceConfig:
         """The same pipeline at a size CI affords (well under a minute on 2 cores)."""
         return cls(
-            trajectories=4, T_data=2.0, test_trajectories=3, T_test=2.0, table2_samples=50,
-            table2_fixed_point_samples=5, T_table2=2.0, quick=True,
+            trajectories=4,
+            T_data=2.0,
+            test_trajectories=3,
+            T_test=2.0,
+            table2_samples=50,
+            table2_fixed_point_samples=5,
+            T_table2=2.0,
+            quick=True,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -186,10 +228,22 @@ def table1_markdown(rows: list[dict[str, Any]]) -> str:
     Errors are the training code's MSE over grid points and states, in 1e-6 (per P_1 / P_2);
     the trajectory L2 is the mean over the test trajectories, correct and published convention.
     """
-    head = ["predictor", "parameters (P1 / P2)", "paper parameters", "train MSE e-6 (P1 / P2)",
-            "paper train", "val MSE e-6 (P1 / P2)", "paper val", "avg traj. L2",
-            "avg traj. L2, published conv.", "paper (published conv.)", "L2 vs exact",
-            "max e_1 / e_2", "command chatter (first s)", "diverged"]
+    head = [
+        "predictor",
+        "parameters (P1 / P2)",
+        "paper parameters",
+        "train MSE e-6 (P1 / P2)",
+        "paper train",
+        "val MSE e-6 (P1 / P2)",
+        "paper val",
+        "avg traj. L2",
+        "avg traj. L2, published conv.",
+        "paper (published conv.)",
+        "L2 vs exact",
+        "max e_1 / e_2",
+        "command chatter (first s)",
+        "diverged",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     exact = next((r for r in rows if r["predictor"] == "exact"), None)
     for r in rows:
@@ -198,10 +252,17 @@ def table1_markdown(rows: list[dict[str, Any]]) -> str:
         params = r.get("params")
         total = f" (total {sum(params):,})" if isinstance(params, list) else ""
         cells = [
-            r["predictor"], _f(params) + total, _f(p.get("params")),
-            _f(r.get("train_mse"), 3, 1e6), _f(p.get("train"), 2),
-            _f(r.get("val_mse"), 3, 1e6), _f(p.get("val"), 2),
-            l2, _f(r["l2_published_mean"], 3), _f(p.get("l2_pub"), 3), vs,
+            r["predictor"],
+            _f(params) + total,
+            _f(p.get("params")),
+            _f(r.get("train_mse"), 3, 1e6),
+            _f(p.get("train"), 2),
+            _f(r.get("val_mse"), 3, 1e6),
+            _f(p.get("val"), 2),
+            l2,
+            _f(r["l2_published_mean"], 3),
+            _f(p.get("l2_pub"), 3),
+            vs,
             f"{_e(r['e1_max'])} / {_e(r.get('e2_max'))}",
             " / ".join(_e(v) for v in r.get("chatter", [])) or "—",
             f"{r['diverged']}/{r['trajectories']}",
@@ -224,8 +285,14 @@ def table2_markdown(rows: list[dict[str, Any]]) -> str:
         head += [f"dx {dx} (NX {grid_points(dx)}): here", "paper"]
     head += ["speed-up over fixed point at dx 0.0005: here", "paper"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    finest_fp = next((r["ms"] for r in rows if r["method"] == "fixed_point"
-                      and r["dx"] == PAPER_DX[-1] and r["ms"] is not None), None)
+    finest_fp = next(
+        (
+            r["ms"]
+            for r in rows
+            if r["method"] == "fixed_point" and r["dx"] == PAPER_DX[-1] and r["ms"] is not None
+        ),
+        None,
+    )
     for name in methods:
         mine = {r["dx"]: r for r in rows if r["method"] == name}
         paper = PAPER_TABLE_II.get(name, (None,) * len(PAPER_DX))
@@ -238,11 +305,16 @@ def table2_markdown(rows: list[dict[str, Any]]) -> str:
             cells = [name]
             for j, dx in enumerate(PAPER_DX):
                 got = mine.get(dx)
-                cells += [_f(got["ms"], 3) if got and got["ms"] is not None else
-                          (got["note"] if got and got.get("note") else "—"), _f(paper[j])]
+                cells += [
+                    _f(got["ms"], 3)
+                    if got and got["ms"] is not None
+                    else (got["note"] if got and got.get("note") else "—"),
+                    _f(paper[j]),
+                ]
             finest = mine[PAPER_DX[-1]]["ms"] if PAPER_DX[-1] in mine else None
-        speed = (f"{finest_fp / finest:.1f}x" if finest_fp and finest and name != "fixed_point"
-                 else "—")
+        speed = (
+            f"{finest_fp / finest:.1f}x" if finest_fp and finest and name != "fixed_point" else "—"
+        )
         cells += [speed, f"{PAPER_SPEEDUP[name]:.2f}x" if name in PAPER_SPEEDUP else "—"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -251,17 +323,26 @@ def table2_markdown(rows: list[dict[str, Any]]) -> str:
 # ------------------------------------------------------------------------------------ figure
 
 
-def plot_figure1(runs: dict[str, SimResult], state_names: tuple[str, ...],
-                 input_names: tuple[str, ...], path: Path, title: str = "") -> None:
+def plot_figure1(
+    runs: dict[str, SimResult],
+    state_names: tuple[str, ...],
+    input_names: tuple[str, ...],
+    path: Path,
+    title: str = "",
+) -> None:
     """States and inputs against time, one colour per predictor (the paper's Figure 1)."""
-    from .plots import _pyplot
+    from delay_comp_ros.studies.plots import _pyplot
 
     plt = _pyplot()
     rows = len(state_names) + len(input_names)
     fig, axes = plt.subplots(rows, 1, figsize=(9, 2.0 * rows + 1), sharex=True)
     for k, (name, res) in enumerate(runs.items()):
-        style = {"color": FIGURE_COLOURS.get(name, f"C{k}"), "lw": 1.6 if k == 0 else 1.2,
-                 "ls": "-" if k == 0 else ("--", ":", "-.")[(k - 1) % 3], "label": name}
+        style = {
+            "color": FIGURE_COLOURS.get(name, f"C{k}"),
+            "lw": 1.6 if k == 0 else 1.2,
+            "ls": "-" if k == 0 else ("--", ":", "-.")[(k - 1) % 3],
+            "label": name,
+        }
         for j in range(len(state_names)):
             axes[j].plot(res.t, res.x[:, j], **style)
         for j in range(len(input_names)):
@@ -297,9 +378,15 @@ def machine() -> dict[str, Any]:
     import numba
     import torch
 
-    return {"cores": affinity, "cpu": cpu, "platform": platform.platform(),
-            "python": platform.python_version(), "numpy": np.__version__,
-            "numba": numba.__version__, "torch": torch.__version__}
+    return {
+        "cores": affinity,
+        "cpu": cpu,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "torch": torch.__version__,
+    }
 
 
 def clean_json(v: Any) -> Any:
@@ -321,19 +408,37 @@ def readme_markdown(res: dict[str, Any]) -> str:
     """results/README.md: command, stages and wall times, machine, seeds, sizes, the tables."""
     cfg, m = res["config"], res["machine"]
     lines = [
-        "# Reproducing the paper: Table I, Table II, Figure 1", "",
+        "# Reproducing the paper: Table I, Table II, Figure 1",
+        "",
         f"Command: `{res['command']}`  ",
         f"Total wall time: {res['wall_time_s']:.1f} s  ",
         f"Machine: {m['cores']} cores ({m['cpu']}), {m['platform']}; Python {m['python']}, "
-        f"numpy {m['numpy']}, numba {m['numba']}, torch {m['torch']} (CPU)", "",
-        "| stage | wall time [s] | what |", "|---|---|---|",
+        f"numpy {m['numpy']}, numba {m['numba']}, torch {m['torch']} (CPU)",
+        "",
+        "| stage | wall time [s] | what |",
+        "|---|---|---|",
     ]
     for st in res["stages"]:
         lines.append(f"| {st['name']} | {st['wall_s']:.1f} | {st['what']} |")
     lines += ["", "## Sizes and seeds", ""]
     lines += [f"* {item}" for item in res["sizes"]]
-    lines += ["", "## Table I", "", res["table1_md"], "", "## Table II", "", res["table2_md"], "",
-              "## Figure 1", "", "![figure1](figure1.png)", "", res["figure1_caption"], ""]
+    lines += [
+        "",
+        "## Table I",
+        "",
+        res["table1_md"],
+        "",
+        "## Table II",
+        "",
+        res["table2_md"],
+        "",
+        "## Figure 1",
+        "",
+        "![figure1](figure1.png)",
+        "",
+        res["figure1_caption"],
+        "",
+    ]
     if res.get("notes"):
         lines += ["## Notes", ""] + [f"* {n}" for n in res["notes"]] + [""]
     lines += [f"Configuration: `{cfg}`", ""]

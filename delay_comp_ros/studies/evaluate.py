@@ -10,24 +10,21 @@ trajectories.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..controllers import Controller
-from ..delays import CommandHistory, Delays
-from ..errors import ConfigError
-from ..metrics import prediction_errors, trajectory_l2, trajectory_l2_published
-from ..predictors import Predictor
-from ..registry import PREDICTORS, make_controller, make_predictor, make_system
-from ..simulate import disturbance, simulate_batch
-from ..systems import System
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.metrics import prediction_errors, trajectory_l2, trajectory_l2_published
+from delay_comp_ros.core.neural.rollout import DIVERGED_NORM, BatchPredict, rollout_batch
+from delay_comp_ros.core.predictors import Predictor
+from delay_comp_ros.core.registry import PREDICTORS, make_controller, make_predictor, make_system
+from delay_comp_ros.core.simulate import simulate_batch
 
 FloatArray = NDArray[np.float64]
-BatchPredict = Callable[[FloatArray, int, FloatArray], FloatArray]
 
 #: Table I of the paper (published convention for the trajectory L2; MSE in units of 1e-6)
 PAPER: dict[str, dict[str, Any]] = {
@@ -35,7 +32,6 @@ PAPER: dict[str, dict[str, Any]] = {
     "fno": {"params": 42211, "train": 0.33, "val": 0.25, "l2_pub": 5.144},
     "deeponet": {"params": 1124824, "train": 3.00, "val": 2.46, "l2_pub": 4.874},
 }
-DIVERGED_NORM = 50.0
 
 
 def test_initial_states(
@@ -45,48 +41,6 @@ def test_initial_states(
     rng = np.random.default_rng(seed)
     x0 = np.asarray(center) + rng.uniform(-halfwidth, halfwidth, (n_traj, len(center)))
     return x0, rng.integers(0, 2**31 - 1, n_traj)
-
-
-def rollout_batch(
-    system: System,
-    controller: Controller,
-    delays: Delays,
-    x0: FloatArray,
-    n_steps: int,
-    predict: BatchPredict,
-    noise: float = 0.0,
-    seeds: NDArray[np.int64] | None = None,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """B closed loops with a batched predictor: xs (B, N+1, n), ps (B, N, m, n), us (B, N, m).
-
-    predict(x (B, n), k, hist (B, d_m, m)) -> P (B, m, n); u_i = kappa_i(P_i, t_k + D_i); the
-    plant applies u_{i, k - d_i} (zero initial history) and X += w_k dt. A trajectory whose
-    state leaves |X| <= DIVERGED_NORM is frozen there (its later commands are zero), so one
-    diverging loop cannot overflow the others.
-    """
-    b, n, m, length = x0.shape[0], system.n, delays.m, delays.max_steps
-    seeds = np.arange(b) if seeds is None else seeds
-    w = disturbance(b, n_steps, n, noise, seeds)
-    hist = np.zeros((b, length + n_steps, m))
-    xs = np.empty((b, n_steps + 1, n))
-    ps = np.empty((b, n_steps, m, n))
-    x = np.array(x0, dtype=np.float64)
-    xs[:, 0] = x
-    d = delays.seconds_array()
-    steps = delays.steps_array()
-    cols = np.arange(m)
-    alive = np.ones(b, dtype=bool)
-    for k in range(n_steps):
-        p = predict(x, k, hist[:, k : k + length])
-        ps[:, k] = p
-        u = np.diagonal(controller(p, k * delays.dt + d), axis1=-2, axis2=-1)
-        hist[:, k + length] = np.where(alive[:, None], u, 0.0)
-        applied = hist[:, k + length - steps, cols]
-        nxt = system.step(x, applied, delays.dt) + w[:, k] * delays.dt
-        x = np.where(alive[:, None], nxt, x)
-        alive &= np.isfinite(x).all(axis=1) & (np.linalg.norm(x, axis=1) <= DIVERGED_NORM)
-        xs[:, k + 1] = x
-    return xs, ps, hist[:, length:]
 
 
 def command_chatter(us: FloatArray, dt: float, seconds: float = 1.0) -> list[float]:
@@ -178,7 +132,7 @@ def evaluate_models(
                 system, controller, delays, x0[:nf], n_steps, fp, noise, seeds[:nf]
             )
         else:
-            from .predictor import NeuralPredictor, default_model_paths
+            from delay_comp_ros.core.neural.predictor import NeuralPredictor, default_model_paths
 
             paths = default_model_paths(name, delays.m)
             if models_dir:

@@ -28,15 +28,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .controllers import Controller
-from .delays import Delays
-from .errors import ConfigError
-from .metrics import prediction_errors, trajectory_l2
-from .predictors import Predictor
-from .registry import NEURAL_PREDICTORS, make_controller, make_predictor, make_system
-from .scenario import Scenario
-from .simulate import simulate, simulate_batch
-from .systems import System
+from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.metrics import prediction_errors, trajectory_l2
+from delay_comp_ros.core.predictors import Predictor
+from delay_comp_ros.core.registry import (
+    NEURAL_PREDICTORS,
+    make_controller,
+    make_predictor,
+    make_system,
+)
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import simulate, simulate_batch
+from delay_comp_ros.core.systems import System
 
 FloatArray = NDArray[np.float64]
 DIVERGENCE_BOUND = 10.0
@@ -167,12 +172,22 @@ class StudyConfig:
     threads: int = 1  # torch threads of the neural predictors
     options: dict[str, dict[str, Any]] = field(default_factory=dict)  # per predictor
 
-    def scenario(self, predictor: str, delays: tuple[float, ...], x0: tuple[float, ...],
-                 seed: int) -> Scenario:
+    def scenario(
+        self, predictor: str, delays: tuple[float, ...], x0: tuple[float, ...], seed: int
+    ) -> Scenario:
         """The closed loop of one initial state for one predictor."""
-        return Scenario(system=self.system, predictor=predictor, delays=delays, dt=self.dt,
-                        T=self.T, x0=x0, noise=self.noise, seed=seed, dx=self.dx,
-                        options=dict(self.options.get(predictor, {})))
+        return Scenario(
+            system=self.system,
+            predictor=predictor,
+            delays=delays,
+            dt=self.dt,
+            T=self.T,
+            x0=x0,
+            noise=self.noise,
+            seed=seed,
+            dx=self.dx,
+            options=dict(self.options.get(predictor, {})),
+        )
 
 
 class Study:
@@ -188,12 +203,21 @@ class Study:
         self.n_steps = round(cfg.T / cfg.dt)
 
     def _exact(self, assumed: Delays, plant: Delays) -> tuple[FloatArray, FloatArray]:
-        r = simulate_batch(self.system, self.controller, assumed, self.x0, self.n_steps,
-                           self.cfg.noise, self.seeds, plant_delays=plant)
+        r = simulate_batch(
+            self.system,
+            self.controller,
+            assumed,
+            self.x0,
+            self.n_steps,
+            self.cfg.noise,
+            self.seeds,
+            plant_delays=plant,
+        )
         return r.x, r.P
 
-    def _stepwise(self, name: str, predictor: Predictor, assumed: Delays,
-                  plant: Delays) -> tuple[FloatArray, FloatArray]:
+    def _stepwise(
+        self, name: str, predictor: Predictor, assumed: Delays, plant: Delays
+    ) -> tuple[FloatArray, FloatArray]:
         xs, ps = [], []
         for x0, seed in zip(self.x0, self.seeds, strict=True):
             # the scenario names exact: simulate builds its (cheap) default predictor too, and
@@ -216,23 +240,27 @@ class Study:
 
             torch.set_num_threads(self.cfg.threads)  # more threads than cores: much slower
         if opts.pop(ALLOW_OTHER_DELAYS, False) and name in NEURAL_PREDICTORS:
-            return neural_at_other_delays(name, self.system, self.controller, assumed,
-                                          opts.get("model_paths"), opts.get("nx"))
+            return neural_at_other_delays(
+                name, self.system, self.controller, assumed, opts.get("model_paths"), opts.get("nx")
+            )
         return make_predictor(name, self.system, self.controller, assumed, **opts)
 
-    def run(self, name: str, assumed: Delays, plant: Delays,
-            predictor: Predictor | None = None) -> tuple[FloatArray, FloatArray, float]:
+    def run(
+        self, name: str, assumed: Delays, plant: Delays, predictor: Predictor | None = None
+    ) -> tuple[FloatArray, FloatArray, float]:
         """States (B, N+1, n), predictions (B, N, m, n) and wall time of one cell."""
         start = time.perf_counter()
         if name == "exact":
             xs, ps = self._exact(assumed, plant)
         else:
-            xs, ps = self._stepwise(name, predictor or self.predictor(name, assumed), assumed,
-                                    plant)
+            xs, ps = self._stepwise(
+                name, predictor or self.predictor(name, assumed), assumed, plant
+            )
         return xs, ps, time.perf_counter() - start
 
-    def mismatch(self, name: str, cells: Sequence[Cell],
-                 progress: Callable[[], None] | None = None) -> list[CellResult]:
+    def mismatch(
+        self, name: str, cells: Sequence[Cell], progress: Callable[[], None] | None = None
+    ) -> list[CellResult]:
         """Predictor ``name`` assumes the nominal delays; the plant has each cell's."""
         pred = None if name == "exact" else self.predictor(name, self.nominal)
         out = []
@@ -248,8 +276,9 @@ class Study:
         _relative(out)
         return out
 
-    def generalisation(self, name: str, cells: Sequence[Cell],
-                       progress: Callable[[], None] | None = None) -> list[CellResult]:
+    def generalisation(
+        self, name: str, cells: Sequence[Cell], progress: Callable[[], None] | None = None
+    ) -> list[CellResult]:
         """Predictor ``name`` assumes each cell's delays and the plant has them (vs exact)."""
         out = []
         for cell in cells:
@@ -273,9 +302,14 @@ class Study:
         return out
 
 
-def neural_at_other_delays(name: str, system: System, controller: Controller, delays: Delays,
-                           model_paths: Sequence[str | Path] | None = None,
-                           nx: int | None = None) -> Predictor:
+def neural_at_other_delays(
+    name: str,
+    system: System,
+    controller: Controller,
+    delays: Delays,
+    model_paths: Sequence[str | Path] | None = None,
+    nx: int | None = None,
+) -> Predictor:
     """Opt-in: a neural cascade asked to predict at delays other than its training ones.
 
     The checkpoints are loaded and checked at the delays they were trained at (system,
@@ -283,8 +317,8 @@ def neural_at_other_delays(name: str, system: System, controller: Controller, de
     windows, their lengths phi (a model input), the history rows and the time channels follow
     the new delays. Whether the models still predict well there is what the study measures.
     """
-    from .neural.checkpoint import read_checkpoint
-    from .neural.predictor import NeuralPredictor, default_model_paths
+    from delay_comp_ros.core.neural.checkpoint import read_checkpoint
+    from delay_comp_ros.core.neural.predictor import NeuralPredictor, default_model_paths
 
     paths = [Path(p) for p in model_paths] if model_paths else default_model_paths(name, delays.m)
     trained = Delays(tuple(float(d) for d in read_checkpoint(paths[0])["delays"]), delays.dt)
@@ -345,8 +379,11 @@ def generalisation_table(results: Sequence[CellResult]) -> str:
         delays = r.plant_delays or (float("nan"),) * m
         div = bool(r.diverged)
         cells = [r.predictor] + [_pct(s) for s in r.scales] + [_num(d, ".3f") for d in delays]
-        cells += ["diverged" if div else _num(r.l2), _num(r.reference_l2),
-                  "diverged" if div else _num(r.l2_rel)]
+        cells += [
+            "diverged" if div else _num(r.l2),
+            _num(r.reference_l2),
+            "diverged" if div else _num(r.l2_rel),
+        ]
         cells += [_num(e, ".2e") for e in r.pred_err_max or [float("nan")] * m]
         cells.append(r.status)
         lines.append("| " + " | ".join(cells) + " |")
@@ -355,6 +392,7 @@ def generalisation_table(results: Sequence[CellResult]) -> str:
 
 def results_json(results: Sequence[CellResult]) -> list[dict[str, Any]]:
     """Plain-type rows (non-finite numbers as None, for strict JSON)."""
+
     def clean(v: Any) -> Any:
         if isinstance(v, float):
             return v if math.isfinite(v) else None
@@ -365,14 +403,19 @@ def results_json(results: Sequence[CellResult]) -> list[dict[str, Any]]:
     return [{**{k: clean(v) for k, v in asdict(r).items()}, "status": r.status} for r in results]
 
 
-def plot_heatmap(results: Sequence[CellResult], path: Path, title: str = "",
-                 value: str = "l2_rel", label: str = "L2 / L2 matched",
-                 who: str = "plant") -> None:
+def plot_heatmap(
+    results: Sequence[CellResult],
+    path: Path,
+    title: str = "",
+    value: str = "l2_rel",
+    label: str = "L2 / L2 matched",
+    who: str = "plant",
+) -> None:
     """Two panels over the (D_1, D_2) grid: ``value`` and the max realised error e_m.
 
     Diverged cells are black with 'div', cells not run are hatched grey. Only for m = 2.
     """
-    from .plots import _pyplot
+    from delay_comp_ros.studies.plots import _pyplot
 
     rows = sorted({r.scales[0] for r in results})
     cols = sorted({r.scales[1] for r in results})
@@ -397,34 +440,52 @@ def plot_heatmap(results: Sequence[CellResult], path: Path, title: str = "",
     plt.close(fig)
 
 
-def plot_diagonal(results: Sequence[CellResult], path: Path, title: str = "",
-                  label: str = "L2 / L2 of exact at these delays") -> None:
+def plot_diagonal(
+    results: Sequence[CellResult],
+    path: Path,
+    title: str = "",
+    label: str = "L2 / L2 of exact at these delays",
+) -> None:
     """Cells where every delay changes alike: ``l2_rel`` and the max e_i against the change."""
-    from .plots import _pyplot
+    from delay_comp_ros.studies.plots import _pyplot
 
     rows = sorted((r for r in results if r.trajectories), key=lambda r: r.scales[0])
     s = [100 * r.scales[0] for r in rows]
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     ok = [not r.diverged for r in rows]
-    axes[0].plot([v for v, g in zip(s, ok, strict=True) if g],
-                 [r.l2_rel for r, g in zip(rows, ok, strict=True) if g], "o-")
+    axes[0].plot(
+        [v for v, g in zip(s, ok, strict=True) if g],
+        [r.l2_rel for r, g in zip(rows, ok, strict=True) if g],
+        "o-",
+    )
     for v, r in zip(s, rows, strict=True):
         if r.diverged:
             for ax in axes:
                 ax.axvline(v, color="red", ls=":")
-                ax.text(v, 0.5, f"diverged {r.diverged}/{r.trajectories}", color="red",
-                        rotation=90, ha="right", va="center", fontsize=8,
-                        transform=ax.get_xaxis_transform())
+                ax.text(
+                    v,
+                    0.5,
+                    f"diverged {r.diverged}/{r.trajectories}",
+                    color="red",
+                    rotation=90,
+                    ha="right",
+                    va="center",
+                    fontsize=8,
+                    transform=ax.get_xaxis_transform(),
+                )
     axes[0].axhline(1.0, color="0.5", lw=0.8)
     axes[0].set_ylabel(label)
     for i in range(len(rows[0].pred_err_max) if rows else 0):
-        axes[1].semilogy(s, [max(r.pred_err_max[i], 1e-17) for r in rows], "o-",
-                         label=f"max e_{i + 1}")
+        axes[1].semilogy(
+            s, [max(r.pred_err_max[i], 1e-17) for r in rows], "o-", label=f"max e_{i + 1}"
+        )
     axes[1].set_ylabel("max realised prediction error")
     axes[1].legend(fontsize=8)
-    ticks = [f"{v:+.0f} %\n" + ", ".join(f"{d:.3f}" for d in (r.plant_delays or ()))
-             for v, r in zip(s, rows, strict=True)]
+    ticks = [
+        f"{v:+.0f} %\n" + ", ".join(f"{d:.3f}" for d in (r.plant_delays or ()))
+        for v, r in zip(s, rows, strict=True)
+    ]
     for ax in axes:
         ax.set_xticks(s, ticks, fontsize=7)
         ax.set_xlabel("change of every delay; delays [s]")
@@ -435,9 +496,19 @@ def plot_diagonal(results: Sequence[CellResult], path: Path, title: str = "",
     plt.close(fig)
 
 
-def _panel(plt: Any, fig: Any, ax: Any, grid: FloatArray, state: NDArray[np.int64],
-           rows: list[float], cols: list[float], actual: dict[tuple[int, int], tuple[float, ...]],
-           title: str, log: bool, who: str) -> None:
+def _panel(
+    plt: Any,
+    fig: Any,
+    ax: Any,
+    grid: FloatArray,
+    state: NDArray[np.int64],
+    rows: list[float],
+    cols: list[float],
+    actual: dict[tuple[int, int], tuple[float, ...]],
+    title: str,
+    log: bool,
+    who: str,
+) -> None:
     from matplotlib.colors import LogNorm, Normalize
 
     ok = grid[state == 1]
@@ -452,28 +523,33 @@ def _panel(plt: Any, fig: Any, ax: Any, grid: FloatArray, state: NDArray[np.int6
     shown = np.where(state == 1, grid, np.nan)
     if log:
         shown = np.where(shown > 0, shown, np.nan)
-    im = ax.imshow(shown, origin="lower", cmap=cmap, norm=norm,
-                   aspect="auto")
+    im = ax.imshow(shown, origin="lower", cmap=cmap, norm=norm, aspect="auto")
     fig.colorbar(im, ax=ax)
     for (a, b), st in np.ndenumerate(state):
         if st == 0:
-            ax.add_patch(plt.Rectangle((b - 0.5, a - 0.5), 1, 1, facecolor="0.85",
-                                       hatch="//", edgecolor="0.6"))
+            ax.add_patch(
+                plt.Rectangle(
+                    (b - 0.5, a - 0.5), 1, 1, facecolor="0.85", hatch="//", edgecolor="0.6"
+                )
+            )
             ax.text(b, a, "not run", ha="center", va="center", fontsize=7, color="0.3")
         elif st == 2:
             ax.add_patch(plt.Rectangle((b - 0.5, a - 0.5), 1, 1, facecolor="black"))
-            ax.text(b, a, "div", ha="center", va="center", fontsize=9, color="red",
-                    weight="bold")
+            ax.text(b, a, "div", ha="center", va="center", fontsize=9, color="red", weight="bold")
         else:
             v = grid[a, b]
             txt = f"{v:.3g}" if math.isfinite(v) else "nan"
             level = float(norm(v)) if math.isfinite(v) and v > 0 else 0.0
             dark = level < 0.6 if log else abs(level - 0.5) > 0.3
-            ax.text(b, a, txt, ha="center", va="center", fontsize=7,
-                    color="white" if dark else "black")
+            ax.text(
+                b, a, txt, ha="center", va="center", fontsize=7, color="white" if dark else "black"
+            )
+
     def ticks(axis: int, values: list[float]) -> list[str]:
-        secs = [next((v[axis] for key, v in actual.items() if key[axis] == j), np.nan)
-                for j in range(len(values))]
+        secs = [
+            next((v[axis] for key, v in actual.items() if key[axis] == j), np.nan)
+            for j in range(len(values))
+        ]
         return [f"{_pct(s)}\n{_num(d, '.3f')}" for s, d in zip(values, secs, strict=True)]
 
     ax.set_yticks(range(len(rows)), ticks(0, rows))

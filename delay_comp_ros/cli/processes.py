@@ -1,0 +1,118 @@
+"""The node processes of ``delay-comp run``: start, watch, stop, and clean up after them."""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+class NodeProcess:
+    """One node as a child process, its output in a file."""
+
+    def __init__(self, exe: str, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
+        self.exe, self.log_path = exe, log_path
+        with log_path.open("wb") as log:
+            self.proc = subprocess.Popen(
+                cmd,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=env,
+                start_new_session=True,
+            )
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+    def tail(self, n: int = 15) -> str:
+        return "\n".join(f"  {self.exe}| {line}" for line in self.output().splitlines()[-n:])
+
+    def wait_for(self, pattern: re.Pattern[str], timeout: float) -> re.Match[str] | None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            match = pattern.search(self.output())
+            if match or self.proc.poll() is not None:
+                return match or pattern.search(self.output())
+            time.sleep(0.01)
+        return None
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL; the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if self.proc.poll() is not None:
+                break
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(5)
+        return int(self.proc.returncode)
+
+
+def ros_env() -> dict[str, str]:
+    """The environment for the nodes: defaults for what the caller has not set."""
+    env = dict(os.environ)
+    if not env.get("AMENT_PREFIX_PATH"):
+        env["AMENT_PREFIX_PATH"] = sys.prefix
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", str(random.Random().randint(1, 100)))
+    if not env.get("ROS_LOG_DIR"):
+        env["ROS_LOG_DIR"] = tempfile.mkdtemp(prefix="delay_comp_ros_log_")
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    return env
+
+
+SHM_DIR = Path("/dev/shm")
+
+
+def shm_files() -> set[str]:
+    """Names of the Fast DDS shared-memory files in /dev/shm."""
+    if not SHM_DIR.is_dir():
+        return set()
+    return {p.name for p in SHM_DIR.iterdir() if "fastrtps" in p.name}
+
+
+def _open_shm_paths() -> set[str]:
+    """Basenames of /dev/shm files any process here has open or mapped."""
+    held: set[str] = set()
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            for fd in (proc / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("/dev/shm/"):
+                    held.add(target.rsplit("/", 1)[1])
+            for line in (proc / "maps").read_text().splitlines():
+                if "/dev/shm/" in line:
+                    held.add(line.rsplit("/", 1)[1].removesuffix(" (deleted)"))
+        except (OSError, PermissionError):
+            continue
+    return held
+
+
+def cleanup_shm(before: set[str]) -> list[str]:
+    """Remove Fast DDS shared-memory files created since ``before`` that nobody holds."""
+    new = shm_files() - before
+    if not new:
+        return []
+    held = _open_shm_paths()
+    removed = []
+    for name in sorted(new - held):
+        try:
+            (SHM_DIR / name).unlink()
+            removed.append(name)
+        except OSError:
+            pass
+    return removed

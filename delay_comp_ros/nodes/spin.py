@@ -1,0 +1,126 @@
+"""Spinning and exit: the Jazzy main() pattern and the nodes' fast subscription loop."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.subscription import Subscription
+
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.nodes.validation import check_ros_args
+
+EXIT_OK, EXIT_RUNTIME, EXIT_CONFIG = 0, 1, 2
+
+
+class SubscriptionWaiter:
+    """Waits for one subscription with a bare rcl wait set and takes its messages directly.
+
+    The per-step path of the nodes uses this instead of an executor's spin_once (which builds a
+    wait set of every entity of the node in Python on each call: about 0.15-0.25 ms). The node's
+    other entities (timers, parameter services) are still served by a SingleThreadedExecutor:
+    call ``service()`` regularly. SIGINT wakes the wait (the rclpy signal guard condition).
+    """
+
+    def __init__(self, node: Node, sub: Subscription, executor: SingleThreadedExecutor) -> None:
+        self.sub, self.executor = sub, executor
+        self._next_service = 0.0
+        self._gc: Any = None
+        self._ws: Any = None
+        try:  # rclpy's own wait_for_message builds its wait set the same way
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            from rclpy.signals import SignalHandlerGuardCondition
+
+            self._gc = SignalHandlerGuardCondition(context=node.context)
+            self._ws = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
+        except (ImportError, AttributeError, TypeError):  # another rclpy: use the executor
+            self._ws = None
+
+    def take(self, timeout_s: float) -> Any | None:
+        """The next message, or None after timeout_s (or on a signal / shutdown). Without the
+        bare wait set, the executor runs the subscription's callback and None is returned."""
+        ws = self._ws
+        if ws is None:
+            self.executor.spin_once(timeout_sec=max(timeout_s, 0.0))
+            return None
+        ws.clear_entities()
+        ws.add_subscription(self.sub.handle)
+        ws.add_guard_condition(self._gc.handle)
+        ws.wait(max(int(timeout_s * 1e9), 0))
+        if ws.get_ready_entities("subscription"):
+            info = self.sub.handle.take_message(self.sub.msg_type, self.sub.raw)
+            if info is not None:
+                return info[0]
+        return None
+
+    def service(self, period_s: float = 0.01) -> None:
+        """Run the executor once (timers, parameters) if period_s has passed since the last."""
+        now = time.monotonic()
+        if now >= self._next_service:
+            self._next_service = now + period_s
+            self.executor.spin_once(timeout_sec=0.0)
+
+    def destroy(self) -> None:
+        if self._gc is not None:
+            self._gc.destroy()
+
+
+def spin_waiting(
+    node: Node,
+    sub: Subscription,
+    handle: Callable[[Any], None],
+    until: Callable[[], bool] = lambda: False,
+) -> None:
+    """Spin a node whose hot path is one subscription: messages go to ``handle``."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    waiter = SubscriptionWaiter(node, sub, executor)
+    try:
+        while node.context.ok() and not until():
+            msg = waiter.take(0.01)
+            if msg is not None:
+                handle(msg)
+            waiter.service()
+    finally:
+        waiter.destroy()
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def run_node(
+    make: Callable[[], Node],
+    args: list[str] | None = None,
+    spin: Callable[[Node], None] | None = None,
+) -> int:
+    """The Jazzy main() pattern: init, build, spin, clean shutdown on Ctrl-C / SIGTERM.
+
+    ``spin`` defaults to rclpy.spin (a SingleThreadedExecutor). A
+    NodeConfigError (or a core ConfigError) prints one line and returns exit code 2. The node's
+    ``exit_code`` attribute, if any, is returned otherwise.
+    """
+    args = sys.argv if args is None else args
+    if reason := check_ros_args(args):
+        print(f"error: {reason}", file=sys.stderr, flush=True)
+        return EXIT_CONFIG
+    rclpy.init(args=args)
+    node: Node | None = None
+    code = EXIT_OK
+    try:
+        node = make()
+        (spin or rclpy.spin)(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr, flush=True)
+        code = EXIT_CONFIG
+    finally:
+        if node is not None:
+            code = code or int(getattr(node, "exit_code", EXIT_OK))
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,1 @@
+"""Recording: writing, reading and recovering bags; runs read from them; reports."""

@@ -1,0 +1,165 @@
+"""A bag from an offline simulation, with the topics and conventions of the stack."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from rosbags.typesys.store import Typestore
+
+from delay_comp_ros.conventions import NS
+from delay_comp_ros.recording.writer import BagRecorder
+
+FloatArray = NDArray[np.float64]
+
+
+class _Msgs:
+    """Builders of the stack's messages with the rosbags typestore (CDR without rclpy)."""
+
+    def __init__(self, typestore: Typestore) -> None:
+        self.ts = typestore
+        self.t = typestore.types
+
+    def time(self, ns: int) -> Any:
+        sec, nsec = divmod(int(ns), NS)
+        return self.t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+
+    def header(self, ns: int, frame: str) -> Any:
+        return self.t["std_msgs/msg/Header"](stamp=self.time(ns), frame_id=frame)
+
+    def twist(self, u: FloatArray) -> Any:
+        vec = self.t["geometry_msgs/msg/Vector3"]
+        return self.t["geometry_msgs/msg/Twist"](
+            linear=vec(x=float(u[1]), y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=float(u[0]))
+        )
+
+    def odometry(self, ns: int, x: FloatArray, u: FloatArray) -> bytes:
+        t = self.t
+        half = 0.5 * float(x[2])
+        pose = t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](x=float(x[0]), y=float(x[1]), z=0.0),
+            orientation=t["geometry_msgs/msg/Quaternion"](
+                x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)
+            ),
+        )
+        msg = t["nav_msgs/msg/Odometry"](
+            header=self.header(ns, "odom"),
+            child_frame_id="base_link",
+            pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+            twist=t["geometry_msgs/msg/TwistWithCovariance"](
+                twist=self.twist(u), covariance=np.zeros(36)
+            ),
+        )
+        return bytes(self.ts.serialize_cdr(msg, "nav_msgs/msg/Odometry"))
+
+    def twist_stamped(self, ns: int, u: FloatArray) -> bytes:
+        msg = self.t["geometry_msgs/msg/TwistStamped"](
+            header=self.header(ns, "base_link"), twist=self.twist(u)
+        )
+        return bytes(self.ts.serialize_cdr(msg, "geometry_msgs/msg/TwistStamped"))
+
+    def twist_bytes(self, u: FloatArray) -> bytes:
+        return bytes(self.ts.serialize_cdr(self.twist(u), "geometry_msgs/msg/Twist"))
+
+    def status(self, row: Sequence[float], labels: Sequence[str]) -> bytes:
+        t = self.t
+        dims = [
+            t["std_msgs/msg/MultiArrayDimension"](
+                label=",".join(labels), size=len(labels), stride=len(labels)
+            )
+        ]
+        msg = t["std_msgs/msg/Float64MultiArray"](
+            layout=t["std_msgs/msg/MultiArrayLayout"](dim=dims, data_offset=0),
+            data=np.asarray(row, dtype=np.float64),
+        )
+        return bytes(self.ts.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray"))
+
+    def clock(self, ns: int) -> bytes:
+        msg = self.t["rosgraph_msgs/msg/Clock"](clock=self.time(ns))
+        return bytes(self.ts.serialize_cdr(msg, "rosgraph_msgs/msg/Clock"))
+
+
+def write_simulation_bag(
+    path: Path | str,
+    result: Any,
+    *,
+    stamped_cmd: bool = False,
+    wall_step_ns: int = 100_000,
+    skip: Sequence[str] = (),
+    cmd_skew_ns: int = 2,
+    trailing_zero_cmd: bool = False,
+) -> Path:
+    """Record an offline closed loop (core SimResult) as the stack would: odom, cmd_vel, ...
+
+    Bag time stamps advance ``wall_step_ns`` per step (a pretend wall clock); a command is
+    received ``cmd_skew_ns`` after its odometry (negative: before it, as two readers may);
+    ``trailing_zero_cmd`` adds a zero command after the last step (a watchdog's); topics named
+    in ``skip`` ('/odom', '/cmd_vel', ...) are left out. Returns the bag path.
+    """
+    path = Path(path)
+    rec = BagRecorder(path, fsync=False)
+    b = _Msgs(rec.typestore)
+    dt_ns = round(result.delays.dt * NS)
+    d_ns = [round(s * NS) for s in result.delays.seconds]
+    m = len(d_ns)
+    labels = ["t", "compute_ms", *[f"e_{i + 1}" for i in range(m)], "fault_flags"]
+    kinds = {
+        "/clock": "rosgraph_msgs/msg/Clock",
+        "/odom": "nav_msgs/msg/Odometry",
+        "/cmd_vel": "geometry_msgs/msg/TwistStamped" if stamped_cmd else "geometry_msgs/msg/Twist",
+        "/applied_cmd": "geometry_msgs/msg/TwistStamped",
+        **{f"/prediction_{i + 1}": "nav_msgs/msg/Odometry" for i in range(m)},
+        "/predictor/status": "std_msgs/msg/Float64MultiArray",
+    }
+    conns = {t: rec.add_topic(t, ty) for t, ty in kinds.items() if t not in skip}
+    errors = result.prediction_errors()
+    n_steps = result.u.shape[0]
+
+    def put(topic: str, log: int, make: Callable[..., bytes], *args: Any) -> None:
+        if topic in conns:
+            rec.write(conns[topic], log, make(*args))
+
+    cmd_bytes = b.twist_stamped if stamped_cmd else (lambda _ns, u: b.twist_bytes(u))
+    for k in range(n_steps + 1):
+        ns, log = k * dt_ns, 1_000_000_000 + k * wall_step_ns
+        put("/clock", log, b.clock, ns)
+        put(
+            "/odom",
+            log + 1,
+            b.odometry,
+            ns,
+            result.x[k],
+            result.applied[k - 1] if k else np.zeros(m),
+        )
+        if k == n_steps:
+            break
+        put("/applied_cmd", log + 2, b.twist_stamped, ns, result.applied[k])
+        put("/cmd_vel", log + 1 + cmd_skew_ns, cmd_bytes, ns, result.u[k])
+        for i in range(m):
+            put(
+                f"/prediction_{i + 1}",
+                log + 4 + i,
+                b.odometry,
+                ns + d_ns[i],
+                result.P[k, i],
+                np.zeros(m),
+            )
+        e = [
+            float(errors[i][k - d]) if k >= d else math.nan
+            for i, d in enumerate(result.delays.steps)
+        ]
+        put("/predictor/status", log + 4 + m, b.status, [ns / NS, 0.05, *e, 0.0], labels)
+    if trailing_zero_cmd:
+        put(
+            "/cmd_vel",
+            2_000_000_000 + n_steps * wall_step_ns,
+            cmd_bytes,
+            n_steps * dt_ns,
+            np.zeros(m),
+        )
+    rec.close()
+    return path

@@ -1,0 +1,1 @@
+"""Studies: the paper's tables, delay mismatch, benchmarks, and their plots."""
