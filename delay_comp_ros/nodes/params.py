@@ -1,9 +1,11 @@
-"""Parameter declaration and validation shared by the nodes."""
+"""Parameter tables of the nodes: declaration, descriptors and validation of live changes."""
 
 from __future__ import annotations
 
+import array
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, replace
 from typing import Any, TypeVar
 
 from rcl_interfaces.msg import (
@@ -14,16 +16,108 @@ from rcl_interfaces.msg import (
 )
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
-from delay_comp_ros.conventions import CMD_FIELDS
+from delay_comp_ros.conventions import BASE_FRAME, CMD_FIELDS, ODOM_FRAME
+from delay_comp_ros.core import defaults
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.registry import SYSTEMS
+from delay_comp_ros.core.systems import System
 from delay_comp_ros.nodes.validation import type_hint
 
 T = TypeVar("T")
 
+#: the values a parameter of the nodes takes
+Value = bool | int | float | str | list[bool] | list[int] | list[float] | list[str]
+
 
 class NodeConfigError(ConfigError):
     """A parameter is invalid: the message names it and says what is accepted."""
+
+
+@dataclass(frozen=True, slots=True)
+class Param:
+    """One parameter: its default (whose type is the parameter's type), text and limits.
+
+    ``size``: a list parameter must hold that many finite numbers. ``read_only`` parameters are
+    set at start-up only; the others are checked by :func:`check` when set live.
+    """
+
+    name: str
+    default: Value
+    description: str
+    float_range: tuple[float, float] | None = None
+    int_range: tuple[int, int] | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = True
+    size: int | None = None
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ParameterDescriptor of the parameter."""
+        text = self.description if self.size is None else f"{self.description} ({self.size} values)"
+        return describe(
+            text,
+            read_only=self.read_only,
+            float_range=self.float_range,
+            int_range=self.int_range,
+            choices=self.choices or None,
+        )
+
+    def live(self, description: str | None = None) -> Param:
+        """The same parameter, settable while the node runs."""
+        return replace(self, read_only=False, description=description or self.description)
+
+    def text(self, description: str) -> Param:
+        """The same parameter with another description."""
+        return replace(self, description=description)
+
+
+#: a node's parameters, in declaration order
+Table = Sequence[Param]
+
+# -- entries shared by the nodes' tables -------------------------------------------------------
+SYSTEM_PARAM = Param("system", "unicycle", "plant model", choices=tuple(SYSTEMS))
+DT_PARAM = Param("dt", defaults.DT, "step length, s", float_range=(1e-6, 1.0))
+USE_STAMPED_PARAM = Param("use_stamped_cmd", False, "cmd_vel is TwistStamped")
+ODOM_FRAME_PARAM = Param("odom_frame", ODOM_FRAME, "odometry frame")
+BASE_FRAME_PARAM = Param("base_frame", BASE_FRAME, "robot frame")
+SUMMARY_FILE_PARAM = Param(
+    "summary_file", "", "JSON file the node writes its state to (empty: none)"
+)
+DIAGNOSTICS_PERIOD_PARAM = Param(
+    "diagnostics_period",
+    1.0,
+    "wall seconds between /diagnostics messages",
+    float_range=(0.01, 3600.0),
+)
+STARTUP_TIMEOUT_PARAM = Param(
+    "startup_timeout", 30.0, "wall seconds to wait for them", float_range=(0.0, 3600.0)
+)
+
+
+def delays_param(system: System) -> Param:
+    """``delays``: the input delays, by default the system's."""
+    return Param(
+        "delays", list(system.default_delays), "input delays D_i, s (multiples of dt, sorted)"
+    )
+
+
+def initial_history_param(system: System, description: str) -> Param:
+    """``initial_history``: the m commands taken as applied before the first one."""
+    return Param("initial_history", [0.0] * system.m, description, size=system.m)
+
+
+# -- declaration -------------------------------------------------------------------------------
+def declare_all(node: Node, table: Iterable[Param]) -> dict[str, Any]:
+    """Declare every parameter of the table; their values by name. A bad override (wrong type,
+    out of range, not a choice, wrong size) raises NodeConfigError naming it."""
+    values: dict[str, Any] = {}
+    for param in table:
+        value = declare(node, param.name, param.default, param.descriptor())
+        if param.size is not None and (reason := _size_reason(param, value)):
+            raise NodeConfigError(reason)
+        values[param.name] = _plain(value)
+    return values
 
 
 def describe(
@@ -57,7 +151,7 @@ def _accepted(default: Any, descriptor: ParameterDescriptor) -> str:
         r = descriptor.integer_range[0]
         return f"an integer in [{r.from_value}, {r.to_value}]"
     if descriptor.additional_constraints:
-        return descriptor.additional_constraints
+        return str(descriptor.additional_constraints)
     kinds = {
         bool: "true or false",
         int: "an integer",
@@ -92,7 +186,7 @@ def declare(node: Node, name: str, default: Any, descriptor: ParameterDescriptor
 
 def _choices(descriptor: ParameterDescriptor) -> list[str]:
     prefix = "one of: "
-    text = descriptor.additional_constraints
+    text = str(descriptor.additional_constraints)
     return text[len(prefix) :].split(", ") if text.startswith(prefix) else []
 
 
@@ -101,12 +195,103 @@ def _override_text(node: Node, name: str) -> str:
     return repr(override.value) if override is not None else "the value"
 
 
-def check_system(system: Any) -> Any:
-    """The system, if the nodes can carry its state in an Odometry (n = 3: x, y, yaw)."""
+def _plain(value: Any) -> Any:
+    """A parameter value with array.array (rclpy's numeric lists) as a list."""
+    return list(value) if isinstance(value, array.array | tuple) else value
+
+
+def _size_reason(param: Param, value: Any) -> str | None:
+    items = list(value)
+    finite = all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in items
+    )
+    if len(items) != param.size or not finite:
+        return (
+            f"parameter '{param.name}': {items} not accepted; expected {param.size} finite numbers"
+        )
+    return None
+
+
+# -- live changes ------------------------------------------------------------------------------
+def check(table: Iterable[Param], values: dict[str, Any]) -> str | None:
+    """The one-line reason a live change of the table's parameters is not accepted, else None
+    (names the table does not hold are left to the caller)."""
+    params = {p.name: p for p in table}
+    for name, value in values.items():
+        param = params.get(name)
+        if param is not None and (reason := _reason(param, _plain(value))):
+            return reason
+    return None
+
+
+def _reason(param: Param, value: Any) -> str | None:
+    where = f"parameter '{param.name}': {value!r} not accepted"
+    if param.read_only:
+        return f"{where}; it is read-only: give it at start-up (-p {param.name}:=...)"
+    if not _same_type(param.default, value):
+        accepted = _accepted(param.default, param.descriptor())
+        return f"{where}; expected {accepted}{type_hint(value, param.default)}"
+    if param.float_range is not None:
+        return check_range(param.name, float(value), *param.float_range)
+    if param.int_range is not None:
+        lo, hi = param.int_range
+        if not lo <= value <= hi:
+            return f"{where}; expected an integer in [{lo}, {hi}]"
+    if param.choices and value not in param.choices:
+        return f"{where}; expected one of: {', '.join(param.choices)}"
+    if param.size is not None:
+        return _size_reason(param, value)
+    return None
+
+
+def _same_type(default: Any, value: Any) -> bool:
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            return False
+        kind = type(default[0]) if default else None
+        return kind is None or all(_same_type(kind(), v) for v in value)
+    return type(value) is type(default)
+
+
+def on_change(
+    node: Node,
+    table: Iterable[Param],
+    apply: Callable[[dict[str, Any]], None],
+    validate: Callable[[dict[str, Any]], str | None] | None = None,
+) -> None:
+    """Register the set-parameters callbacks of a node: a live change is checked against the
+    table, then by ``validate`` (a reason refuses it), and once set ``apply`` receives the new
+    values by name. Call it after the parameters are declared."""
+    table = tuple(table)
+
+    def on_set(params: list[Parameter]) -> SetParametersResult:
+        values = parameter_values(params)
+        reason = check(table, values)
+        if reason is None and validate is not None:
+            reason = validate(values)
+        return set_result(reason)
+
+    def post_set(params: list[Parameter]) -> None:
+        apply(parameter_values(params))
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
+
+
+def parameter_values(params: Iterable[Parameter]) -> dict[str, Any]:
+    """Name -> value of a list of rclpy Parameters (numeric lists as lists)."""
+    return {p.name: _plain(p.value) for p in params}
+
+
+# -- checks shared by the nodes ----------------------------------------------------------------
+def check_system(system: System) -> System:
+    """The system, if the nodes can carry it: n = 3, since the odometry message carries the
+    state as (x, y, yaw), and at most one input per Twist field."""
     if system.n != 3 or system.m > len(CMD_FIELDS):
         raise NodeConfigError(
-            f"parameter 'system': {system.name!r} has n = {system.n}, m = {system.m}; the nodes "
-            f"carry states with n = 3 (x, y, yaw) and up to {len(CMD_FIELDS)} inputs"
+            f"parameter 'system': {system.name!r} (n = {system.n}, m = {system.m}) not accepted; "
+            f"give a system with n = 3 (the odometry message carries the state x, y, yaw) and "
+            f"m <= {len(CMD_FIELDS)} (one Twist field per input)"
         )
     return system
 
