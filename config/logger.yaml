@@ -7,6 +7,9 @@ logger_node:
   ros__parameters:
     output_dir: runs/bags
     bag_name: ""              # empty: UTC time stamp, e.g. 20261214T005403_123456Z
+    # system: its m sets the default topics (prediction_1 .. prediction_m); a `topics` list given
+    # here replaces that default (list one prediction_<i> per input for another system).
+    system: unicycle
     # 'name' (type discovered from the graph) or 'name:pkg/msg/Type' (subscribed at once, so the
     # first messages are not missed). Relative names follow the node's namespace.
     topics:

@@ -16,12 +16,12 @@ from rclpy.parameter import Parameter
 from delay_comp_ros.core.registry import make_system
 from delay_comp_ros.nodes.params import (
     DT_PARAM,
-    SYSTEM_PARAM,
     NodeConfigError,
     Param,
     check,
     check_system,
     declare_all,
+    declare_system,
     initial_history_param,
     on_change,
 )
@@ -113,8 +113,8 @@ def test_declare_all_refuses_a_bad_override() -> None:
     rclpy.init(context=context, args=["--ros-args", "-p", "x0:=[1.0, 2.0]", "-p", "system:=x"])
     node = rclpy.create_node("params_probe", context=context, start_parameter_services=False)
     try:
-        with pytest.raises(NodeConfigError, match=r"^parameter 'system': 'x' not accepted"):
-            declare_all(node, (SYSTEM_PARAM,))
+        with pytest.raises(NodeConfigError, match=r"^parameter 'system': unknown 'x'"):
+            declare_system(node)
         with pytest.raises(NodeConfigError, match=r"^parameter 'x0': \[1.0, 2.0\] not accepted"):
             declare_all(node, (Param("x0", [0.0, 0.0, 0.0], "state", size=3),))
         history = initial_history_param(make_system("chain3"), "commands")

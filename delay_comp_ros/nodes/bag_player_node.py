@@ -7,8 +7,9 @@ the bag has no /clock of its own), ``lockstep_reply`` ('name:pkg/msg/Type', e.g.
 'cmd_vel:geometry_msgs/msg/Twist': after each message on ``lockstep_topic`` wait until one message
 arrives there, at most ``lockstep_timeout`` s), ``wait_for_subscribers`` (subscribers of
 ``lockstep_topic`` to wait for before the first message, at most ``startup_timeout`` s),
-``qos_depth``. Messages are published as recorded (CDR bytes). Remap with ``-r /odom:=/other``.
-The node exits with code 0 after the last message.
+``qos_depth``, ``summary_file`` (JSON state written at the end: ``done`` and the messages played).
+Messages are published as recorded (CDR bytes). Remap with ``-r /odom:=/other``. The node exits
+with code 0 after the last message.
 """
 
 from __future__ import annotations
@@ -19,21 +20,44 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from delay_comp_ros.conventions import CLOCK_TOPIC, NS, ODOM_TOPIC
 from delay_comp_ros.nodes.logger_node import LoggerError, import_msg_class, parse_topic_entry
-from delay_comp_ros.nodes.params import NodeConfigError
+from delay_comp_ros.nodes.params import (
+    STARTUP_TIMEOUT_PARAM,
+    SUMMARY_FILE_PARAM,
+    NodeConfigError,
+    Param,
+    declare_all,
+)
 from delay_comp_ros.nodes.spin import run_node
+from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.recording.run import bag_topics
 from delay_comp_ros.recording.storage import BagError, jazzy_typestore
 
-CLOCK = "/clock"
-
-
-def _descr(text: str, **ranges: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=True, **ranges)
+#: the bag player's parameters
+BAG_PLAYER_PARAMS = (
+    Param("bag", "", "bag folder to play"),
+    Param("topics", [""], "topics to play (empty: all of the bag)"),
+    Param("exclude", [""], "topics not to play"),
+    Param("rate", 1.0, "playback speed; 0: no pacing", float_range=(0.0, 1000.0)),
+    Param("publish_clock", True, "publish /clock from bag time if the bag has none"),
+    Param("lockstep_topic", f"/{ODOM_TOPIC}", "topic after whose messages the reply is awaited"),
+    Param(
+        "lockstep_reply",
+        "",
+        "'name:pkg/msg/Type' to await after each lockstep_topic message (empty: off)",
+    ),
+    Param("lockstep_timeout", 1.0, "s to wait for a reply", float_range=(0.001, 60.0)),
+    Param(
+        "wait_for_subscribers", 1, "subscribers of lockstep_topic to wait for", int_range=(0, 100)
+    ),
+    STARTUP_TIMEOUT_PARAM,
+    Param("qos_depth", 1000, "publisher history depth", int_range=(1, 1000000)),
+    SUMMARY_FILE_PARAM,
+)
 
 
 class BagPlayerNode(Node):
@@ -41,85 +65,35 @@ class BagPlayerNode(Node):
 
     def __init__(self) -> None:
         super().__init__("bag_player_node")
-        d = self.declare_parameter
-        d("bag", "", _descr("bag folder to play"))
-        d("topics", [""], _descr("topics to play (empty: all of the bag)"))
-        d("exclude", [""], _descr("topics not to play"))
-        d(
-            "rate",
-            1.0,
-            _descr(
-                "playback speed; 0: no pacing",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0)],
-            ),
-        )
-        d("publish_clock", True, _descr("publish /clock from bag time if the bag has none"))
-        d("lockstep_topic", "/odom", _descr("topic after whose messages the reply is awaited"))
-        d(
-            "lockstep_reply",
-            "",
-            _descr("'name:pkg/msg/Type' to await after each lockstep_topic message (empty: off)"),
-        )
-        d(
-            "lockstep_timeout",
-            1.0,
-            _descr(
-                "s to wait for a reply",
-                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=60.0)],
-            ),
-        )
-        d(
-            "wait_for_subscribers",
-            1,
-            _descr(
-                "subscribers of lockstep_topic to wait for",
-                integer_range=[IntegerRange(from_value=0, to_value=100)],
-            ),
-        )
-        d(
-            "startup_timeout",
-            30.0,
-            _descr(
-                "s to wait for them",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
-            ),
-        )
-        d(
-            "qos_depth",
-            1000,
-            _descr(
-                "publisher history depth",
-                integer_range=[IntegerRange(from_value=1, to_value=1000000)],
-            ),
-        )
-        self._configure()
+        self.exit_code = 0
+        self._configure(declare_all(self, BAG_PLAYER_PARAMS))
 
-    def _configure(self) -> None:
-        gp = self.get_parameter
-        self.bag = Path(str(gp("bag").value))
-        if not str(gp("bag").value):
+    def _configure(self, p: dict[str, Any]) -> None:
+        self.summary_file = str(p["summary_file"])
+        self.bag = Path(str(p["bag"]))
+        if not str(p["bag"]):
             raise NodeConfigError("parameter 'bag': give the bag folder to play")
         try:
             found = bag_topics(self.bag)
         except BagError as err:
             raise NodeConfigError(f"parameter 'bag': {err}") from err
-        wanted = [self._full(t) for t in gp("topics").value if t]
+        wanted = [self._full(t) for t in p["topics"] if t]
         unknown = [t for t in wanted if t not in found]
         if unknown:
             msg = f"parameter 'topics': {unknown} not in the bag; it has {sorted(found)}"
             raise NodeConfigError(msg)
-        excluded = {self._full(t) for t in gp("exclude").value if t}
+        excluded = {self._full(t) for t in p["exclude"] if t}
         self.play = [t for t in (wanted or sorted(found)) if t not in excluded]
         self.types = {t: found[t][0] for t in self.play}
-        self.rate = float(gp("rate").value)
-        self.lock_topic = self._full(str(gp("lockstep_topic").value))
-        self.lock_timeout = float(gp("lockstep_timeout").value)
-        self.wait_subs = int(gp("wait_for_subscribers").value)
-        self.startup_timeout = float(gp("startup_timeout").value)
-        self.synth_clock = bool(gp("publish_clock").value) and CLOCK not in self.play
+        self.rate = float(p["rate"])
+        self.lock_topic = self._full(str(p["lockstep_topic"]))
+        self.lock_timeout = float(p["lockstep_timeout"])
+        self.wait_subs = int(p["wait_for_subscribers"])
+        self.startup_timeout = float(p["startup_timeout"])
+        self.synth_clock = bool(p["publish_clock"]) and CLOCK_TOPIC not in self.play
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
-            depth=int(gp("qos_depth").value),
+            depth=int(p["qos_depth"]),
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.VOLATILE,
         )
@@ -129,11 +103,11 @@ class BagPlayerNode(Node):
                 for t, ty in self.types.items()
             }
             if self.synth_clock:
-                self.pubs[CLOCK] = self.create_publisher(
-                    import_msg_class("rosgraph_msgs/msg/Clock"), CLOCK, qos
+                self.pubs[CLOCK_TOPIC] = self.create_publisher(
+                    import_msg_class("rosgraph_msgs/msg/Clock"), CLOCK_TOPIC, qos
                 )
             self.replies = 0
-            reply = str(gp("lockstep_reply").value)
+            reply = str(p["lockstep_reply"])
             self.lockstep = bool(reply)
             if reply:
                 name, rtype = parse_topic_entry(reply)
@@ -155,7 +129,7 @@ class BagPlayerNode(Node):
 
     def _clock_bytes(self, ns: int) -> bytes:
         t = self._clock_ts.types
-        sec, nsec = divmod(ns, 1_000_000_000)
+        sec, nsec = divmod(ns, NS)
         msg = t["rosgraph_msgs/msg/Clock"](
             clock=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
         )
@@ -195,7 +169,7 @@ class BagPlayerNode(Node):
                     if delay > 0:
                         time.sleep(delay)
                 if self.synth_clock and stamp > last_clock:
-                    self.pubs[CLOCK].publish(self._clock_bytes(stamp))
+                    self.pubs[CLOCK_TOPIC].publish(self._clock_bytes(stamp))
                     last_clock = stamp
                 expected = self.replies + 1
                 self.pubs[conn.topic].publish(bytes(raw))
@@ -206,6 +180,9 @@ class BagPlayerNode(Node):
         self.get_logger().info(
             f"played {count} messages in {time.monotonic() - start_wall:.2f} s"
             f"{f', {missed} replies missed' if self.lockstep else ''}"
+        )
+        write_summary(
+            self.summary_file, {"node": self.get_name(), "state": "done", "messages": count}
         )
         return 0
 
@@ -220,7 +197,7 @@ class BagPlayerNode(Node):
 
 def _spin(node: Node) -> None:
     assert isinstance(node, BagPlayerNode)
-    node.exit_code = node.play_all()  # type: ignore[attr-defined]
+    node.exit_code = node.play_all()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -9,12 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Twist, TwistStamped
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from numpy.typing import NDArray
 
-from delay_comp_ros.conventions import CMD_FIELDS, unwrap, yaw_quaternion
-from delay_comp_ros.recording.run import NS, quaternion_yaw
+from delay_comp_ros.conventions import CMD_FIELDS, NS, quaternion_yaw, unwrap, yaw_quaternion
 
 FloatArray = NDArray[np.float64]
 
@@ -81,7 +80,7 @@ def odom_sample(msg: Odometry) -> OdomSample:
 _CDR_LE = b"\x00\x01"
 
 
-def _cdr_string(buf: bytes, off: int) -> tuple[str, int]:
+def _cdr_string(buf: bytes | bytearray, off: int) -> tuple[str, int]:
     off = (off + 3) & ~3
     (size,) = struct.unpack_from("<I", buf, 4 + off)
     start = 4 + off + 4
@@ -148,28 +147,6 @@ def odometry_state(msg: Odometry, previous_theta: float | None) -> FloatArray:
     return np.array((p.x, p.y, yaw))
 
 
-def odometry_finite(msg: Odometry) -> bool:
-    """True when the pose and twist fields are all finite."""
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    t = msg.twist.twist
-    values = (
-        p.x,
-        p.y,
-        p.z,
-        q.x,
-        q.y,
-        q.z,
-        q.w,
-        t.linear.x,
-        t.linear.y,
-        t.linear.z,
-        t.angular.x,
-        t.angular.y,
-        t.angular.z,
-    )
-    return all(math.isfinite(v) for v in values)
-
-
 def make_odometry(frame_id: str, child_frame_id: str) -> Odometry:
     """A preallocated Odometry with its frames and identity orientation."""
     msg = Odometry()
@@ -177,11 +154,6 @@ def make_odometry(frame_id: str, child_frame_id: str) -> Odometry:
     msg.child_frame_id = child_frame_id
     msg.pose.pose.orientation.w = 1.0
     return msg
-
-
-def twist_of(msg: Twist | TwistStamped) -> Twist:
-    """The Twist inside a Twist or TwistStamped."""
-    return msg.twist if isinstance(msg, TwistStamped) else msg
 
 
 def fill_twist(twist: Twist, u: Sequence[float] | FloatArray) -> None:

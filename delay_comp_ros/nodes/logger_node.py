@@ -1,12 +1,16 @@
 """logger_node: record the stack's topics as raw CDR into a rosbag2 bag with MCAP storage.
 
 One bag folder per run, ``<output_dir>/<bag_name or UTC time stamp>``. Messages are stamped with
-their reception time (rmw receive time, system clock), written
-through :class:`delay_comp_ros.core.bags.BagRecorder` and flushed to disk every ``flush_period``
+their reception time (rmw receive time, system clock), written through
+:class:`delay_comp_ros.recording.writer.BagRecorder` and flushed to disk every ``flush_period``
 seconds, so a killed logger leaves a bag readable up to the last flush after
 ``delay-comp bag recover PATH``. SIGINT and SIGTERM stop the node, take every message still queued,
 and finalise the bag (MCAP summary + metadata.yaml). A write that fails is reported and ends the
 node with exit code 1; a bag that cannot be created ends it with exit code 2.
+
+The default ``topics`` are the stack's for the ``system`` parameter's m inputs (``prediction_1``
+.. ``prediction_m``). With ``summary_file`` the node writes its state there (``recording``, with
+the topics and their publisher counts, then ``stopped``, with the message counts and the bag).
 """
 
 from __future__ import annotations
@@ -22,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -30,20 +33,77 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from delay_comp_ros.conventions import (
+    APPLIED_TOPIC,
+    CLOCK_TOPIC,
+    CMD_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    ODOM_TOPIC,
+    STATUS_TOPIC,
+    prediction_topic,
+)
+from delay_comp_ros.nodes.params import (
+    SUMMARY_FILE_PARAM,
+    NodeConfigError,
+    Param,
+    declare_all,
+    declare_system,
+)
+from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.recording.storage import BagError
 from delay_comp_ros.recording.writer import BagRecorder
 
-DEFAULT_TOPICS = [
-    "/clock:rosgraph_msgs/msg/Clock",
-    "odom:nav_msgs/msg/Odometry",
-    "cmd_vel",
-    "applied_cmd:geometry_msgs/msg/TwistStamped",
-    "prediction_1:nav_msgs/msg/Odometry",
-    "prediction_2:nav_msgs/msg/Odometry",
-    "/diagnostics:diagnostic_msgs/msg/DiagnosticArray",
-    "predictor/status:std_msgs/msg/Float64MultiArray",
-]
 EXIT_CONFIG, EXIT_WRITE = 2, 1
+RELIABILITY = ("reliable", "best_effort")
+
+
+def default_topics(m: int) -> list[str]:
+    """The stack's topics for m inputs: 'name:type', or 'name' where the type varies."""
+    return [
+        f"{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock",
+        f"{ODOM_TOPIC}:nav_msgs/msg/Odometry",
+        CMD_TOPIC,  # Twist or TwistStamped (the simulator's use_stamped_cmd)
+        f"{APPLIED_TOPIC}:geometry_msgs/msg/TwistStamped",
+        *(f"{prediction_topic(i)}:nav_msgs/msg/Odometry" for i in range(m)),
+        f"{DIAGNOSTICS_TOPIC}:diagnostic_msgs/msg/DiagnosticArray",
+        f"{STATUS_TOPIC}:std_msgs/msg/Float64MultiArray",
+    ]
+
+
+def logger_params(m: int) -> tuple[Param, ...]:
+    """The logger's parameters (after ``system``) for a system of m inputs."""
+    return (
+        Param("output_dir", "runs/bags", "folder that receives one bag folder per run"),
+        Param("bag_name", "", "bag folder name; empty: UTC time stamp"),
+        Param(
+            "topics",
+            default_topics(m),
+            "topics to record: 'name' (type discovered from the graph) or 'name:pkg/msg/Type'",
+        ),
+        Param("flush_period", 1.0, "seconds between flushes to disk", float_range=(0.01, 60.0)),
+        Param("fsync", True, "fsync the bag file at every flush"),
+        Param(
+            "min_free_mb",
+            10.0,
+            "refuse to start with less free space in output_dir (MB)",
+            float_range=(0.0, 1e7),
+        ),
+        Param("qos_depth", 10000, "subscription history depth", int_range=(1, 1000000)),
+        Param("reliability", "reliable", "subscription reliability", choices=RELIABILITY),
+        Param(
+            "poll_period",
+            0.01,
+            "seconds between takes of the queued messages",
+            float_range=(0.0005, 1.0),
+        ),
+        Param(
+            "discovery_period",
+            0.1,
+            "seconds between graph queries for topics of unknown type",
+            float_range=(0.01, 10.0),
+        ),
+        SUMMARY_FILE_PARAM,
+    )
 
 
 class LoggerError(Exception):
@@ -71,10 +131,6 @@ def import_msg_class(msgtype: str) -> Any:
     except (ImportError, AttributeError) as err:
         msg = f"message type {msgtype!r} cannot be imported: {err}"
         raise LoggerError(msg, EXIT_CONFIG) from err
-
-
-def _descr(text: str, read_only: bool = True, **ranges: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=read_only, **ranges)
 
 
 def _check_free(folder: Path, min_mb: float) -> None:
@@ -105,17 +161,18 @@ class LoggerNode(Node):
     def __init__(self) -> None:
         super().__init__("logger_node")
         try:
-            self._declare()
-        except (ParameterException, InvalidTopicNameException) as err:
+            p = declare_all(self, logger_params(declare_system(self).m))
+        except (NodeConfigError, ParameterException, InvalidTopicNameException) as err:
             raise LoggerError(str(err), EXIT_CONFIG) from err
-        gp = self.get_parameter
-        self.flush_period = float(gp("flush_period").value)
-        self._pending = self._topics(gp("topics").value)
-        self.qos = self._make_qos(int(gp("qos_depth").value), str(gp("reliability").value))
-        self.path = self._bag_path(str(gp("output_dir").value), str(gp("bag_name").value))
-        _check_free(self.path.parent, float(gp("min_free_mb").value))
+        self.summary_file = str(p["summary_file"])
+        self.flush_period = float(p["flush_period"])
+        self._pending = self._topics(p["topics"])
+        self.topics = list(self._pending)
+        self.qos = self._make_qos(int(p["qos_depth"]), str(p["reliability"]))
+        self.path = self._bag_path(str(p["output_dir"]), str(p["bag_name"]))
+        _check_free(self.path.parent, float(p["min_free_mb"]))
         try:
-            self.recorder = BagRecorder(self.path, fsync=bool(gp("fsync").value))
+            self.recorder = BagRecorder(self.path, fsync=bool(p["fsync"]))
         except BagError as err:
             raise LoggerError(f"parameter 'output_dir': {err}", EXIT_CONFIG) from err
         self.error: LoggerError | None = None
@@ -123,8 +180,8 @@ class LoggerNode(Node):
         self._polled = _PolledGroup()
         self._takers: list[tuple[Any, Any, Any]] = []
         self._matched: dict[str, int] = {}
-        self.poll_period = float(gp("poll_period").value)
-        self.discovery_period = float(gp("discovery_period").value)
+        self.poll_period = float(p["poll_period"])
+        self.discovery_period = float(p["discovery_period"])
         try:
             self._resolve()
         except LoggerError:
@@ -134,63 +191,17 @@ class LoggerNode(Node):
             f"recording {len(self._pending) + len(self._subs)} topics to {self.path} "
             f"(flush every {self.flush_period:g} s)"
         )
+        self._write_recording()
 
-    def _declare(self) -> None:
-        d = self.declare_parameter
-        d("output_dir", "runs/bags", _descr("folder that receives one bag folder per run"))
-        d("bag_name", "", _descr("bag folder name; empty: UTC time stamp"))
-        d(
-            "topics",
-            DEFAULT_TOPICS,
-            _descr(
-                "topics to record: 'name' (type discovered from the graph) or 'name:pkg/msg/Type'"
-            ),
-        )
-        d(
-            "flush_period",
-            1.0,
-            _descr(
-                "seconds between flushes to disk",
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
-            ),
-        )
-        d("fsync", True, _descr("fsync the bag file at every flush"))
-        d(
-            "min_free_mb",
-            10.0,
-            _descr(
-                "refuse to start with less free space in output_dir (MB)",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)],
-            ),
-        )
-        d(
-            "qos_depth",
-            10000,
-            _descr(
-                "subscription history depth",
-                integer_range=[IntegerRange(from_value=1, to_value=1000000)],
-            ),
-        )
-        d(
-            "reliability",
-            "reliable",
-            _descr("subscription reliability: 'reliable' or 'best_effort'"),
-        )
-        d(
-            "poll_period",
-            0.01,
-            _descr(
-                "seconds between takes of the queued messages",
-                floating_point_range=[FloatingPointRange(from_value=0.0005, to_value=1.0)],
-            ),
-        )
-        d(
-            "discovery_period",
-            0.1,
-            _descr(
-                "seconds between graph queries for topics of unknown type",
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
-            ),
+    def _write_recording(self) -> None:
+        write_summary(
+            self.summary_file,
+            {
+                "node": self.get_name(),
+                "state": "recording",
+                "topics": self.topics,
+                "matched": {t: self._matched.get(t, 0) for t in self._subs},
+            },
         )
 
     def _topics(self, entries: list[str]) -> dict[str, str | None]:
@@ -279,12 +290,17 @@ class LoggerNode(Node):
         self.get_logger().debug(f"subscribed {topic} [{msgtype}]")
 
     def report_matches(self) -> None:
-        """Log each change of a recorded topic's publisher count (start-up tools wait for it)."""
+        """Log each change of a recorded topic's publisher count (start-up tools wait for it);
+        the summary file is rewritten on a change."""
+        changed = False
         for topic, sub in self._subs.items():
             count = sub.get_publisher_count()
             if count != self._matched.get(topic, 0):
                 self._matched[topic] = count
+                changed = True
                 self.get_logger().info(f"{topic}: {count} publisher(s)")
+        if changed:
+            self._write_recording()
 
     def poll(self) -> None:
         """Take and write every message queued on every topic (receive time from rmw)."""
@@ -394,6 +410,15 @@ def _finish(node: LoggerNode) -> int:
         node.finish()
     except BagError as exc:
         err = err or LoggerError(str(exc), EXIT_WRITE)
+    write_summary(
+        node.summary_file,
+        {
+            "node": node.get_name(),
+            "state": "stopped",
+            "messages": dict(node.recorder.counts),
+            "bag": str(node.path),
+        },
+    )
     if err is not None:
         print(f"logger_node: error: {err} (output_dir {node.path.parent})", file=sys.stderr)
         return err.code

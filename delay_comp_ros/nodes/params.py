@@ -21,7 +21,7 @@ from rclpy.parameter import Parameter
 from delay_comp_ros.conventions import BASE_FRAME, CMD_FIELDS, ODOM_FRAME
 from delay_comp_ros.core import defaults
 from delay_comp_ros.core.errors import ConfigError
-from delay_comp_ros.core.registry import SYSTEMS
+from delay_comp_ros.core.registry import SYSTEMS, make_system
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.nodes.validation import type_hint
 
@@ -76,7 +76,9 @@ class Param:
 Table = Sequence[Param]
 
 # -- entries shared by the nodes' tables -------------------------------------------------------
-SYSTEM_PARAM = Param("system", "unicycle", "plant model", choices=tuple(SYSTEMS))
+SYSTEM_PARAM = Param(
+    "system", "unicycle", "plant model: " + ", ".join(SYSTEMS) + ", or module:Class"
+)
 DT_PARAM = Param("dt", defaults.DT, "step length, s", float_range=(1e-6, 1.0))
 USE_STAMPED_PARAM = Param("use_stamped_cmd", False, "cmd_vel is TwistStamped")
 ODOM_FRAME_PARAM = Param("odom_frame", ODOM_FRAME, "odometry frame")
@@ -284,6 +286,12 @@ def parameter_values(params: Iterable[Parameter]) -> dict[str, Any]:
 
 
 # -- checks shared by the nodes ----------------------------------------------------------------
+def declare_system(node: Node) -> System:
+    """Declare ``system`` and build it; refused (NodeConfigError) unless the nodes carry it."""
+    name = str(declare_all(node, (SYSTEM_PARAM,))["system"])
+    return check_system(config_call(lambda: make_system(name), "system"))
+
+
 def check_system(system: System) -> System:
     """The system, if the nodes can carry it: n = 3, since the odometry message carries the
     state as (x, y, yaw), and at most one input per Twist field."""

@@ -25,7 +25,6 @@ subscribers receive the last messages.
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -33,18 +32,24 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from delay_comp_ros.conventions import dt_to_ns
+from delay_comp_ros.conventions import (
+    APPLIED_TOPIC,
+    CLOCK_TOPIC,
+    CMD_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    ODOM_TOPIC,
+    dt_to_ns,
+)
+from delay_comp_ros.core import defaults
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.loop import DelayedPlant
-from delay_comp_ros.core.registry import SYSTEMS, make_system
+from delay_comp_ros.core.systems import System
 from delay_comp_ros.nodes.convert import (
     OdometryWriter,
     fill_twist,
@@ -53,20 +58,75 @@ from delay_comp_ros.nodes.convert import (
     twist_vector,
 )
 from delay_comp_ros.nodes.params import (
-    NodeConfigError,
-    check_system,
+    BASE_FRAME_PARAM,
+    DIAGNOSTICS_PERIOD_PARAM,
+    DT_PARAM,
+    ODOM_FRAME_PARAM,
+    STARTUP_TIMEOUT_PARAM,
+    SUMMARY_FILE_PARAM,
+    USE_STAMPED_PARAM,
+    Param,
     config_call,
-    declare,
-    describe,
-    set_result,
+    declare_all,
+    declare_system,
+    delays_param,
+    initial_history_param,
+    on_change,
 )
 from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SubscriptionWaiter, run_node
+from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.validation import warn_unknown_parameters
 
 MODES = ("lockstep", "realtime")
 HOLD_POLICIES = ("hold_last", "zero")
 QOS_DEPTH = 1000
 LINGER_S = 0.3
+
+
+def simulator_params(system: System) -> tuple[Param, ...]:
+    """The simulator's parameters (after ``system``) for a system."""
+    return (
+        Param("mode", "lockstep", "stepping", choices=MODES),
+        DT_PARAM,
+        delays_param(system),
+        Param("T", defaults.T, "episode length, s (0: no end)", float_range=(0.0, 1e9)),
+        Param("x0", list(system.default_x0), "initial state", size=system.n),
+        initial_history_param(system, "commands applied before the first"),
+        Param(
+            "noise",
+            0.0,
+            "uniform disturbance amplitude on dX/dt (0 = off)",
+            float_range=(0.0, 1e3),
+        ),
+        Param("seed", 0, "disturbance seed", int_range=(0, 2**31 - 1)),
+        USE_STAMPED_PARAM,
+        ODOM_FRAME_PARAM,
+        BASE_FRAME_PARAM,
+        Param(
+            "lockstep_timeout",
+            1.0,
+            "lockstep: wall seconds to wait for the command of a step",
+            float_range=(1e-4, 3600.0),
+            read_only=False,
+        ),
+        Param(
+            "hold_policy",
+            "hold_last",
+            "command used on a lockstep miss or a rejected command",
+            choices=HOLD_POLICIES,
+            read_only=False,
+        ),
+        Param(
+            "wait_for_subscribers",
+            1,
+            "odom subscribers (and a cmd_vel publisher) to wait for before step 0",
+            int_range=(0, 100),
+        ),
+        STARTUP_TIMEOUT_PARAM,
+        Param("publish_clock", True, "publish /clock (sim time = k dt)"),
+        DIAGNOSTICS_PERIOD_PARAM,
+        SUMMARY_FILE_PARAM,
+    )
 
 
 class SimulatorNode(Node):
@@ -102,123 +162,43 @@ class SimulatorNode(Node):
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
-        ro = {"read_only": True}
-        self.system_name = declare(
-            self, "system", "unicycle", describe("plant model", choices=list(SYSTEMS), **ro)
-        )
-        self.system = check_system(make_system(self.system_name))
-        self.mode = declare(self, "mode", "lockstep", describe("stepping", choices=MODES, **ro))
-        dt = declare(self, "dt", 0.001, describe("step length, s", float_range=(1e-6, 1.0), **ro))
-        delays = declare(
-            self,
-            "delays",
-            list(self.system.default_delays),
-            describe("input delays D_i, s (multiples of dt, sorted)", **ro),
-        )
-        self.delays = config_call(lambda: Delays(tuple(delays), dt), "delays")
-        self.T = declare(
-            self, "T", 10.0, describe("episode length, s (0: no end)", float_range=(0.0, 1e9), **ro)
-        )
-        self.x0 = self._vector("x0", list(self.system.default_x0), self.system.n, "initial state")
-        self.initial_history = self._vector(
-            "initial_history",
-            [0.0] * self.system.m,
-            self.system.m,
-            "commands applied before the first",
-        )
-        self.noise = declare(
-            self,
-            "noise",
-            0.0,
-            describe(
-                "uniform disturbance amplitude on dX/dt (0 = off)", float_range=(0.0, 1e3), **ro
-            ),
-        )
-        self.seed = declare(
-            self, "seed", 0, describe("disturbance seed", int_range=(0, 2**31 - 1), **ro)
-        )
-        self.use_stamped = declare(
-            self, "use_stamped_cmd", False, describe("cmd_vel is TwistStamped", **ro)
-        )
-        self.odom_frame = declare(self, "odom_frame", "odom", describe("odometry frame", **ro))
-        self.base_frame = declare(self, "base_frame", "base_link", describe("robot frame", **ro))
-        self.lockstep_timeout = declare(
-            self,
-            "lockstep_timeout",
-            1.0,
-            describe(
-                "lockstep: wall seconds to wait for the command of a step",
-                float_range=(1e-4, 3600.0),
-            ),
-        )
-        self.hold_policy = declare(
-            self,
-            "hold_policy",
-            "hold_last",
-            describe(
-                "command used on a lockstep miss or a rejected command", choices=HOLD_POLICIES
-            ),
-        )
-        self.wait_for_subscribers = declare(
-            self,
-            "wait_for_subscribers",
-            1,
-            describe(
-                "odom subscribers (and a cmd_vel publisher) to wait for before step 0",
-                int_range=(0, 100),
-                **ro,
-            ),
-        )
-        self.startup_timeout = declare(
-            self,
-            "startup_timeout",
-            30.0,
-            describe("wall seconds to wait for them", float_range=(0.0, 3600.0), **ro),
-        )
-        self.publish_clock = declare(
-            self, "publish_clock", True, describe("publish /clock (sim time = k dt)", **ro)
-        )
-        self.diagnostics_period = declare(
-            self,
-            "diagnostics_period",
-            1.0,
-            describe(
-                "wall seconds between /diagnostics messages", float_range=(0.01, 3600.0), **ro
-            ),
-        )
-        self.add_on_set_parameters_callback(self._on_set)
+        self.system = declare_system(self)
+        self.system_name = self.system.name
+        self.table = simulator_params(self.system)
+        p = declare_all(self, self.table)
+        self.mode = p["mode"]
+        self.delays = config_call(lambda: Delays(tuple(p["delays"]), p["dt"]), "delays")
+        self.T = p["T"]
+        self.x0 = np.array(p["x0"], dtype=np.float64)
+        self.initial_history = np.array(p["initial_history"], dtype=np.float64)
+        self.noise, self.seed = p["noise"], p["seed"]
+        self.use_stamped = p["use_stamped_cmd"]
+        self.odom_frame, self.base_frame = p["odom_frame"], p["base_frame"]
+        self.lockstep_timeout, self.hold_policy = p["lockstep_timeout"], p["hold_policy"]
+        self.wait_for_subscribers = p["wait_for_subscribers"]
+        self.startup_timeout = p["startup_timeout"]
+        self.publish_clock = p["publish_clock"]
+        self.diagnostics_period = p["diagnostics_period"]
+        self.summary_file = p["summary_file"]
+        on_change(self, self.table, self._apply)
 
-    def _vector(self, name: str, default: list[float], size: int, text: str) -> np.ndarray:
-        value = declare(self, name, default, describe(f"{text} ({size} values)", read_only=True))
-        if len(value) != size or not all(math.isfinite(v) for v in value):
-            raise NodeConfigError(
-                f"parameter '{name}': {list(value)} not accepted; expected {size} finite numbers"
-            )
-        return np.array(value, dtype=np.float64)
+    def _apply(self, values: dict[str, Any]) -> None:
+        self.hold_policy = values.get("hold_policy", self.hold_policy)
+        self.lockstep_timeout = values.get("lockstep_timeout", self.lockstep_timeout)
 
-    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
-        for p in params:
-            if p.name == "hold_policy" and p.value not in HOLD_POLICIES:
-                return set_result(
-                    f"parameter 'hold_policy': {p.value!r} not accepted; expected "
-                    f"one of: {', '.join(HOLD_POLICIES)}"
-                )
-        for p in params:
-            if p.name == "hold_policy":
-                self.hold_policy = p.value
-            elif p.name == "lockstep_timeout":
-                self.lockstep_timeout = p.value
-        return set_result(None)
+    def write_summary(self, state: str, **data: Any) -> None:
+        """The summary file (parameter ``summary_file``) with this state."""
+        write_summary(self.summary_file, {"node": self.get_name(), "state": state, **data})
 
     # -- I/O ---------------------------------------------------------------------------------
     def _make_io(self) -> None:
         qos = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        self.odom_pub = self.create_publisher(Odometry, "odom", qos)
-        self.applied_pub = self.create_publisher(TwistStamped, "applied_cmd", qos)
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.odom_pub = self.create_publisher(Odometry, ODOM_TOPIC, qos)
+        self.applied_pub = self.create_publisher(TwistStamped, APPLIED_TOPIC, qos)
+        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         cmd_type = TwistStamped if self.use_stamped else Twist
-        self.cmd_sub = self.create_subscription(cmd_type, "cmd_vel", self._on_cmd, qos)
+        self.cmd_sub = self.create_subscription(cmd_type, CMD_TOPIC, self._on_cmd, qos)
         self._odom = OdometryWriter(self.odom_frame, self.base_frame)
         self._applied = TwistStamped()
         self._applied.header.frame_id = self.base_frame
@@ -362,6 +342,7 @@ def spin(node: Node) -> None:
             f"simulator_node ready: {node.mode}, dt={node.delays.dt:g} s, "
             f"delays={list(node.delays.seconds)} s, T={node.T:g} s, x0={node.x0.tolist()}"
         )
+        node.write_summary("ready")
         start = time.monotonic()
         node.publish_state()
         if node.mode == "lockstep":
@@ -371,11 +352,22 @@ def spin(node: Node) -> None:
             node.counters["missed_ticks"] = node._missed_ticks
         wall = time.monotonic() - start
         rtt = node.round_trip_ms()
+        final_norm = float(np.linalg.norm(node.plant.x))
         node.get_logger().info(
             f"episode done: {node.plant.k} steps in {wall:.3f} s wall "
             f"({node.plant.k / max(wall, 1e-9):.0f} steps/s, cpu {time.process_time():.3f} s), "
             f"counters {node.counters}, round trip mean {rtt[0]:.3f} ms max {rtt[1]:.1f} ms, "
-            f"final |X| = {float(np.linalg.norm(node.plant.x)):.6g}"
+            f"final |X| = {final_norm:.6g}"
+        )
+        node.write_summary(
+            "done",
+            steps=node.plant.k,
+            wall_s=wall,
+            steps_per_s=node.plant.k / max(wall, 1e-9),
+            counters=dict(node.counters),
+            round_trip_ms_mean=rtt[0],
+            round_trip_ms_max=rtt[1],
+            final_norm=final_norm,
         )
         node._publish_diagnostics()
         _linger(executor, LINGER_S)

@@ -8,7 +8,7 @@
 * ``type_hint``: the fix for the most common wrong type in a parameter file (``2`` where a
   floating-point number is expected).
 
-Wrong types and out-of-range values are refused by ``common.declare`` (exit code 2); model files
+Wrong types and out-of-range values are refused by ``params.declare_all`` (exit code 2); model files
 are checked by the neural core (``core.neural.checkpoint``: missing, corrupt, other system,
 controller, delays, predictor or grid).
 """
