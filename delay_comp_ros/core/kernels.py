@@ -1,11 +1,18 @@
 """Compiled (numba) cascades: the exact predictor, its commands and batched closed loops.
 
-The kernels (``_cascade_template.py``) are instantiated once per pair of a system's
-``step_kernel`` and a controller's ``kappa_kernel``: any system that supplies numba kernels gets
-the compiled path. When both kernels are importable by name, the instance is written as a module
-under the kernel cache folder (``$DELAY_COMP_KERNEL_CACHE``, default
-``~/.cache/delay_comp_ros/kernels``) so that numba caches the compiled code on disk; otherwise it
-is compiled in memory for the process (about 3 s).
+The kernels are written once, in ``_cascade_kernels.py``, against ``step_fn`` (a system's
+``step_kernel``), ``kappa_fn`` (a controller's ``kappa_kernel``) and ``CACHE``, which that
+module takes from ``pair_of(__name__)``. numba compiles a kernel's globals in as constants and
+caches a kernel on disk only when it is a plain function of a module file (not a closure, not
+one taking kernels as arguments), keyed by that file; so ``instantiate`` gives each pair a
+module of its own, registered in ``pair_of`` under its name before it runs:
+
+* both kernels importable by name (``_reference``): the text of ``_cascade_kernels.py`` as the
+  file ``delay_comp_cascade_<digest>.py`` in the kernel cache folder (``$DELAY_COMP_KERNEL_CACHE``,
+  default ``~/.cache/delay_comp_ros/kernels``), ``CACHE`` True: numba caches the compiled code
+  beside it. The digest covers the pair's names, that text and the files defining both kernels
+  (numba's cache does not track what a kernel calls), so any edit to them makes a new module;
+* otherwise: the same text run in memory, ``CACHE`` False, compiled for the process (about 3 s).
 """
 
 from __future__ import annotations
@@ -23,9 +30,23 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+#: how undecided inputs 1..i-1 are filled on window i: along the prediction, or by zero
 FUTURE_KAPPA = 0
 FUTURE_ZERO = 1
-_TEMPLATE = Path(__file__).with_name("_cascade_template.py")
+#: the kernels' source, run once per system/controller pair
+SOURCE = Path(__file__).with_name("_cascade_kernels.py")
+#: module name -> (step kernel, kappa kernel, whether numba caches it): see pair_of
+_PAIRS: dict[str, tuple[Any, Any, bool]] = {}
+
+
+def pair_of(module: str) -> tuple[Any, Any, bool]:
+    """(step_fn, kappa_fn, CACHE) of the cascade instance named ``module``."""
+    try:
+        return _PAIRS[module]
+    except KeyError:
+        raise ImportError(
+            f"module: {module!r} not accepted; cascade kernels are made by kernels.build"
+        ) from None
 
 
 def _reference(fn: Any) -> str | None:
@@ -43,11 +64,16 @@ def _reference(fn: Any) -> str | None:
     return f"{module}:{name}" if found is fn else None
 
 
-def _source_of(fn: Any) -> str:
+def _defining_text(fn: Any) -> str:
+    """The text of the file defining a kernel (its own source where the file cannot be read)."""
+    py = getattr(fn, "py_func", fn)
     try:
-        return inspect.getsource(getattr(fn, "py_func", fn))
+        return Path(inspect.getfile(py)).read_text()
     except (OSError, TypeError):
-        return repr(fn)
+        try:
+            return inspect.getsource(py)
+        except (OSError, TypeError):
+            return repr(fn)
 
 
 def kernel_cache_dir() -> Path:
@@ -64,56 +90,55 @@ def kernel_cache_dir() -> Path:
     raise OSError("no writable folder for compiled kernels; set DELAY_COMP_KERNEL_CACHE")
 
 
-def _binding(ref: str, alias: str) -> str:
-    module, name = ref.split(":")
-    head, _, attr = name.rpartition(".")
-    path = f"{module}.{head}" if head else module
-    return f"from {path} import {attr} as {alias}  # noqa: E402\n"
-
-
-def _instantiate(step_fn: Any, kappa_fn: Any) -> ModuleType:
-    source = _TEMPLATE.read_text()
-    refs = (_reference(step_fn), _reference(kappa_fn))
-    # the kernels' own source is part of the name: numba's cache does not track dependencies
-    deps = "".join(_source_of(fn) for fn in (step_fn, kappa_fn))
-    digest = hashlib.sha1((source + repr(refs) + deps).encode()).hexdigest()[:16]
-    name = f"delay_comp_cascade_{digest}"
-    if refs[0] is None or refs[1] is None:
-        module = ModuleType(name)
-        code = compile(source.replace("CACHE = True", "CACHE = False"), name, "exec")
-        exec(code, module.__dict__)
-        module.__dict__.update(step_fn=step_fn, kappa_fn=kappa_fn)
-        return module
+def _from_file(name: str, source: str) -> ModuleType:
+    """``source`` written once as ``<kernel cache>/<name>.py`` and imported from there."""
     path = kernel_cache_dir() / f"{name}.py"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(source + "\n" + _binding(refs[0], "step_fn") + _binding(refs[1], "kappa_fn"))
+        tmp.write_text(source)
         tmp.replace(path)
     spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # numba's disk cache re-imports the module by name
+    sys.modules[name] = module  # numba's disk cache looks the module up by name
     spec.loader.exec_module(module)
     return module
+
+
+def _in_memory(name: str, source: str) -> ModuleType:
+    """``source`` run as module ``name`` without a file (numba cannot cache it)."""
+    module = ModuleType(name)
+    exec(compile(source, str(SOURCE), "exec"), module.__dict__)
+    return module
+
+
+def instantiate(step_fn: Any, kappa_fn: Any) -> ModuleType:
+    """The kernels of ``_cascade_kernels.py`` as a module bound to one pair (see above)."""
+    source = SOURCE.read_text()
+    refs = (_reference(step_fn), _reference(kappa_fn))
+    cached = refs[0] is not None and refs[1] is not None
+    if cached:
+        deps = _defining_text(step_fn) + _defining_text(kappa_fn)
+        digest = hashlib.sha1((repr(refs) + source + deps).encode()).hexdigest()[:16]
+        name = f"delay_comp_cascade_{digest}"
+    else:
+        name = f"delay_comp_cascade_local_{id(step_fn):x}_{id(kappa_fn):x}"
+    _PAIRS[name] = (step_fn, kappa_fn, cached)
+    return _from_file(name, source) if cached else _in_memory(name, source)
 
 
 class Kernels:
     """The compiled cascade bound to one system's step kernel and one controller's kappa kernel.
 
-    ``cascade``, ``commands``, ``control_step`` and ``closed_loop``: see _cascade_template.py.
+    ``cascade``, ``commands``, ``control_step`` and ``closed_loop``: see _cascade_kernels.py.
     """
 
     def __init__(self, step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> None:
-        module = _instantiate(step_fn, kappa_fn)
+        module = instantiate(step_fn, kappa_fn)
         self.cascade: Callable[..., None] = module.cascade
         self.commands: Callable[..., None] = module.commands
         self.control_step: Callable[..., None] = module.control_step
         self.closed_loop: Callable[..., None] = module.closed_loop
-
-
-def cascade(*args: Any) -> None:
-    """``cascade(..., step_fn, kappa_fn)``: the cascade of the pair given last."""
-    build(args[-2], args[-1]).cascade(*args[:-2])
 
 
 @cache

@@ -3,6 +3,10 @@
 A system gives ``f`` vectorised over leading batch axes and ``step`` (the state after one step
 ``dt`` with the inputs held). Systems that also give a numba ``step_kernel`` run the compiled
 predictors; any other system runs the numpy ones.
+
+Each formula is written once, in the kernels' layout: the state along the first axis, so that
+``x[j]`` is a float inside a numba kernel and a batch of values in numpy. The numpy methods run
+the same functions (``.py_func`` of a kernel, or ``rk4``) on transposed arrays (``on_arrays``).
 """
 
 from __future__ import annotations
@@ -18,6 +22,54 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 #: numba kernel signature: step_kernel(x (n,), u (m,), dt, out (n,)) writes the next state into out.
 StepKernel = Any
+#: rates(x, u, out): dX/dt in the kernels' layout (state along the first axis), written into out
+Rates = Callable[[Any, Any, Any], None]
+#: step(x, u, dt, out): the state after dt in the kernels' layout, written into out
+OneStep = Callable[[Any, Any, float, Any], None]
+
+
+def rk4(rates: Rates, substeps: int) -> OneStep:
+    """step(x, u, dt, out): classical RK4 of ``rates`` on ``substeps`` substeps; out may alias x.
+
+    Written once for both paths: System.step calls it on numpy arrays, and a step kernel is the
+    same function compiled by numba.njit around a numba ``rates`` (see chain3_step_kernel).
+    """
+
+    def step(x: Any, u: Any, dt: float, out: Any) -> None:
+        h = dt / substeps
+        s = x.copy()
+        k1, k2, k3, k4 = np.empty_like(s), np.empty_like(s), np.empty_like(s), np.empty_like(s)
+        tmp = np.empty_like(s)
+        n = s.shape[0]
+        for _ in range(substeps):
+            rates(s, u, k1)
+            for j in range(n):
+                tmp[j] = s[j] + 0.5 * h * k1[j]
+            rates(tmp, u, k2)
+            for j in range(n):
+                tmp[j] = s[j] + 0.5 * h * k2[j]
+            rates(tmp, u, k3)
+            for j in range(n):
+                tmp[j] = s[j] + h * k3[j]
+            rates(tmp, u, k4)
+            for j in range(n):
+                s[j] = s[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        for j in range(n):
+            out[j] = s[j]
+
+    return step
+
+
+def on_arrays(
+    fn: Callable[..., None], x: FloatArray, u: FloatArray, n: int, *args: float
+) -> FloatArray:
+    """fn(x.T, u.T, *args, out.T) for states (..., n) and inputs (..., m): out (..., n)."""
+    x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
+    batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    out = np.empty((*batch, n))
+    x, u = np.broadcast_to(x, (*batch, x.shape[-1])), np.broadcast_to(u, (*batch, u.shape[-1]))
+    fn(x.T, u.T, *args, out.T)
+    return out
 
 
 class System(ABC):
@@ -38,16 +90,13 @@ class System(ABC):
     def f(self, x: FloatArray, u: FloatArray) -> FloatArray:
         """dX/dt for states x (..., n) and inputs u (..., m)."""
 
+    def rates(self, x: FloatArray, u: FloatArray, out: FloatArray) -> None:
+        """f in the kernels' layout (x, u and out transposed: state first), written into out."""
+        out[...] = np.asarray(self.f(x.T, u.T), dtype=np.float64).T
+
     def step(self, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
-        """State after dt with u held: classical RK4 on ``substeps`` fine steps."""
-        h = dt / self.substeps
-        for _ in range(self.substeps):
-            k1 = self.f(x, u)
-            k2 = self.f(x + 0.5 * h * k1, u)
-            k3 = self.f(x + 0.5 * h * k2, u)
-            k4 = self.f(x + h * k3, u)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return x
+        """State after dt with u held: classical RK4 on ``substeps`` fine steps (``rk4``)."""
+        return on_arrays(rk4(self.rates, self.substeps), x, u, self.n, dt)
 
     @property
     def step_kernel(self) -> StepKernel | None:
@@ -59,33 +108,33 @@ class System(ABC):
 # Unicycle (SPEC §1): x' = v cos(theta), y' = v sin(theta), theta' = omega; U_1 = omega, U_2 = v.
 
 
-@numba.njit(cache=True, fastmath=False)
 def _sinc(z: float) -> float:
+    """sin(z) / z, by its Taylor series near 0 (so that z = 0 is exact too)."""
     if abs(z) < 1e-4:
         z2 = z * z
         return 1.0 - z2 / 6.0 + z2 * z2 / 120.0
-    return np.sin(z) / z
+    return float(np.sin(z) / z)
+
+
+#: _sinc as a numpy ufunc compiled by numba: called on floats in kernels, on arrays in numpy
+sinc: Callable[[Any], Any] = numba.vectorize(["float64(float64)"], cache=True)(_sinc)  # type: ignore[no-untyped-call]
 
 
 @numba.njit(cache=True)
 def unicycle_step_kernel(x: FloatArray, u: FloatArray, dt: float, out: FloatArray) -> None:
-    """Closed-form unicycle step under held (omega, v); out may alias x."""
+    """Closed-form unicycle step under held (omega, v): an arc of radius v / omega; out may alias x.
+
+    Compiled for one state; ``Unicycle.step`` runs ``.py_func`` on arrays (state first).
+    """
     omega, v = u[0], u[1]
     half = 0.5 * omega * dt
     mid = x[2] + half
-    dist = v * dt * _sinc(half)
+    dist = v * dt * sinc(half)
     px = x[0] + dist * np.cos(mid)
     py = x[1] + dist * np.sin(mid)
     out[2] = x[2] + omega * dt
     out[0] = px
     out[1] = py
-
-
-def _sinc_np(z: FloatArray) -> FloatArray:
-    small = np.abs(z) < 1e-4
-    z2 = z * z
-    safe = np.where(small, 1.0, z)
-    return np.where(small, 1.0 - z2 / 6.0 + z2 * z2 / 120.0, np.sin(safe) / safe)
 
 
 class Unicycle(System):
@@ -105,19 +154,8 @@ class Unicycle(System):
         return np.stack([v * np.cos(theta), v * np.sin(theta), omega], axis=-1)
 
     def step(self, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
-        """Exact solution after dt with (omega, v) held: arc of radius v / omega."""
-        omega, v = u[..., 0], u[..., 1]
-        half = 0.5 * omega * dt
-        mid = x[..., 2] + half
-        dist = v * dt * _sinc_np(half)
-        return np.stack(
-            [
-                x[..., 0] + dist * np.cos(mid),
-                x[..., 1] + dist * np.sin(mid),
-                x[..., 2] + omega * dt,
-            ],
-            axis=-1,
-        )
+        """Exact solution after dt with (omega, v) held: ``unicycle_step_kernel`` on arrays."""
+        return on_arrays(unicycle_step_kernel.py_func, x, u, self.n, dt)
 
     @property
     def step_kernel(self) -> StepKernel:
@@ -130,38 +168,21 @@ class Unicycle(System):
 
 
 @numba.njit(cache=True)
-def _chain3_f(x: FloatArray, u: FloatArray, out: FloatArray) -> None:
+def chain3_rates(x: FloatArray, u: FloatArray, out: FloatArray) -> None:
+    """Chain3's vector field (compiled for one state; ``.py_func`` on arrays, state first)."""
     out[0] = u[0]
     out[1] = u[1] + x[0] * x[2]
     out[2] = u[2] + np.sin(x[0]) * x[1]
 
 
+#: rk4 of the compiled chain3_rates, compiled (a closure: called by the cached kernel below)
+_chain3_rk4 = numba.njit()(rk4(chain3_rates, 10))
+
+
 @numba.njit(cache=True)
 def chain3_step_kernel(x: FloatArray, u: FloatArray, dt: float, out: FloatArray) -> None:
-    """RK4 on 10 substeps (same arithmetic as Chain3.step); out may alias x."""
-    substeps = 10
-    h = dt / substeps
-    s = x.copy()
-    k1 = np.empty(3)
-    k2 = np.empty(3)
-    k3 = np.empty(3)
-    k4 = np.empty(3)
-    tmp = np.empty(3)
-    for _ in range(substeps):
-        _chain3_f(s, u, k1)
-        for j in range(3):
-            tmp[j] = s[j] + 0.5 * h * k1[j]
-        _chain3_f(tmp, u, k2)
-        for j in range(3):
-            tmp[j] = s[j] + 0.5 * h * k2[j]
-        _chain3_f(tmp, u, k3)
-        for j in range(3):
-            tmp[j] = s[j] + h * k3[j]
-        _chain3_f(tmp, u, k4)
-        for j in range(3):
-            s[j] = s[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    for j in range(3):
-        out[j] = s[j]
+    """rk4 of chain3_rates on 10 substeps (Chain3.step's arithmetic); out may alias x."""
+    _chain3_rk4(x, u, dt, out)
 
 
 class Chain3(System):
@@ -177,14 +198,10 @@ class Chain3(System):
     default_x0 = (1.0, -0.5, 0.8)
 
     def f(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        return np.stack(
-            [
-                u[..., 0],
-                u[..., 1] + x[..., 0] * x[..., 2],
-                u[..., 2] + np.sin(x[..., 0]) * x[..., 1],
-            ],
-            axis=-1,
-        )
+        return on_arrays(chain3_rates.py_func, x, u, self.n)
+
+    def rates(self, x: FloatArray, u: FloatArray, out: FloatArray) -> None:
+        chain3_rates.py_func(x, u, out)
 
     @property
     def step_kernel(self) -> StepKernel:

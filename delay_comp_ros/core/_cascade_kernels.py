@@ -1,8 +1,7 @@
-"""Template of the compiled cascade kernels (not imported directly).
+"""The compiled cascade kernels, written once for every system/controller pair.
 
-``kernels.build`` copies this source into a module of its own for each pair of a system's step
-kernel and a controller's kappa kernel, bound as the globals ``step_fn`` and ``kappa_fn``, so
-numba compiles them in and can cache the result on disk.
+Not imported as such: ``kernels.instantiate`` runs this text once per pair, as a module of its
+own, and the pair is what ``kernels.pair_of`` gives for that module's name (see kernels.py).
 """
 
 from typing import Any
@@ -11,14 +10,10 @@ import numba
 import numpy as np
 from numba import prange
 
-#: how undecided inputs 1..i-1 are filled on window i: along the prediction, or by zero
-FUTURE_KAPPA = 0
-FUTURE_ZERO = 1
-#: whether numba caches the compiled code (False when the kernels are not importable by name)
-CACHE = True
-#: the system's one-step map and the controller's kappa, bound by kernels.build
-step_fn: Any = None
-kappa_fn: Any = None
+from delay_comp_ros.core.kernels import FUTURE_KAPPA, pair_of
+
+#: this instance's system one-step map, controller kappa, and whether numba caches on disk
+step_fn, kappa_fn, CACHE = pair_of(__name__)
 
 
 @numba.njit(cache=CACHE)
