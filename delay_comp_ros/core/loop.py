@@ -2,21 +2,48 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.predictors import Prediction, Predictor
+from delay_comp_ros.core.realised import RealisedErrors
+from delay_comp_ros.core.safety import CommandLimiter, CommandLimits
 from delay_comp_ros.core.systems import System
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["DelayLine", "DelayedPlant", "Prediction", "PredictorFeedback"]
+__all__ = ["DelayLine", "DelayedPlant", "Prediction", "PredictorFeedback", "Step"]
+
+
+@dataclass
+class Step:
+    """One control step: the command sent, the prediction behind it, what the safety did, and
+    the realised errors e_i,k measured at the step's state (NaN before a prediction for k exists).
+    Unpacks as ``u, prediction``."""
+
+    u: FloatArray
+    prediction: Prediction
+    errors: FloatArray
+    limited: bool = False
+    nonfinite: bool = False
+    resumed: bool = False
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter((self.u, self.prediction))
 
 
 class PredictorFeedback:
-    """Predictor feedback u_i,k = kappa_i(P_i,k, t_k + D_i), keeping its own command history."""
+    """Predictor feedback u_i,k = kappa_i(P_i,k, t_k + D_i), keeping its own command history.
+
+    ``step`` is the one control step of the offline loop and of the predictor node: realised
+    errors, prediction, command safety, command history.
+    """
 
     def __init__(
         self,
@@ -25,16 +52,42 @@ class PredictorFeedback:
         delays: Delays,
         predictor: Predictor,
         initial_history: ArrayLike | None = None,
+        limits: CommandLimits | None = None,
     ) -> None:
         self.system, self.controller, self.delays = system, controller, delays
         self.predictor = predictor
-        self.history = CommandHistory(delays, initial_history)
+        self.initial_history = initial_history
+        self.limiter = CommandLimiter(
+            limits or CommandLimits.off(system.m), delays.dt, [0.0] * system.m
+        )
+        self.reset()
 
-    def step(self, x: FloatArray, k: int) -> tuple[FloatArray, Prediction]:
-        """Predict from the state measured at step k, compute u_k and record it as in flight."""
+    def reset(self) -> None:
+        """Start a new episode: the initial command history, no predictions, no pending command."""
+        self.history = CommandHistory(self.delays, self.initial_history)
+        self.limiter.reset(self.history.last())
+        self.realised = RealisedErrors(self.delays, self.system.n)
+        self._sent_between: FloatArray | None = None
+
+    def step(self, x: FloatArray, k: int) -> Step:
+        """Predict from the state measured at step k, compute the safe u_k and record it."""
+        resumed = self._sent_between is not None
+        if self._sent_between is not None:
+            if self.history.next_step < k:  # the plant applies it from the first missing step
+                self.history.record(self.history.next_step, self._sent_between)
+            self._sent_between = None
+        errors = self.realised.measure(x, k).copy()
         u, prediction = self.predictor.control(x, k, self.history)
-        self.history.record(k, u)
-        return u, prediction
+        safe = self.limiter.apply(np.asarray(u, dtype=np.float64))
+        self.history.record(k, safe.u)
+        self.realised.store(np.asarray(prediction.P, dtype=np.float64), k)
+        return Step(safe.u, prediction, errors, safe.limited, safe.nonfinite, resumed)
+
+    def send_between(self, u: ArrayLike) -> None:
+        """A command sent outside a control step (a zero after an odometry timeout): the next
+        step records it for the steps it was acting on and rate-limits from it."""
+        self._sent_between = np.array(u, dtype=np.float64)
+        self.limiter.reset(self._sent_between)
 
 
 class DelayLine:

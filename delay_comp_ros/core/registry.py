@@ -1,7 +1,8 @@
-"""Systems, controllers and predictors by name."""
+"""Systems, controllers and predictors by name; a user's own as ``module:Class``."""
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from typing import Any
 
@@ -24,25 +25,65 @@ PREDICTORS = NUMERICAL_PREDICTORS + NEURAL_PREDICTORS
 
 
 def _unknown(kind: str, name: str, accepted: tuple[str, ...] | list[str]) -> ConfigError:
-    return ConfigError(f"{kind}: unknown {name!r}; accepted: {', '.join(accepted)}")
+    return ConfigError(
+        f"{kind}: unknown {name!r}; accepted: {', '.join(accepted)}, or module:Class of your own"
+    )
+
+
+def is_reference(name: str) -> bool:
+    """True for a ``module:Class`` name (a user's own system or controller)."""
+    return ":" in name
+
+
+def load_reference(kind: str, name: str, base: type[Any]) -> Any:
+    """An instance of the class ``module:Class`` names, which must derive from base."""
+    module_name, _, attr = name.partition(":")
+    where = f"{kind}: {name!r} not accepted"
+    if not module_name or not attr:
+        raise ConfigError(f"{where}; give module:Class, e.g. my_robot.models:Plant")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ConfigError(
+            f"{where}; module {module_name!r} cannot be imported ({err}); "
+            "put it on PYTHONPATH or install it"
+        ) from None
+    found: Any = module
+    for part in attr.split("."):
+        found = getattr(found, part, None)
+    if not (isinstance(found, type) and issubclass(found, base)):
+        raise ConfigError(
+            f"{where}; {attr!r} in {module_name!r} is not a subclass of {base.__name__}"
+        )
+    try:
+        return found()
+    except Exception as err:  # a user's constructor: report whatever it raised
+        raise ConfigError(f"{where}; {attr}() raised {type(err).__name__}: {err}") from None
 
 
 def make_system(name: str) -> System:
-    """A system by name (``unicycle``, ``chain3``)."""
+    """A system by name (``unicycle``, ``chain3``) or ``module:Class``."""
+    if is_reference(name):
+        system: System = load_reference("system", name, System)
+        return system
     if name not in SYSTEMS:
         raise _unknown("system", name, list(SYSTEMS))
     return SYSTEMS[name]()
 
 
 def make_controller(name: str | None, system: System | None = None) -> Controller:
-    """A controller by name; None picks the system's default."""
+    """A controller by name or ``module:Class``; None picks the system's default."""
     if name is None:
         if system is None:
             raise ConfigError("controller: not given and no system to take a default from")
         name = system.default_controller
-    if name not in CONTROLLERS:
+    if is_reference(name):
+        controller: Controller = load_reference("controller", name, Controller)
+    elif name not in CONTROLLERS:
         raise _unknown("controller", name, list(CONTROLLERS))
-    return CONTROLLERS[name]()
+    else:
+        controller = CONTROLLERS[name]()
+    return controller
 
 
 def make_predictor(

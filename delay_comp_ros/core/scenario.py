@@ -6,6 +6,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from delay_comp_ros.core.defaults import DT, DX
+from delay_comp_ros.core.defaults import T as T_END
 from delay_comp_ros.core.delays import Delays, validate_dt
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import PREDICTORS, make_controller, make_system
@@ -33,18 +35,20 @@ class Scenario:
     controller: str | None = None
     predictor: str = "exact"
     delays: tuple[float, ...] | None = None
-    dt: float = 1e-3
-    T: float = 10.0
+    dt: float = DT
+    T: float = T_END
     x0: tuple[float, ...] | None = None
     initial_history: tuple[float, ...] | None = None
     noise: float = 0.0
     seed: int = 0
-    dx: float = 0.01
+    dx: float = DX
     options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         sys_ = make_system(self.system)
-        self.controller = make_controller(self.controller, sys_).name
+        make_controller(self.controller, sys_)  # validates the name
+        if self.controller is None:
+            self.controller = sys_.default_controller
         if self.predictor not in PREDICTORS:
             raise ConfigError(
                 f"predictor: unknown {self.predictor!r}; accepted: {', '.join(PREDICTORS)}"

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from delay_comp_ros.core.delays import CommandHistory
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
+from delay_comp_ros.core.realised import RealisedErrors
 
 FloatArray = NDArray[np.float64]
 
@@ -217,13 +218,10 @@ class SupervisedPredictor(Predictor):
         self.region = base.widened(self.config.range_margin) if base is not None else None
         m, n = self.system.m, self.system.n
         self._steps = self.delays.steps
-        self._ring = self.delays.max_steps + 1
-        self._pred = np.full((m, self._ring, n), np.nan)
-        self._pred_k = np.full((m, self._ring), -1, dtype=np.int64)
+        self.realised = RealisedErrors(self.delays, n)  # of the primary's predictions
         w = self.config.window
         self._err = np.full((m, w), np.nan)
         self._err_k = np.full((m, w), -1, dtype=np.int64)
-        self.errors = np.full(m, np.nan)  # e_i at the last step
         self.active = PRIMARY
         self.switches = 0
         self.events: deque[SupervisorEvent] = deque(maxlen=1000)
@@ -233,6 +231,11 @@ class SupervisedPredictor(Predictor):
         self._reset_requested = False
 
     # -- public -------------------------------------------------------------------------------
+    @property
+    def errors(self) -> FloatArray:
+        """e_i of the primary at the last step (NaN where none was measured)."""
+        return self.realised.errors
+
     @property
     def using_fallback(self) -> bool:
         """True while the fallback is in charge."""
@@ -308,7 +311,7 @@ class SupervisedPredictor(Predictor):
             return None, _Violation("exception", text, {})
         p = np.asarray(prediction.P, dtype=np.float64)
         u = np.asarray(u, dtype=np.float64)
-        self._store(p, k)
+        self.realised.store(p, k)
         violation = (
             self._check_finite(p, u)
             or self._check_region(x, p, history.window(k), u)
@@ -381,28 +384,18 @@ class SupervisedPredictor(Predictor):
                 return _Violation(
                     "error_bound",
                     f"mean e_{i + 1} over {self.config.window} steps = {mean:.4g} > {bound:.4g}",
-                    {f"e_{i + 1}_mean": float(mean), f"e_{i + 1}": float(self.errors[i])},
+                    {f"e_{i + 1}_mean": float(mean), f"e_{i + 1}": float(self.realised.errors[i])},
                 )
         return None
 
     # -- bookkeeping --------------------------------------------------------------------------
-    def _store(self, p: FloatArray, k: int) -> None:
-        for i, d in enumerate(self._steps):
-            slot = (k + d) % self._ring
-            self._pred[i, slot] = p[i] if p.shape[0] > i else np.nan
-            self._pred_k[i, slot] = k + d
-
     def _measure(self, x: FloatArray, k: int) -> None:
-        slot = k % self._ring
         w = self.config.window
+        errors = self.realised.measure(x, k)
         for i in range(self.system.m):
-            if self._pred_k[i, slot] == k:
-                e = float(np.linalg.norm(self._pred[i, slot] - x))
-                self.errors[i] = e if math.isfinite(e) else math.inf
-                self._err[i, k % w] = self.errors[i]
+            if not math.isnan(errors[i]):
+                self._err[i, k % w] = errors[i]
                 self._err_k[i, k % w] = k
-            else:
-                self.errors[i] = math.nan
 
     def _quiet_steps(self) -> int:
         return max(1, round(self.config.quiet_period / self.delays.dt))

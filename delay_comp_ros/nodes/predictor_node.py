@@ -22,7 +22,6 @@ since that is what the plant then applies), and the node resumes when sane data 
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from typing import Any
@@ -31,14 +30,25 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from delay_comp_ros.conventions import dt_to_ns
+from delay_comp_ros.conventions import (
+    CMD_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    FLAG_GAP,
+    FLAG_LIMITED,
+    FLAG_NONFINITE_CMD,
+    FLAG_RESUMED,
+    ODOM_TOPIC,
+    STATUS_TOPIC,
+    dt_to_ns,
+    prediction_topic,
+    status_labels,
+)
+from delay_comp_ros.core.defaults import DX, ODOM_TIMEOUT
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import PredictorFeedback
@@ -46,11 +56,11 @@ from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.registry import (
     CONTROLLERS,
     PREDICTORS,
-    SYSTEMS,
     make_controller,
     make_predictor,
-    make_system,
 )
+from delay_comp_ros.core.safety import CommandLimits
+from delay_comp_ros.core.systems import System
 from delay_comp_ros.nodes.convert import (
     OdometryWriter,
     OdomSample,
@@ -60,32 +70,73 @@ from delay_comp_ros.nodes.convert import (
     set_stamp,
 )
 from delay_comp_ros.nodes.params import (
-    NodeConfigError,
-    check_range,
-    check_system,
+    BASE_FRAME_PARAM,
+    DIAGNOSTICS_PERIOD_PARAM,
+    DT_PARAM,
+    ODOM_FRAME_PARAM,
+    SUMMARY_FILE_PARAM,
+    SYSTEM_PARAM,
+    USE_STAMPED_PARAM,
+    Param,
     config_call,
-    declare,
-    describe,
-    set_result,
+    declare_all,
+    declare_system,
+    delays_param,
+    initial_history_param,
+    on_change,
 )
 from delay_comp_ros.nodes.spin import run_node, spin_waiting
+from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.supervision import Supervision
 from delay_comp_ros.nodes.validation import warn_unknown_parameters
 
 QOS_DEPTH = 1000
-#: fault_flags bits in predictor/status (README, "Faults and safety")
-FLAG_LIMITED = 1  # the command was clipped by a magnitude or rate limit
-FLAG_NONFINITE_CMD = 2  # the predictor gave a non-finite command: zero sent instead
-FLAG_GAP = 4  # steps were missing since the previous odometry
-FLAG_RESUMED = 8  # first step after an odometry timeout
 #: rejected odometry, counted (no status row is published for a rejected message)
 ODOM_FAULTS = ("nonfinite", "stamp_not_advancing", "wrong_frame")
-LIMIT_NAMES = ("max_omega", "max_v", "max_omega_rate", "max_v_rate")
 
 
-def status_labels(m: int) -> list[str]:
-    """Column labels of predictor/status."""
-    return ["t", "compute_ms", *(f"e_{i + 1}" for i in range(m)), "fault_flags"]
+CONTROLLER_TEXT = "delay-free controller kappa: " + ", ".join(CONTROLLERS) + ", or module:Class"
+
+
+def limit_names(system: System) -> list[tuple[str, str]]:
+    """(magnitude, rate) parameter names per input: ``max_<input>``, ``max_<input>_rate``."""
+    return [(f"max_{name}", f"max_{name}_rate") for name in system.input_names]
+
+
+def parameter_table(system: System) -> list[Param]:
+    """The predictor node's parameters (the supervisor's are declared by Supervision)."""
+    limits = [
+        Param(key, 0.0, f"{what} limit of {unit} (0 = no limit)", float_range=(0.0, 1e9)).live()
+        for (mag, rate), name in zip(limit_names(system), system.input_names, strict=True)
+        for key, what, unit in ((mag, "magnitude", name), (rate, "rate", f"{name} per s"))
+    ]
+    return [
+        SYSTEM_PARAM,
+        Param("controller", system.default_controller, CONTROLLER_TEXT),
+        DT_PARAM,
+        delays_param(system),
+        initial_history_param(system, "commands assumed in flight before the first one"),
+        Param("dx", DX, "fixed_point grid spacing (1/N)", float_range=(1e-5, 0.5)).live(),
+        Param(
+            "model_paths",
+            [""],
+            "checkpoints of a neural predictor, one per P_i (empty: the shipped models)",
+        ).live(),
+        Param("predictor", "exact", "predictor, settable live", choices=PREDICTORS).live(),
+        USE_STAMPED_PARAM,
+        ODOM_FRAME_PARAM.live("expected odometry frame"),
+        BASE_FRAME_PARAM.live("expected child frame"),
+        Param(
+            "odom_timeout",
+            ODOM_TIMEOUT,
+            "wall seconds without sane odometry before a zero command",
+            float_range=(1e-3, 3600.0),
+        ).live(),
+        *limits,
+        Param("publish_predictions", True, "publish prediction_i").live(),
+        DIAGNOSTICS_PERIOD_PARAM,
+        SUMMARY_FILE_PARAM,
+    ]
 
 
 class PredictorNode(Node):
@@ -96,7 +147,12 @@ class PredictorNode(Node):
         self.exit_code = 0
         self._declare_parameters()
         self.fb = PredictorFeedback(
-            self.system, self.controller, self.delays, self.predictor, self.initial_history
+            self.system,
+            self.controller,
+            self.delays,
+            self.predictor,
+            self.initial_history,
+            self._limits(),
         )
         self._init_state()
         self._make_io()
@@ -107,6 +163,7 @@ class PredictorNode(Node):
             self.diagnostics_period, self._publish_diagnostics, clock=steady
         )
         warn_unknown_parameters(self)
+        write_summary(self.summary_file, {"node": self.get_name(), "state": "ready"})
         self.get_logger().info(
             f"predictor_node ready: predictor={self.predictor_name}, system={self.system.name}, "
             f"dt={self.delays.dt:g} s, delays={list(self.delays.seconds)} s"
@@ -114,91 +171,39 @@ class PredictorNode(Node):
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
-        ro = {"read_only": True}
-        name = declare(
-            self, "system", "unicycle", describe("plant model", choices=list(SYSTEMS), **ro)
+        self.system = declare_system(self)
+        self.table = parameter_table(self.system)
+        values = declare_all(self, self.table[1:])  # the system is declared above
+        self.controller = config_call(
+            lambda: make_controller(values["controller"], self.system), "controller"
         )
-        self.system = check_system(make_system(name))
-        ctrl = declare(
-            self,
-            "controller",
-            self.system.default_controller,
-            describe("delay-free controller kappa", choices=list(CONTROLLERS), **ro),
-        )
-        self.controller = config_call(lambda: make_controller(ctrl, self.system), "controller")
-        dt = declare(self, "dt", 0.001, describe("step length, s", float_range=(1e-6, 1.0), **ro))
-        delays = declare(
-            self,
-            "delays",
-            list(self.system.default_delays),
-            describe("input delays D_i, s (multiples of dt, sorted)", **ro),
-        )
-        self.delays = config_call(lambda: Delays(tuple(delays), dt), "delays")
-        hist = declare(
-            self,
-            "initial_history",
-            [0.0] * self.system.m,
-            describe("commands assumed in flight before the first one", **ro),
-        )
-        if len(hist) != self.system.m or not all(math.isfinite(v) for v in hist):
-            raise NodeConfigError(
-                f"parameter 'initial_history': {list(hist)} not accepted; "
-                f"expected {self.system.m} finite numbers"
-            )
-        self.initial_history = np.array(hist, dtype=np.float64)
-        self.dx = declare(
-            self, "dx", 0.001, describe("fixed_point grid spacing (1/N)", float_range=(1e-5, 0.5))
-        )
-        self.model_paths = declare(
-            self,
-            "model_paths",
-            [""],
-            describe("checkpoints of a neural predictor, one per P_i (empty: the shipped models)"),
-        )
-        self.predictor_name = declare(
-            self,
-            "predictor",
-            "exact",
-            describe("predictor, settable live", choices=list(PREDICTORS)),
-        )
+        self.delays = config_call(lambda: Delays(tuple(values["delays"]), values["dt"]), "delays")
+        self.initial_history = np.array(values["initial_history"], dtype=np.float64)
+        self.dx = float(values["dx"])
+        self.model_paths = list(values["model_paths"])
+        self.predictor_name = str(values["predictor"])
         self.supervision = Supervision(self)
         self.predictor = config_call(
             lambda: self._make_predictor(self.predictor_name, self.dx), "predictor"
         )
-        self.use_stamped = declare(
-            self, "use_stamped_cmd", False, describe("cmd_vel is TwistStamped", **ro)
+        self.use_stamped = bool(values["use_stamped_cmd"])
+        self.odom_frame, self.base_frame = str(values["odom_frame"]), str(values["base_frame"])
+        self.odom_timeout = float(values["odom_timeout"])
+        self.limit_values = {
+            name: float(values[name]) for pair in limit_names(self.system) for name in pair
+        }
+        self.publish_predictions = bool(values["publish_predictions"])
+        self.diagnostics_period = float(values["diagnostics_period"])
+        self.summary_file = str(values["summary_file"])
+        self._built: tuple[str, float, Predictor] | None = None
+        on_change(self, self.table, self._apply, self._validate)
+
+    def _limits(self) -> CommandLimits:
+        names = limit_names(self.system)
+        return CommandLimits(
+            tuple(self.limit_values[mag] for mag, _ in names),
+            tuple(self.limit_values[rate] for _, rate in names),
         )
-        self.odom_frame = declare(self, "odom_frame", "odom", describe("expected odometry frame"))
-        self.base_frame = declare(self, "base_frame", "base_link", describe("expected child frame"))
-        self.odom_timeout = declare(
-            self,
-            "odom_timeout",
-            0.5,
-            describe(
-                "wall seconds without sane odometry before a zero command",
-                float_range=(1e-3, 3600.0),
-            ),
-        )
-        self.limits = np.zeros(4)
-        for i, key in enumerate(LIMIT_NAMES):
-            self.limits[i] = declare(
-                self,
-                key,
-                0.0,
-                describe(f"{key.replace('_', ' ')} limit (0 = no limit)", float_range=(0.0, 1e9)),
-            )
-        self.publish_predictions = declare(
-            self, "publish_predictions", True, describe("publish prediction_i")
-        )
-        self.diagnostics_period = declare(
-            self,
-            "diagnostics_period",
-            1.0,
-            describe(
-                "wall seconds between /diagnostics messages", float_range=(0.01, 3600.0), **ro
-            ),
-        )
-        self.add_on_set_parameters_callback(self._on_set)
 
     def _make_predictor(self, name: str, dx: float) -> Predictor:
         options: dict[str, Any] = {"dx": dx}
@@ -209,60 +214,51 @@ class PredictorNode(Node):
         predictor.warmup()
         return self.supervision.wrap(predictor)
 
-    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate live changes; a new predictor is built before it is accepted."""
-        values = {p.name: p.value for p in params}
+    def _validate(self, values: dict[str, Any]) -> str | None:
+        """The reason a live change is refused; a new predictor is built before it is accepted."""
         if reason := self.supervision.check(values):
-            return set_result(reason)
-        for key in LIMIT_NAMES:
-            if key in values and (reason := check_range(key, float(values[key]), 0.0, 1e9)):
-                return set_result(reason)
-        if "odom_timeout" in values and (
-            reason := check_range("odom_timeout", float(values["odom_timeout"]), 1e-3, 3600.0)
-        ):
-            return set_result(reason)
+            return reason
+        self._built = None
         if "predictor" in values or "dx" in values:
             name = str(values.get("predictor", self.predictor_name))
-            if name not in PREDICTORS:
-                return set_result(
-                    f"parameter 'predictor': {name!r} not accepted; expected one "
-                    f"of: {', '.join(PREDICTORS)}"
-                )
             dx = float(values.get("dx", self.dx))
             try:
-                predictor = self._make_predictor(name, dx)
+                self._built = (name, dx, self._make_predictor(name, dx))
             except (ConfigError, OSError, ValueError) as err:
-                return set_result(f"parameter 'predictor': {name!r} cannot be used: {err}")
-            self.predictor, self.predictor_name, self.dx = predictor, name, dx
-            self.fb.predictor = predictor
+                return f"parameter 'predictor': {name!r} cannot be used: {err}"
+        return None
+
+    def _apply(self, values: dict[str, Any]) -> None:
+        """Apply an accepted live change."""
+        if self._built is not None:
+            self.predictor_name, self.dx, self.fb.predictor = self._built
+            self._built = None
             self.last_sane_wall = time.monotonic()  # building it is not an odometry gap
-            self.get_logger().info(f"predictor switched to {name}")
-        for i, key in enumerate(LIMIT_NAMES):
-            if key in values:
-                self.limits[i] = float(values[key])
+            self.get_logger().info(f"predictor switched to {self.predictor_name}")
+        if any(key in values for key in self.limit_values):
+            for key in self.limit_values:
+                self.limit_values[key] = float(values.get(key, self.limit_values[key]))
+            self.fb.limiter.limits = self._limits()
         self.odom_frame = str(values.get("odom_frame", self.odom_frame))
         self.base_frame = str(values.get("base_frame", self.base_frame))
         self.odom_timeout = float(values.get("odom_timeout", self.odom_timeout))
         self.publish_predictions = bool(values.get("publish_predictions", self.publish_predictions))
-        self.predictor = self.fb.predictor = self.supervision.update(values, self.fb.predictor)
-        return set_result(None)
+        self.model_paths = list(values.get("model_paths", self.model_paths))
+        self.fb.predictor = self.supervision.update(values, self.fb.predictor)
+        self.predictor = self.fb.predictor
 
     # -- state and I/O ---------------------------------------------------------------------
     def _init_state(self) -> None:
-        m, n = self.system.m, self.system.n
+        m = self.system.m
         self.dt_ns = dt_to_ns(self.delays.dt)
         self.delay_ns = [dt_to_ns(self.delays.dt) * d for d in self.delays.steps]
         self.steps_d = self.delays.steps
-        self._ring = self.delays.max_steps + 1
-        self._pred = np.full((m, self._ring, n), np.nan)  # P_i stored at its target step
-        self._pred_k = np.full((m, self._ring), -1, dtype=np.int64)
+        self.fb.reset()
         self.last_k: int | None = None
         self.last_ns: int | None = None
         self.theta: float | None = None
-        self.prev_u = self.initial_history.copy()
         self.last_sane_wall = time.monotonic()
         self.timed_out = False
-        self.zero_pending = False  # a zero command was sent after a timeout, not yet in history
         self.errors = np.full(m, np.nan)
         self.counters: dict[str, int] = {
             "steps": 0,
@@ -273,27 +269,26 @@ class PredictorNode(Node):
             **{f"odom_{f}": 0 for f in ODOM_FAULTS},
         }
         self._stats = {"compute_sum": 0.0, "compute_max": 0.0, "compute_n": 0}
-        self.max_error = np.zeros(m)
 
     def _make_io(self) -> None:
         m = self.system.m
         qos = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         cmd_type = TwistStamped if self.use_stamped else Twist
-        self.cmd_pub = self.create_publisher(cmd_type, "cmd_vel", qos)
+        self.cmd_pub = self.create_publisher(cmd_type, CMD_TOPIC, qos)
         self._cmd = cmd_type()
         self._cmd_twist = self._cmd.twist if self.use_stamped else self._cmd
         self.pred_pubs = [
-            self.create_publisher(Odometry, f"prediction_{i + 1}", qos) for i in range(m)
+            self.create_publisher(Odometry, prediction_topic(i), qos) for i in range(m)
         ]
         self._pred_msgs = [OdometryWriter(self.odom_frame, self.base_frame) for _ in range(m)]
-        self.status_pub = self.create_publisher(Float64MultiArray, "predictor/status", qos)
+        self.status_pub = self.create_publisher(Float64MultiArray, STATUS_TOPIC, qos)
         self._status = Float64MultiArray()
         labels = status_labels(m)
         self._status.layout.dim = [
             MultiArrayDimension(label=",".join(labels), size=len(labels), stride=len(labels))
         ]
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.odom_sub = self.create_subscription(Odometry, "odom", self._on_odom, qos, raw=True)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self._on_odom, qos, raw=True)
 
     # -- the control step --------------------------------------------------------------------
     def _odom_fault(self, odom: OdomSample) -> str | None:
@@ -303,9 +298,9 @@ class PredictorNode(Node):
             return "wrong_frame"
         if odom.stamp_ns < 0:  # before t = 0: no step of the history
             return "stamp_not_advancing"
-        if self.last_ns is not None and (
-            odom.stamp_ns <= self.last_ns
-            or (odom.stamp_ns + self.dt_ns // 2) // self.dt_ns <= self.last_k  # same step
+        if (self.last_ns is not None and odom.stamp_ns <= self.last_ns) or (
+            self.last_k is not None
+            and (odom.stamp_ns + self.dt_ns // 2) // self.dt_ns <= self.last_k  # same step
         ):
             return "stamp_not_advancing"
         return None
@@ -327,69 +322,38 @@ class PredictorNode(Node):
         if self.last_k is not None and k > self.last_k + 1:
             self.counters["gaps"] += 1
             flags |= FLAG_GAP
-        history = self.fb.history
-        if self.zero_pending:
-            self.zero_pending = False
-            flags |= FLAG_RESUMED
-            if history.next_step < k:
-                history.record(history.next_step, np.zeros(self.system.m))
         x = odom.state(self.theta)
-        u, prediction = self.fb.predictor.control(x, k, history)
-        u, safety = self._safe(u)
-        history.record(k, u)
-        self._publish_step(ns, k, x, u, prediction.P)
-        flags |= safety | self.supervision.step_flags(self.fb.predictor)
-        self.last_k, self.last_ns, self.theta = k, ns, float(x[2])
-        self.last_sane_wall = time.monotonic()
-        self.timed_out = False
-        self.counters["steps"] += 1
-        self._status_row(ns, k, x, flags, start)
-
-    def _safe(self, u: np.ndarray) -> tuple[np.ndarray, int]:
-        """Command safety: never a non-finite command; magnitude and rate limits (0 = off)."""
-        flags = 0
-        if not np.isfinite(u).all():
+        step = self.fb.step(x, k)
+        if step.resumed:
+            flags |= FLAG_RESUMED
+        if step.nonfinite:
             self.counters["nonfinite_cmd"] += 1
             self.get_logger().error(
                 "predictor gave a non-finite command; sending zero", throttle_duration_sec=1.0
             )
-            u = np.zeros_like(u)
             flags |= FLAG_NONFINITE_CMD
-        if self.limits.any():
-            limited = u.copy()
-            for i in range(min(2, u.size)):
-                rate = self.limits[2 + i] * self.delays.dt
-                if rate > 0:
-                    limited[i] = min(max(limited[i], self.prev_u[i] - rate), self.prev_u[i] + rate)
-                if self.limits[i] > 0:
-                    limited[i] = min(max(limited[i], -self.limits[i]), self.limits[i])
-            if not np.array_equal(limited, u):
-                self.counters["limited"] += 1
-                flags |= FLAG_LIMITED
-            u = limited
-        self.prev_u = u
-        return u, flags
+        if step.limited:
+            self.counters["limited"] += 1
+            flags |= FLAG_LIMITED
+        self._publish_step(ns, step.u, step.prediction.P)
+        flags |= self.supervision.step_flags(self.fb.predictor)
+        self.errors = step.errors
+        self.last_k, self.last_ns, self.theta = k, ns, float(x[2])
+        self.last_sane_wall = time.monotonic()
+        self.timed_out = False
+        self.counters["steps"] += 1
+        self._status_row(ns, flags, start)
 
-    def _publish_step(self, ns: int, k: int, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> None:
+    def _publish_step(self, ns: int, u: np.ndarray, p: np.ndarray) -> None:
         if self.use_stamped:
             set_stamp(self._cmd.header.stamp, ns)
         fill_twist(self._cmd_twist, u)
         self.cmd_pub.publish(self._cmd)
-        for i, d in enumerate(self.steps_d):
-            slot = (k + d) % self._ring
-            self._pred[i, slot] = p[i]
-            self._pred_k[i, slot] = k + d
-            if self.publish_predictions:
+        if self.publish_predictions:
+            for i in range(self.system.m):
                 self.pred_pubs[i].publish(self._pred_msgs[i].write(ns + self.delay_ns[i], p[i]))
 
-    def _status_row(self, ns: int, k: int, x: np.ndarray, flags: int, start: float) -> None:
-        slot = k % self._ring
-        for i in range(self.system.m):
-            if self._pred_k[i, slot] == k:
-                self.errors[i] = float(np.linalg.norm(self._pred[i, slot] - x))
-                self.max_error[i] = max(self.max_error[i], self.errors[i])
-            else:
-                self.errors[i] = math.nan
+    def _status_row(self, ns: int, flags: int, start: float) -> None:
         compute_ms = (time.perf_counter() - start) * 1e3
         stats = self._stats
         stats["compute_sum"] += compute_ms
@@ -397,6 +361,22 @@ class PredictorNode(Node):
         stats["compute_max"] = max(stats["compute_max"], compute_ms)
         self._status.data = [ns * 1e-9, compute_ms, *self.errors.tolist(), float(flags)]
         self.status_pub.publish(self._status)
+
+    @property
+    def limits(self) -> np.ndarray:
+        """The limits in force: magnitudes of u_1..u_m, then rates of u_1..u_m (0 = off)."""
+        limits = self.fb.limiter.limits
+        return np.array([*limits.magnitude, *limits.rate])
+
+    @property
+    def prev_u(self) -> np.ndarray:
+        """The last command sent (what the rate limits act against)."""
+        return self.fb.limiter.previous
+
+    @property
+    def max_error(self) -> np.ndarray:
+        """max e_i over the steps so far."""
+        return self.fb.realised.max
 
     # -- watchdog and diagnostics ------------------------------------------------------------
     @property
@@ -413,12 +393,12 @@ class PredictorNode(Node):
         if self._sim_time and self.get_clock().now().nanoseconds <= (self.last_ns or 0):
             return
         self.timed_out = True
-        self.zero_pending = True
         self.counters["timeouts"] += 1
-        self.prev_u = np.zeros(self.system.m)
+        zero = np.zeros(self.system.m)
+        self.fb.send_between(zero)
         if self.use_stamped:
             self._cmd.header.stamp = self.get_clock().now().to_msg()
-        fill_twist(self._cmd_twist, self.prev_u)
+        fill_twist(self._cmd_twist, zero)
         self.cmd_pub.publish(self._cmd)
         self.get_logger().warn(
             f"no sane odometry for {self.odom_timeout:g} s: zero command sent",
@@ -457,6 +437,16 @@ class PredictorNode(Node):
 
 def _report(node: PredictorNode) -> None:
     c = node.counters
+    write_summary(
+        node.summary_file,
+        {
+            "node": node.get_name(),
+            "state": "stopped",
+            "steps": c["steps"],
+            "counters": dict(c),
+            "max_prediction_error": node.max_error.tolist(),
+        },
+    )
     print(
         f"predictor_node stopped: {c['steps']} steps, cpu {time.process_time():.3f} s, "
         f"max e = {node.max_error.tolist()}, counters {c}",

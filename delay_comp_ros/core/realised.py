@@ -1,0 +1,43 @@
+"""Realised prediction errors e_i,k = |P_i,k-d_i - X_k| (SPEC §5), measured online."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .delays import Delays
+
+FloatArray = NDArray[np.float64]
+
+
+class RealisedErrors:
+    """Each P_i is kept at the step it predicts, k + d_i, and compared with X when that comes."""
+
+    def __init__(self, delays: Delays, n: int) -> None:
+        self.steps = delays.steps
+        self._ring = delays.max_steps + 1
+        self._pred = np.full((delays.m, self._ring, n), np.nan)
+        self._pred_k = np.full((delays.m, self._ring), -1, dtype=np.int64)
+        self.errors = np.full(delays.m, np.nan)  # e_i at the last measured step
+        self.max = np.zeros(delays.m)
+
+    def store(self, p: FloatArray, k: int) -> None:
+        """Keep P_i,k (rows of p; missing rows count as NaN) for step k + d_i."""
+        for i, d in enumerate(self.steps):
+            slot = (k + d) % self._ring
+            self._pred[i, slot] = p[i] if p.shape[0] > i else np.nan
+            self._pred_k[i, slot] = k + d
+
+    def measure(self, x: FloatArray, k: int) -> FloatArray:
+        """e_i,k at state x, step k: NaN where no prediction for k exists, inf if not finite."""
+        slot = k % self._ring
+        for i in range(len(self.steps)):
+            if self._pred_k[i, slot] == k:
+                e = float(np.linalg.norm(self._pred[i, slot] - x))
+                self.errors[i] = e if math.isfinite(e) else math.inf
+                self.max[i] = max(self.max[i], self.errors[i])
+            else:
+                self.errors[i] = math.nan
+        return self.errors
