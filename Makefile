@@ -1,6 +1,6 @@
 # delay_comp_ros: two commands on a fresh clone with Python 3.11 and make:
 #   make demo   the paper scenario through the ROS stack (lockstep), then its summary
-#   make test   ruff + mypy (core) + pytest with the ROS environment set
+#   make test   ruff (check, format) + mypy (strict, the whole package) + pytest with the ROS environment set
 # Everything runs from .venv, created or updated from requirements/*.txt (idempotent: a stamp file
 # depends on the requirements files, so an unchanged venv costs nothing).
 
@@ -56,7 +56,8 @@ $(STAMP_PKG): $(STAMP_REQS) setup.py setup.cfg package.xml
 
 lint: venv
 	$(VENV)/bin/ruff check .
-	@if [ -d $(PKG)/core ]; then $(VENV)/bin/mypy $(PKG)/core; else echo "mypy: no $(PKG)/core yet"; fi
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy $(PKG)
 
 test: lint
 	@$(call with_ros_env,$(VPY) -m pytest $(PYTEST_ARGS))
