@@ -15,15 +15,18 @@ import argparse
 import statistics
 import sys
 import time
+from typing import Any
 
 import numpy as np
 import torch
 
+from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
-from delay_comp_ros.core.neural.models import DeepONetPaper
+from delay_comp_ros.core.neural.models import DeepONetPaper, OperatorModel
 from delay_comp_ros.core.neural.predictor import NeuralPredictor
 from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
+from delay_comp_ros.core.systems import System
 
 
 def history(delays: Delays, k: int, rng: np.random.Generator) -> CommandHistory:
@@ -52,10 +55,13 @@ def time_steps(pred: Predictor, delays: Delays, samples: int, budget_s: float = 
     return 1e3 * statistics.median(times)
 
 
-def neural(kind: str, nx: int, system, controller, delays: Delays) -> NeuralPredictor:
+def neural(
+    kind: str, nx: int, system: System, controller: Controller, delays: Delays
+) -> NeuralPredictor:
+    """The shipped model of ``kind`` at nx points; the paper's DeepONet off 101: random weights."""
     if kind == "deeponet" and nx != 101:
         shipped = NeuralPredictor(system, controller, delays, kind)
-        models = []
+        models: list[tuple[OperatorModel, dict[str, Any]]] = []
         for model, ckpt in zip(shipped.models, shipped.checkpoints, strict=True):
             fresh = DeepONetPaper(model.n, model.c, nx)
             fresh.eval()

@@ -17,11 +17,13 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 GOAL = 1000.0
 
 
-def run_once(T: float, logger: bool, workdir: Path) -> dict:  # noqa: N803
+def run_once(T: float, logger: bool, workdir: Path) -> dict[str, Any]:  # noqa: N803
+    """One ``delay-comp run`` episode; its JSON summary."""
     out = workdir / "summary.json"
     cmd = [
         sys.executable,
@@ -40,7 +42,8 @@ def run_once(T: float, logger: bool, workdir: Path) -> dict:  # noqa: N803
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120 + 20 * T)
     if proc.returncode != 0:
         raise SystemExit(f"run failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
-    return json.loads(out.read_text())
+    summary: dict[str, Any] = json.loads(out.read_text())
+    return summary
 
 
 def main() -> int:

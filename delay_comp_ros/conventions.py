@@ -73,3 +73,7 @@ def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
 def unwrap(yaw: float, previous: float) -> float:
     """The angle equal to yaw modulo 2 pi that is nearest to previous."""
     return yaw + TWO_PI * round((previous - yaw) / TWO_PI)
+
+
+#: states an Odometry carries: position x, y and the yaw (n of every recorded state)
+ODOM_STATES = 3

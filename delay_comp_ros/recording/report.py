@@ -1,6 +1,6 @@
 """Evaluation of recorded runs (pure): figures, PNG plots, Markdown/JSON report, re-prediction.
 
-* :func:`run_figures` computes the numbers of a run read by :func:`.bags.read_run`.
+* :func:`run_figures` computes the numbers of a run read by :func:`.run.read_run`.
 * :func:`write_report` writes ``report.md``, ``report.json`` and PNG plots into a folder.
 * :func:`replay` feeds the recorded odometry and command history through a core predictor step by
   step and compares its P_i with what happened (e_i) and with the predictions recorded live.
@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.metrics import trajectory_l2, trajectory_l2_published
-from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
+from delay_comp_ros.core.registry import SYSTEMS, make_controller, make_predictor, make_system
+from delay_comp_ros.recording.figures import pyplot
 from delay_comp_ros.recording.run import (
     Run,
     Series,
@@ -31,8 +32,22 @@ from delay_comp_ros.recording.run import (
 )
 
 FloatArray = NDArray[np.float64]
-STATE_NAMES = ("x", "y", "theta")
-INPUT_NAMES = ("omega", "v")
+#: the system a replay assumes when neither its caller nor the bag names one
+DEFAULT_SYSTEM = "unicycle"
+
+
+def signal_names(run: Run, system: str | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Names of the states and inputs: the system's (``system``, else the one the bag records)
+    when it is known and has the recorded n and m, else x1..xn and u1..um."""
+    name = system or run.system
+    if name in SYSTEMS:
+        sys_ = make_system(name)
+        if (sys_.n, sys_.m) == (run.n, run.m):
+            return tuple(sys_.state_names), tuple(sys_.input_names)
+    return (
+        tuple(f"x{j + 1}" for j in range(run.n)),
+        tuple(f"u{j + 1}" for j in range(run.m)),
+    )
 
 
 def _stats(values: FloatArray) -> dict[str, float]:
@@ -104,11 +119,17 @@ def _messages(run: Run) -> dict[str, Any]:
     return out
 
 
-def run_figures(run: Run, delays: Sequence[float] | None = None) -> dict[str, Any]:
+def run_figures(
+    run: Run, delays: Sequence[float] | None = None, system: str | None = None
+) -> dict[str, Any]:
     """The report's numbers: final |X|, trajectory L2, e_i, compute time, rate, messages."""
     x = run.odom.values
+    states, inputs = signal_names(run, system)
     fig: dict[str, Any] = {
         "bag": str(run.path),
+        "system": system or run.system,
+        "state_names": list(states),
+        "input_names": list(inputs),
         "topics": run.topics,
         "delays_s": list(delays) if delays is not None else list(estimate_delays(run)),
         "final_state": x[-1].tolist() if x.size else [],
@@ -140,26 +161,20 @@ def run_figures(run: Run, delays: Sequence[float] | None = None) -> dict[str, An
 # Plots
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return path
 
 
-def plot_states(run: Run, path: Path) -> Path:
-    plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
-    for j, name in enumerate(STATE_NAMES):
+def plot_states(run: Run, path: Path, system: str | None = None) -> Path:
+    """Each recorded state against time."""
+    plt = pyplot()
+    names = signal_names(run, system)[0]
+    fig, axes = plt.subplots(len(names), 1, figsize=(8, 6.5), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for j, name in enumerate(names):
         axes[j].plot(run.odom.t, run.odom.values[:, j], lw=1)
         axes[j].set_ylabel(name)
         axes[j].grid(alpha=0.3)
@@ -168,11 +183,15 @@ def plot_states(run: Run, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_commands(run: Run, path: Path) -> Path:
-    plt = _pyplot()
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+def plot_commands(run: Run, path: Path, system: str | None = None) -> Path:
+    """Each input computed (cmd_vel) and applied (after its delay) against time."""
+    plt = pyplot()
+    names = signal_names(run, system)[1]
+    height = 5.5 if len(names) <= 2 else 2.75 * len(names)
+    fig, axes = plt.subplots(len(names), 1, figsize=(8, height), sharex=True, squeeze=False)
+    axes = axes[:, 0]
     applied = run.applied if run.applied.t.size else run.odom_twist
-    for j, name in enumerate(INPUT_NAMES):
+    for j, name in enumerate(names):
         axes[j].plot(run.cmd.t, run.cmd.values[:, j], lw=1, label=f"{name} computed (cmd_vel)")
         axes[j].plot(
             applied.t,
@@ -188,13 +207,16 @@ def plot_commands(run: Run, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_predictions(run: Run, path: Path, delays: Sequence[float]) -> Path:
+def plot_predictions(
+    run: Run, path: Path, delays: Sequence[float], system: str | None = None
+) -> Path:
     """Each P_i plotted at the time it predicts (t + D_i) over the true state."""
-    plt = _pyplot()
+    plt = pyplot()
+    names = signal_names(run, system)[0]
     m = max(len(run.predictions), 1)
-    fig, axes = plt.subplots(3, m, figsize=(4.5 * m, 6.5), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(names), m, figsize=(4.5 * m, 6.5), sharex=True, squeeze=False)
     for i, series in enumerate(run.predictions):
-        for j, name in enumerate(STATE_NAMES):
+        for j, name in enumerate(names):
             ax = axes[j][i]
             ax.plot(run.odom.t, run.odom.values[:, j], lw=1.2, label="X(t)")
             ax.plot(series.t, series.values[:, j], lw=1, ls="--", label=f"P_{i + 1}(t - D_{i + 1})")
@@ -212,7 +234,7 @@ def plot_errors(
     path: Path,
     extra: Sequence[tuple[str, FloatArray, FloatArray]] = (),
 ) -> Path:
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 3.8))
     for i, (t, e) in enumerate(errors):
         ax.semilogy(t, np.maximum(e, 1e-17), lw=1, label=f"e_{i + 1} (recorded P_{i + 1})")
@@ -228,7 +250,7 @@ def plot_errors(
 
 def plot_timing(run: Run, path: Path) -> Path:
     """Compute time per step and the achieved step rate (logger receive times)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     if "compute_ms" in run.status_labels:
         axes[0].plot(
@@ -265,6 +287,9 @@ def _markdown(fig: dict[str, Any], plots: Sequence[Path]) -> str:
     keys = (
         "steps",
         "dt",
+        "system",
+        "state_names",
+        "input_names",
         "sim_duration_s",
         "wall_duration_s",
         "steps_per_s",
@@ -280,7 +305,7 @@ def _markdown(fig: dict[str, Any], plots: Sequence[Path]) -> str:
         "missing_odom_steps",
         "repeated_odom_steps",
     )
-    rows += [f"| {k} | {_fmt(fig[k])} |" for k in keys if k in fig]
+    rows += [f"| {k} | {_fmt(fig[k])} |" for k in keys if fig.get(k) is not None]
     for k, v in fig.get("compute_ms", {}).items():
         rows.append(f"| compute_ms {k} | {_fmt(v)} |")
     msgs = [f"| {k} | {_fmt(v)} |" for k, v in fig["messages"].items()]
@@ -330,13 +355,21 @@ def write_report(
     run: Run,
     out_dir: Path,
     delays: Sequence[float] | None = None,
+    system: str | None = None,
 ) -> tuple[dict[str, Any], list[Path]]:
-    """Write report.md, report.json and the PNG plots into ``out_dir``; returns (figures, files)."""
+    """Write report.md, report.json and the PNG plots into ``out_dir``; returns (figures, files).
+
+    States and inputs are named after ``system``, else the system the bag records (x1.., u1..
+    when neither is known).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig = run_figures(run, delays)
-    plots = [plot_states(run, out_dir / "states.png"), plot_commands(run, out_dir / "commands.png")]
+    fig = run_figures(run, delays, system)
+    plots = [
+        plot_states(run, out_dir / "states.png", system),
+        plot_commands(run, out_dir / "commands.png", system),
+    ]
     if run.predictions:
-        plots.append(plot_predictions(run, out_dir / "predictions.png", fig["delays_s"]))
+        plots.append(plot_predictions(run, out_dir / "predictions.png", fig["delays_s"], system))
         plots.append(plot_errors(realised_errors(run), out_dir / "prediction_errors.png"))
     plots.append(plot_timing(run, out_dir / "timing.png"))
     fig["plots"] = [p.name for p in plots]
@@ -407,7 +440,7 @@ def replay(
     predictor: str,
     *,
     delays: Sequence[float] | None = None,
-    system: str = "unicycle",
+    system: str | None = None,
     controller: str | None = None,
     initial_history: Sequence[float] | None = None,
     **options: Any,
@@ -417,11 +450,12 @@ def replay(
     At every recorded odometry step k (in order) P_k = predictor.predict(X_k, k, history), then
     the command recorded for step k enters the history (a step without a recorded command holds
     the previous one, as the plant does; a command sent between steps, such as a watchdog's
-    zero, holds from the step after the last one recorded).
+    zero, holds from the step after the last one recorded). ``system``: by default the one the
+    bag records, else DEFAULT_SYSTEM.
     """
     import time
 
-    sys_ = make_system(system)
+    sys_ = make_system(system or run.system or DEFAULT_SYSTEM)
     ctrl = make_controller(controller, sys_)
     d = Delays(tuple(delays) if delays is not None else estimate_delays(run), run.dt)
     pred = make_predictor(predictor, sys_, ctrl, d, **options)

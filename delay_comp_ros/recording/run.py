@@ -11,25 +11,48 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from delay_comp_ros.conventions import (
+    APPLIED_TOPIC,
+    CMD_FIELDS,
+    CMD_TOPIC,
+    NS,
+    ODOM_STATES,
+    ODOM_TOPIC,
+    STATUS_TOPIC,
+    TWO_PI,
+    prediction_topic,
+    quaternion_yaw,
+    unwrap,
+)
 from delay_comp_ros.recording.storage import BagError, FloatArray, _mcap_file, jazzy_typestore
 
-TWO_PI = 2.0 * math.pi
-
-
-NS = 1_000_000_000
-
-
 ROLES = ("odom", "cmd", "applied", "status", "predictions")
+#: column of the yaw in an odometry state (x, y, theta)
+YAW = 2
+#: command fields read when neither predictions nor status rows tell m (u_1, u_2 always)
+MIN_CMD_FIELDS = 2
+
+
+def prediction_index(name: str) -> int | None:
+    """i of a topic named ``prediction_<i>`` (``prediction_topic(i - 1)``), else None."""
+    head = prediction_topic(0)[:-1]
+    tail = name[len(head) :]
+    return int(tail) if name.startswith(head) and tail.isdigit() else None
+
+
+def bag_topic(name: str) -> str:
+    """The name a relative topic of the stack has in a bag recorded in the root namespace."""
+    return name if name.startswith("/") else f"/{name}"
 
 
 @dataclass
 class TopicNames:
     """Topic names of the stack in a bag; ``predictions`` empty means 'every prediction_<i>'."""
 
-    odom: str = "/odom"
-    cmd: str = "/cmd_vel"
-    applied: str = "/applied_cmd"
-    status: str = "/predictor/status"
+    odom: str = bag_topic(ODOM_TOPIC)
+    cmd: str = bag_topic(CMD_TOPIC)
+    applied: str = bag_topic(APPLIED_TOPIC)
+    status: str = bag_topic(STATUS_TOPIC)
     predictions: tuple[str, ...] = ()
 
     @classmethod
@@ -40,8 +63,9 @@ class TopicNames:
         for item in items:
             role, sep, topic = item.partition("=")
             topic = topic if topic.startswith("/") else f"/{topic}"
-            if role.startswith("prediction_") and role[11:].isdigit() and sep:
-                preds[int(role[11:])] = topic
+            index = prediction_index(role)
+            if index is not None and sep:
+                preds[index] = topic
             elif role in ROLES[:4] and sep and topic != "/":
                 setattr(names, role, topic)
             else:
@@ -85,24 +109,40 @@ class Series:
 
 @dataclass
 class Run:
-    """A recorded run: odometry states (yaw unwrapped), commands, applied commands, P_i, status."""
+    """A recorded run: odometry states (yaw unwrapped), commands, applied commands, P_i, status.
+
+    n states come from the odometry (x, y, theta: the n = 3 an Odometry carries), m inputs from
+    the prediction topics, else the status rows, else the command fields in use.
+    """
 
     path: Path
     topics: dict[str, str]
     odom: Series  # values: x, y, theta (unwrapped)
-    odom_twist: Series  # values: omega, v (applied, from the odometry twist)
-    cmd: Series  # values: omega, v; t = time of the step that computed it
-    applied: Series  # values: omega, v; t = step the commands were applied on
+    odom_twist: Series  # values: u_1..u_m (applied, from the odometry twist)
+    cmd: Series  # values: u_1..u_m; t = time of the step that computed it
+    applied: Series  # values: u_1..u_m; t = step the commands were applied on
     predictions: list[Series]  # values: x, y, theta; t = the time predicted (t_k + D_i)
     status: Series  # values: the rows of predictor/status
     status_labels: list[str]
     dt: float
     cmd_alignment: str = ""
     counts: dict[str, int] = field(default_factory=dict)
+    metadata: dict[str, str] = field(default_factory=dict)  # the bag's custom data
+
+    @property
+    def n(self) -> int:
+        """Number of states (the odometry's)."""
+        return int(self.odom.values.shape[1])
 
     @property
     def m(self) -> int:
-        return len(self.predictions) or self.cmd.values.shape[1]
+        """Number of inputs."""
+        return len(self.predictions) or int(self.cmd.values.shape[1])
+
+    @property
+    def system(self) -> str | None:
+        """The system the bag says it recorded (custom data ``system``), if any."""
+        return self.metadata.get("system") or None
 
     def steps(self, t: FloatArray) -> NDArray[np.int64]:
         """Step indices k = round(t / dt); -1 where t is NaN."""
@@ -113,13 +153,13 @@ class Run:
     def per_step(self, delays: Sequence[float] | None = None) -> dict[str, Any]:
         """Everything on the odometry's step grid (NaN where a step has no sample).
 
-        k (K,), t (K,), x (K, 3), cmd and applied (K, m), P (K, m, 3) indexed by the step
+        k (K,), t (K,), x (K, n), cmd and applied (K, m), P (K, m, n) indexed by the step
         that computed it (its target minus D_i), status (K, columns).
         """
         k = self.steps(self.odom.t)
         d = estimate_delays(self) if delays is None else tuple(delays)
         m = max(len(self.predictions), self.cmd.values.shape[1])
-        p = np.full((k.size, m, 3), np.nan)
+        p = np.full((k.size, m, self.n), np.nan)
         for i, series in enumerate(self.predictions):
             if i < len(d) and math.isfinite(d[i]):
                 p[:, i] = _on_grid(k, self.steps(series.t - d[i]), series.values)
@@ -153,25 +193,20 @@ def wrap_angle(a: FloatArray) -> FloatArray:
     return (np.asarray(a) + math.pi) % TWO_PI - math.pi
 
 
-def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
-    """Yaw of a quaternion in (-pi, pi]."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def unwrap_yaw(yaw: FloatArray, start: float | None = None) -> FloatArray:
     """Continuous yaw: each sample moved by 2 pi k to the value nearest the previous one."""
     out = np.array(yaw, dtype=np.float64)
     prev = start
-    for j, value in enumerate(out):
+    for j, value in enumerate(out.tolist()):
         if prev is not None:
-            value += TWO_PI * round((prev - value) / TWO_PI)
+            value = unwrap(value, prev)
             out[j] = value
         prev = value
     return out
 
 
-def status_labels(msg: Any) -> list[str]:
-    """Column labels of a status row: one dimension 't,compute_ms,...' or one per column."""
+def labels_of(msg: Any) -> list[str]:
+    """Column labels a status message carries: one dimension 't,compute_ms,...' or one each."""
     dims = [str(d.label) for d in msg.layout.dim]
     return dims[0].split(",") if len(dims) == 1 else dims
 
@@ -185,8 +220,9 @@ def _pose_row(msg: Any) -> tuple[float, float, float]:
     return float(p.x), float(p.y), quaternion_yaw(q.x, q.y, q.z, q.w)
 
 
-def _twist_row(twist: Any) -> tuple[float, float]:
-    return float(twist.angular.z), float(twist.linear.x)
+def _twist_row(twist: Any) -> tuple[float, ...]:
+    """Every command field of a Twist, u_1 first (``CMD_FIELDS``)."""
+    return tuple(float(getattr(getattr(twist, group), axis)) for group, axis in CMD_FIELDS)
 
 
 def iter_messages(
@@ -214,6 +250,18 @@ def _iter_mcap(path: Path, topics: Sequence[str]) -> Iterable[tuple[str, int, An
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for _, channel, message, decoded in reader.iter_decoded_messages(topics=list(topics)):
             yield channel.topic, message.log_time, decoded
+
+
+def bag_custom_data(path: Path | str) -> dict[str, str]:
+    """The custom data of a bag's metadata.yaml (e.g. ``system``); empty when it has none."""
+    import yaml
+
+    try:
+        info = yaml.safe_load((Path(path) / "metadata.yaml").read_text())
+        custom = info["rosbag2_bagfile_information"].get("custom_data") or {}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return {}  # no or an unreadable metadata.yaml: bag_topics reports it
+    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
 
 
 def bag_topics(path: Path | str) -> dict[str, tuple[str, int]]:
@@ -244,9 +292,10 @@ def _prediction_topics(found: Mapping[str, tuple[str, int]], names: TopicNames) 
     base = names.odom.rsplit("/", 1)[0]
     pred = {}
     for topic in found:
-        head, _, tail = topic.rpartition("/prediction_")
-        if head == base and tail.isdigit() and found[topic][1]:
-            pred[int(tail)] = topic
+        head, _, tail = topic.rpartition("/")
+        index = prediction_index(tail)
+        if head == base and index is not None and found[topic][1]:
+            pred[index] = topic
     return tuple(pred[i] for i in sorted(pred))
 
 
@@ -273,7 +322,9 @@ def read_run(
         if role in wanted and found.get(wanted[role], ("", 0))[1] == 0
     ]
     if "predictions" in require and not preds:
-        missing.append(f"predictions ({names.odom.rsplit('/', 1)[0]}/prediction_<i>)")
+        missing.append(
+            f"predictions ({names.odom.rsplit('/', 1)[0]}/{prediction_topic(0)[:-1]}<i>)"
+        )
     if missing:
         raise MissingTopicsError(path, missing, found)
     rows: dict[str, list[Any]] = {t: [] for t in (*wanted.values(), *preds)}
@@ -282,7 +333,7 @@ def read_run(
     for topic, log_ns, msg in iter_messages(path, [t for t in rows if t in found], backend):
         stamps[topic].append(log_ns)
         if topic == names.status:
-            labels = labels or status_labels(msg)
+            labels = labels or labels_of(msg)
             rows[topic].append([float(v) for v in msg.data])
         elif topic in (names.odom, *preds):
             rows[topic].append(
@@ -294,11 +345,25 @@ def read_run(
             rows[topic].append(
                 (_stamp_s(msg.header.stamp) if has_header else math.nan, *_twist_row(twist))
             )
-    return _assemble(path, found, names, preds, rows, stamps, labels)
+    run = _assemble(path, found, names, preds, rows, stamps, labels)
+    run.metadata = bag_custom_data(path)
+    return run
 
 
 def _arr(rows: list[Any], width: int) -> FloatArray:
     return np.asarray(rows, dtype=np.float64).reshape(-1, width) if rows else np.zeros((0, width))
+
+
+def input_count(preds: int, labels: Sequence[str], commands: FloatArray) -> int:
+    """m of a recording: its prediction topics, else the e_i of its status rows, else the
+    command fields in use (at least u_1, u_2; ``commands`` holds every field of CMD_FIELDS)."""
+    if preds:
+        return preds
+    live = sum(1 for c in labels if c.startswith("e_"))
+    if live:
+        return live
+    used = np.nonzero(np.any(commands != 0.0, axis=0))[0] if commands.size else np.zeros(0)
+    return max(MIN_CMD_FIELDS, int(used[-1]) + 1 if used.size else 0)
 
 
 def _assemble(
@@ -313,18 +378,23 @@ def _assemble(
     def logs(topic: str) -> NDArray[np.int64]:
         return np.asarray(stamps[topic], dtype=np.int64)
 
-    od = _arr(rows[names.odom], 6)
+    n, fields = ODOM_STATES, len(CMD_FIELDS)
+    od = _arr(rows[names.odom], 1 + n + fields)
     order = np.argsort(od[:, 0], kind="stable")
     od, od_log = od[order], logs(names.odom)[order]
-    od[:, 3] = unwrap_yaw(od[:, 3])
+    od[:, 1 + YAW] = unwrap_yaw(od[:, 1 + YAW])
     dt = round(float(np.median(np.diff(od[:, 0]))) * NS) / NS if od.shape[0] > 1 else 1.0
-    odom = Series(od[:, 0], od[:, 1:4], od_log)
-    twist = Series(od[:, 0], od[:, 4:6], od_log)
+    c = _arr(rows[names.cmd], 1 + fields)
+    m = input_count(len(preds), labels, c[:, 1:])
+    odom = Series(od[:, 0], od[:, 1 : 1 + n], od_log)
+    twist = Series(od[:, 0], od[:, 1 + n : 1 + n + m], od_log)
     status = _status_series(rows[names.status], logs(names.status))
-    cmd, how = _align_cmd(_arr(rows[names.cmd], 3), logs(names.cmd), odom, status)
-    ap = _arr(rows[names.applied], 3)
-    applied = Series(ap[:, 0], ap[:, 1:3], logs(names.applied))
-    predictions = [_prediction_series(_arr(rows[t], 6), logs(t), odom) for t in preds]
+    cmd, how = _align_cmd(c[:, : 1 + m], logs(names.cmd), odom, status)
+    ap = _arr(rows[names.applied], 1 + fields)
+    applied = Series(ap[:, 0], ap[:, 1 : 1 + m], logs(names.applied))
+    predictions = [
+        _prediction_series(_arr(rows[t], 1 + n + fields)[:, : 1 + n], logs(t), odom) for t in preds
+    ]
     counts = {t: len(v) for t, v in rows.items()}
     types = {t: ty for t, (ty, _) in found.items()}
     return Run(path, types, odom, twist, cmd, applied, predictions, status, labels, dt, how, counts)
@@ -361,7 +431,7 @@ def _align_cmd(
     zero command, or one received more than STALE_CMD_NS after the odometry) gets t = NaN.
     """
     if c.shape[0] and np.all(np.isfinite(c[:, 0])):
-        return Series(c[:, 0], c[:, 1:3], log_ns), "stamp"
+        return Series(c[:, 0], c[:, 1:], log_ns), "stamp"
     n = c.shape[0]
     if n and status.t.shape[0]:
         t = np.full(n, np.nan)
@@ -369,7 +439,7 @@ def _align_cmd(
         last = {int(r): i for i, r in enumerate(row.tolist()) if r < status.t.shape[0]}
         for r, i in last.items():
             t[i] = status.t[r]
-        return Series(t, c[:, 1:3], log_ns), "status rows"
+        return Series(t, c[:, 1:], log_ns), "status rows"
     t = np.full(n, np.nan)
     logs = odom.log_ns
     taken = -1
@@ -382,15 +452,15 @@ def _align_cmd(
             j = -1
         if j >= 0:
             t[i], taken = odom.t[j], j
-    return Series(t, c[:, 1:3], log_ns), "receive time"
+    return Series(t, c[:, 1:], log_ns), "receive time"
 
 
 def _prediction_series(p: FloatArray, log_ns: NDArray[np.int64], odom: Series) -> Series:
     """P_i with its yaw unwrapped to the branch of the true yaw at the predicted time."""
-    values = p[:, 1:4].copy()
+    values = p[:, 1:].copy()
     if values.shape[0] and odom.t.shape[0]:
-        ref = np.interp(p[:, 0], odom.t, odom.values[:, 2])
-        values[:, 2] = ref + wrap_angle(values[:, 2] - ref)
+        ref = np.interp(p[:, 0], odom.t, odom.values[:, YAW])
+        values[:, YAW] = ref + wrap_angle(values[:, YAW] - ref)
     return Series(p[:, 0], values, log_ns)
 
 
@@ -401,14 +471,15 @@ def state_at(run: Run, t: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
     pos = np.searchsorted(k_odom, k)
     pos = np.clip(pos, 0, max(len(k_odom) - 1, 0))
     ok = (k_odom[pos] == k) if len(k_odom) else np.zeros(len(k), dtype=bool)
-    return run.odom.values[pos] if len(k_odom) else np.zeros((len(k), 3)), ok
+    return run.odom.values[pos] if len(k_odom) else np.zeros((len(k), run.n)), ok
 
 
 def state_error(p: FloatArray, x: FloatArray) -> FloatArray:
     """|p - x| per row with the yaw difference taken modulo 2 pi."""
     d = np.asarray(p, dtype=np.float64) - np.asarray(x, dtype=np.float64)
-    d[..., 2] = wrap_angle(d[..., 2])
-    return np.linalg.norm(d, axis=-1)
+    d[..., YAW] = wrap_angle(d[..., YAW])
+    norm: FloatArray = np.linalg.norm(d, axis=-1)
+    return norm
 
 
 def realised_errors(
@@ -440,8 +511,10 @@ def _made_at(run: Run, series: Series) -> FloatArray:
         return run.cmd.t
     ok = np.isfinite(run.cmd.t)
     if int(ok.sum()) == n:
-        return run.cmd.t[ok]
+        finite: FloatArray = run.cmd.t[ok]
+        return finite
     if run.odom.t.shape[0] - n in (0, 1):
         return run.odom.t[:n]
     idx = np.searchsorted(run.odom.log_ns, series.log_ns, side="right") - 1
-    return np.where(idx >= 0, run.odom.t[np.clip(idx, 0, None)], np.nan)
+    made: FloatArray = np.where(idx >= 0, run.odom.t[np.clip(idx, 0, None)], np.nan)
+    return made

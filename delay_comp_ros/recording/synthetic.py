@@ -11,7 +11,21 @@ import numpy as np
 from numpy.typing import NDArray
 from rosbags.typesys.store import Typestore
 
-from delay_comp_ros.conventions import NS
+from delay_comp_ros.conventions import (
+    APPLIED_TOPIC,
+    BASE_FRAME,
+    CLOCK_TOPIC,
+    CMD_FIELDS,
+    CMD_TOPIC,
+    NS,
+    ODOM_FRAME,
+    ODOM_TOPIC,
+    STATUS_TOPIC,
+    prediction_topic,
+    status_labels,
+    yaw_quaternion,
+)
+from delay_comp_ros.recording.run import bag_topic
 from delay_comp_ros.recording.writer import BagRecorder
 
 FloatArray = NDArray[np.float64]
@@ -32,23 +46,25 @@ class _Msgs:
         return self.t["std_msgs/msg/Header"](stamp=self.time(ns), frame_id=frame)
 
     def twist(self, u: FloatArray) -> Any:
+        """u_1, u_2, ... in the fields of CMD_FIELDS, the others zero."""
+        fields = {group: {"x": 0.0, "y": 0.0, "z": 0.0} for group in ("linear", "angular")}
+        for (group, axis), value in zip(CMD_FIELDS, u, strict=False):
+            fields[group][axis] = float(value)
         vec = self.t["geometry_msgs/msg/Vector3"]
         return self.t["geometry_msgs/msg/Twist"](
-            linear=vec(x=float(u[1]), y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=float(u[0]))
+            linear=vec(**fields["linear"]), angular=vec(**fields["angular"])
         )
 
     def odometry(self, ns: int, x: FloatArray, u: FloatArray) -> bytes:
         t = self.t
-        half = 0.5 * float(x[2])
+        qz, qw = yaw_quaternion(float(x[2]))
         pose = t["geometry_msgs/msg/Pose"](
             position=t["geometry_msgs/msg/Point"](x=float(x[0]), y=float(x[1]), z=0.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](
-                x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)
-            ),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=qz, w=qw),
         )
         msg = t["nav_msgs/msg/Odometry"](
-            header=self.header(ns, "odom"),
-            child_frame_id="base_link",
+            header=self.header(ns, ODOM_FRAME),
+            child_frame_id=BASE_FRAME,
             pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
             twist=t["geometry_msgs/msg/TwistWithCovariance"](
                 twist=self.twist(u), covariance=np.zeros(36)
@@ -58,7 +74,7 @@ class _Msgs:
 
     def twist_stamped(self, ns: int, u: FloatArray) -> bytes:
         msg = self.t["geometry_msgs/msg/TwistStamped"](
-            header=self.header(ns, "base_link"), twist=self.twist(u)
+            header=self.header(ns, BASE_FRAME), twist=self.twist(u)
         )
         return bytes(self.ts.serialize_cdr(msg, "geometry_msgs/msg/TwistStamped"))
 
@@ -92,28 +108,36 @@ def write_simulation_bag(
     skip: Sequence[str] = (),
     cmd_skew_ns: int = 2,
     trailing_zero_cmd: bool = False,
+    system: str | None = None,
 ) -> Path:
     """Record an offline closed loop (core SimResult) as the stack would: odom, cmd_vel, ...
 
     Bag time stamps advance ``wall_step_ns`` per step (a pretend wall clock); a command is
     received ``cmd_skew_ns`` after its odometry (negative: before it, as two readers may);
     ``trailing_zero_cmd`` adds a zero command after the last step (a watchdog's); topics named
-    in ``skip`` ('/odom', '/cmd_vel', ...) are left out. Returns the bag path.
+    in ``skip`` ('/odom', '/cmd_vel', ...) are left out; ``system`` (its name) goes into the
+    bag's custom data. Every input has its prediction_<i>, i = 1..m. Returns the bag path.
     """
     path = Path(path)
     rec = BagRecorder(path, fsync=False)
+    if system is not None:
+        rec.annotate("system", system)
     b = _Msgs(rec.typestore)
     dt_ns = round(result.delays.dt * NS)
     d_ns = [round(s * NS) for s in result.delays.seconds]
     m = len(d_ns)
-    labels = ["t", "compute_ms", *[f"e_{i + 1}" for i in range(m)], "fault_flags"]
+    labels = status_labels(m)
+    clock, odom, cmd, applied, status = (
+        bag_topic(t) for t in (CLOCK_TOPIC, ODOM_TOPIC, CMD_TOPIC, APPLIED_TOPIC, STATUS_TOPIC)
+    )
+    preds = [bag_topic(prediction_topic(i)) for i in range(m)]
     kinds = {
-        "/clock": "rosgraph_msgs/msg/Clock",
-        "/odom": "nav_msgs/msg/Odometry",
-        "/cmd_vel": "geometry_msgs/msg/TwistStamped" if stamped_cmd else "geometry_msgs/msg/Twist",
-        "/applied_cmd": "geometry_msgs/msg/TwistStamped",
-        **{f"/prediction_{i + 1}": "nav_msgs/msg/Odometry" for i in range(m)},
-        "/predictor/status": "std_msgs/msg/Float64MultiArray",
+        clock: "rosgraph_msgs/msg/Clock",
+        odom: "nav_msgs/msg/Odometry",
+        cmd: "geometry_msgs/msg/TwistStamped" if stamped_cmd else "geometry_msgs/msg/Twist",
+        applied: "geometry_msgs/msg/TwistStamped",
+        **{topic: "nav_msgs/msg/Odometry" for topic in preds},
+        status: "std_msgs/msg/Float64MultiArray",
     }
     conns = {t: rec.add_topic(t, ty) for t, ty in kinds.items() if t not in skip}
     errors = result.prediction_errors()
@@ -126,9 +150,9 @@ def write_simulation_bag(
     cmd_bytes = b.twist_stamped if stamped_cmd else (lambda _ns, u: b.twist_bytes(u))
     for k in range(n_steps + 1):
         ns, log = k * dt_ns, 1_000_000_000 + k * wall_step_ns
-        put("/clock", log, b.clock, ns)
+        put(clock, log, b.clock, ns)
         put(
-            "/odom",
+            odom,
             log + 1,
             b.odometry,
             ns,
@@ -137,11 +161,11 @@ def write_simulation_bag(
         )
         if k == n_steps:
             break
-        put("/applied_cmd", log + 2, b.twist_stamped, ns, result.applied[k])
-        put("/cmd_vel", log + 1 + cmd_skew_ns, cmd_bytes, ns, result.u[k])
+        put(applied, log + 2, b.twist_stamped, ns, result.applied[k])
+        put(cmd, log + 1 + cmd_skew_ns, cmd_bytes, ns, result.u[k])
         for i in range(m):
             put(
-                f"/prediction_{i + 1}",
+                preds[i],
                 log + 4 + i,
                 b.odometry,
                 ns + d_ns[i],
@@ -152,10 +176,10 @@ def write_simulation_bag(
             float(errors[i][k - d]) if k >= d else math.nan
             for i, d in enumerate(result.delays.steps)
         ]
-        put("/predictor/status", log + 4 + m, b.status, [ns / NS, 0.05, *e, 0.0], labels)
+        put(status, log + 4 + m, b.status, [ns / NS, 0.05, *e, 0.0], labels)
     if trailing_zero_cmd:
         put(
-            "/cmd_vel",
+            cmd,
             2_000_000_000 + n_steps * wall_step_ns,
             cmd_bytes,
             n_steps * dt_ns,

@@ -45,6 +45,10 @@ class BagRecorder:
         self.counts[topic] = 0
         return conn
 
+    def annotate(self, key: str, value: str) -> None:
+        """Put ``key: value`` into the custom data of metadata.yaml (e.g. ``system``)."""
+        self._writer.set_custom_data(key, value)
+
     def write(self, conn: Connection, stamp_ns: int, data: bytes | memoryview) -> None:
         """Append one message (CDR bytes) received at ``stamp_ns``."""
         try:

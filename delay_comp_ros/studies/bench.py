@@ -12,16 +12,6 @@ from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import build, simulate
 
-PAPER_DX = (0.01, 0.005, 0.001, 0.0005)
-
-
-#: paper Table II, ms per prediction (fixed point on a laptop CPU, networks on a GPU)
-PAPER_TABLE_II = {
-    "fixed_point": (8.762, 17.735, 97.676, 218.740),
-    "fno": (30.850, 29.664, 34.653, 31.093),
-    "deeponet": (7.245, 9.704, 10.816, 23.126),
-}
-
 
 def sample_states(scenario: Scenario, count: int) -> list[tuple[int, np.ndarray, CommandHistory]]:
     """States and command histories taken along a closed-loop run (where predictors are used)."""

@@ -23,15 +23,9 @@ from delay_comp_ros.core.neural.rollout import DIVERGED_NORM, BatchPredict, roll
 from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.registry import PREDICTORS, make_controller, make_predictor, make_system
 from delay_comp_ros.core.simulate import simulate_batch
+from delay_comp_ros.studies.paper import PAPER_TABLE_I
 
 FloatArray = NDArray[np.float64]
-
-#: Table I of the paper (published convention for the trajectory L2; MSE in units of 1e-6)
-PAPER: dict[str, dict[str, Any]] = {
-    "fixed_point": {"params": None, "train": None, "val": None, "l2_pub": 5.131},
-    "fno": {"params": 42211, "train": 0.33, "val": 0.25, "l2_pub": 5.144},
-    "deeponet": {"params": 1124824, "train": 3.00, "val": 2.46, "l2_pub": 4.874},
-}
 
 
 def test_initial_states(
@@ -142,7 +136,8 @@ def evaluate_models(
             )
 
             def batch_predict(x: FloatArray, k: int, h: FloatArray, pr: Any = pred) -> FloatArray:
-                return pr.predict_batch(x, k, h)[0]
+                out: FloatArray = pr.predict_batch(x, k, h)[0]
+                return out
 
             xs, ps, us = rollout_batch(
                 system, controller, delays, x0, n_steps, batch_predict, noise, seeds
@@ -215,7 +210,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
-        paper = PAPER.get(r["predictor"], {})
+        paper = PAPER_TABLE_I.get(r["predictor"], {})
         lines.append(
             f"| {r['predictor']} | {_fmt(r.get('params'))} | {_fmt(paper.get('params'))} "
             f"| {_fmt(r.get('train_mse'), 1e6, 3)} | {_fmt(paper.get('train'), 1.0, 2)} "

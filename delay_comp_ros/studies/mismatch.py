@@ -415,7 +415,7 @@ def plot_heatmap(
 
     Diverged cells are black with 'div', cells not run are hatched grey. Only for m = 2.
     """
-    from delay_comp_ros.studies.plots import _pyplot
+    from delay_comp_ros.recording.figures import pyplot
 
     rows = sorted({r.scales[0] for r in results})
     cols = sorted({r.scales[1] for r in results})
@@ -429,7 +429,7 @@ def plot_heatmap(
             state[a, b] = 2 if r.diverged else 1
             grids[value][a, b] = getattr(r, value)
             grids["err"][a, b] = r.pred_err_max[-1] if r.pred_err_max else np.nan
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     titles = (label, f"max realised prediction error e_{len(results[0].scales)}")
     for ax, key, ttl in zip(axes, (value, "err"), titles, strict=True):
@@ -447,11 +447,11 @@ def plot_diagonal(
     label: str = "L2 / L2 of exact at these delays",
 ) -> None:
     """Cells where every delay changes alike: ``l2_rel`` and the max e_i against the change."""
-    from delay_comp_ros.studies.plots import _pyplot
+    from delay_comp_ros.recording.figures import pyplot
 
     rows = sorted((r for r in results if r.trajectories), key=lambda r: r.scales[0])
     s = [100 * r.scales[0] for r in rows]
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     ok = [not r.diverged for r in rows]
     axes[0].plot(

@@ -7,14 +7,7 @@ from typing import Any
 
 import numpy as np
 
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from delay_comp_ros.recording.figures import pyplot
 
 
 def plot_run(
@@ -25,7 +18,7 @@ def plot_run(
     title: str = "",
 ) -> None:
     """States; commands computed and applied; each P_i against the truth shifted by D_i; e_i."""
-    plt = _pyplot()
+    plt = pyplot()
     t, x, delays = result.t, result.x, result.delays
     fig, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
     for j, name in enumerate(state_names):
