@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from delay_comp_ros.core import kernels
 from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core.defaults import DT
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural import grids
@@ -59,7 +60,7 @@ class DatasetConfig:
     system: str = "unicycle"
     controller: str = "pomet"
     delays: tuple[float, ...] = (0.25, 0.6)
-    dt: float = 1e-3
+    dt: float = DT
     T: float = 10.0
     trajectories: int = 100
     x0_center: tuple[float, ...] = (1.0, 1.0, 1.0)
