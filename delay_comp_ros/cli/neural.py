@@ -193,9 +193,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from delay_comp_ros.core.neural.checkpoint import save_checkpoint
-    from delay_comp_ros.core.neural.dataset import concatenate, load
-    from delay_comp_ros.core.neural.train import Tensors, TrainConfig, evaluate, ranges, train
+    from delay_comp_ros.core.neural.fit import fit
+    from delay_comp_ros.core.neural.train import TrainConfig
 
     cfg = TrainConfig(
         kind=args.kind,
@@ -212,50 +211,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         init=args.init,
         model=dict(args.model_opt),
     )
-    cfg.validate()
-    files = [load(path) for path in args.data]
-    data = concatenate(files, list(args.data))
-    model, record = train(data, cfg, progress=not args.no_progress)
-    if len(files) > 1:
-        record["errors_by_data"] = [
-            {
-                "path": path,
-                "rollout": part.config.get("rollout", "exact"),
-                **{
-                    f"{s}_{k}": v
-                    for s in ("val", "test")
-                    if len(part.subset(s))
-                    for k, v in evaluate(model, Tensors.of(part.subset(s))).items()
-                },
-            }
-            for path, part in zip(args.data, files, strict=True)
-        ]
-    dc = data.config
-    meta = {
-        "system": dc["system"],
-        "controller": dc["controller"],
-        "delays": list(dc["delays"]),
-        "dt": dc["dt"],
-        "predictor_index": dc["predictor_index"],
-        "n_predictors": len(dc["delays"]),
-        "phi": float(data.phi[0]),
-        "time_features": int(
-            data.fields.shape[2] - (len(dc["delays"]) - dc["predictor_index"] + 1)
-        ),
-        "ranges": ranges(data.subset("train")),
-        "input_resampling": dc.get("input_resampling", "point"),
-        "training": record,
-        "data": {**dc, "path": ", ".join(args.data), "size": len(data)},
-    }
-    out = save_checkpoint(args.out, model, meta)
-    e = record["errors"]
-    print(
-        f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {args.kind} P_{dc['predictor_index']}, "
-        f"{model.parameter_count()} parameters, {record['wall_time_s']:.0f} s; "
-        f"mse train {e['train_mse']:.3e} val {e['val_mse']:.3e} "
-        f"test {e.get('test_mse', float('nan')):.3e}; "
-        f"rel L2 val {e['val_rel_l2']:.3e}"
-    )
+    print(fit(args.data, cfg, args.out, progress=not args.no_progress).summary())
     return 0
 
 

@@ -2,22 +2,35 @@
 
 from __future__ import annotations
 
+import json
 import os
 import random
-import re
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
+
+#: what a summary file must satisfy to end a wait
+Condition = Callable[[dict[str, Any]], bool]
 
 
 class NodeProcess:
-    """One node as a child process, its output in a file."""
+    """One node as a child process, its output in a file, its state in its summary file."""
 
-    def __init__(self, exe: str, cmd: list[str], log_path: Path, env: dict[str, str]) -> None:
+    def __init__(
+        self,
+        exe: str,
+        cmd: list[str],
+        log_path: Path,
+        env: dict[str, str],
+        summary_path: Path | None = None,
+    ) -> None:
         self.exe, self.log_path = exe, log_path
+        self.summary_path = summary_path
         with log_path.open("wb") as log:
             self.proc = subprocess.Popen(
                 cmd,
@@ -34,12 +47,21 @@ class NodeProcess:
     def tail(self, n: int = 15) -> str:
         return "\n".join(f"  {self.exe}| {line}" for line in self.output().splitlines()[-n:])
 
-    def wait_for(self, pattern: re.Pattern[str], timeout: float) -> re.Match[str] | None:
+    def summary(self) -> dict[str, Any] | None:
+        """The node's summary file as a dict; None while it is missing or not a whole object."""
+        return read_summary(self.summary_path) if self.summary_path is not None else None
+
+    def wait_summary(self, done: Condition, timeout: float) -> dict[str, Any] | None:
+        """Poll the summary file until ``done`` holds for it (that summary), the process exits
+        (one last look) or the timeout passes (None)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            match = pattern.search(self.output())
-            if match or self.proc.poll() is not None:
-                return match or pattern.search(self.output())
+            exited = self.proc.poll() is not None
+            summary = self.summary()
+            if summary is not None and done(summary):
+                return summary
+            if exited:
+                return None
             time.sleep(0.01)
         return None
 
@@ -57,6 +79,20 @@ class NodeProcess:
             os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait(5)
         return int(self.proc.returncode)
+
+
+def read_summary(path: Path) -> dict[str, Any] | None:
+    """A summary file's JSON object; None while it is missing, half written or not an object."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def in_state(*states: str) -> Condition:
+    """The condition 'the summary's state is one of states'."""
+    return lambda summary: summary.get("state") in states
 
 
 def ros_env() -> dict[str, str]:

@@ -1,7 +1,8 @@
 """``delay-comp reproduce``: dataset -> training -> Table I -> Table II -> Figure 1, end to end.
 
-Each stage is the repository's own function or command: ``delay-comp dataset`` (generation),
-``delay-comp train`` (one checkpoint per operator), ``evaluate-models`` (Table I), the predictor
+Each stage is the repository's own function: that of ``delay-comp dataset`` (generation), of
+``delay-comp train`` (``core.neural.fit``, one checkpoint per operator, P_1 and P_2 side by side
+in worker processes), ``evaluate-models`` (Table I), the predictor
 timing of ``bench predictors`` (Table II) and ``simulate`` (Figure 1). Writes ``table1.md``,
 ``table2.md``, ``figure1.png``, ``results.json`` and ``README.md`` under ``--out``.
 """
@@ -16,7 +17,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +26,9 @@ from delay_comp_ros.core.registry import NEURAL_PREDICTORS, make_predictor
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, build, simulate
 from delay_comp_ros.studies import reproduce as rp
+
+if TYPE_CHECKING:
+    from delay_comp_ros.core.neural.train import TrainConfig
 
 STAGES = ("dataset", "training", "table1", "table2", "figure1")
 
@@ -214,13 +218,25 @@ def _make_dataset(
     return info, wall, dcfg.__dict__
 
 
+#: train options of a recipe stage and their types (those of ``delay-comp train``)
+STAGE_OPTIONS: dict[str, type[int] | type[float]] = {
+    "epochs": int,
+    "batch": int,
+    "lr": float,
+    "gamma": float,
+    "epoch_fraction": float,
+    "early_weight": float,
+    "early_steps": int,
+}
+
+
 def _train_argv(
     kind: str, data: list[Path], out: Path, st: dict[str, Any], seed: int, init: Path | None
 ) -> list[str]:
-    """``delay-comp train`` arguments of one stage for one predictor."""
+    """``delay-comp train`` arguments of one stage for one predictor (the recorded command)."""
     argv = [a for d in data for a in ("--data", str(d))]
     argv = ["train", *argv, "--kind", kind, "--out", str(out), "--seed", str(seed)]
-    for key in ("epochs", "batch", "lr", "gamma", "epoch_fraction", "early_weight", "early_steps"):
+    for key in STAGE_OPTIONS:
         if key in st:
             argv += ["--" + key.replace("_", "-"), str(st[key])]
     for key, value in st.get("model", {}).items():
@@ -230,27 +246,60 @@ def _train_argv(
     return argv
 
 
-def _run_trainings(argvs: list[list[str]], threads: int) -> None:
-    """The trainings of one stage, side by side when there are threads for each (one thread
-    each: small models gain little from a second one), else one after the other."""
-    import subprocess
+def _train_config(
+    kind: str, st: dict[str, Any], seed: int, init: Path | None, threads: int
+) -> TrainConfig:
+    """The training configuration of one stage for one predictor, as ``delay-comp train``
+    builds it from :func:`_train_argv` (options typed as its parser types them)."""
+    from delay_comp_ros.core.neural.train import TrainConfig
 
-    parallel = threads >= len(argvs)
-    each = max(1, threads // len(argvs)) if parallel else threads
-    cmds = [
-        [sys.executable, "-m", "delay_comp_ros.cli", *argv, "--threads", str(each), "--no-progress"]
-        for argv in argvs
+    options: dict[str, Any] = {
+        key: cast(st[key]) for key, cast in STAGE_OPTIONS.items() if key in st
+    }
+    model = {key: json.loads(json.dumps(value)) for key, value in st.get("model", {}).items()}
+    return TrainConfig(
+        kind=kind,
+        seed=seed,
+        threads=threads,
+        init=str(init) if init else "",
+        model=model,
+        **options,
+    )
+
+
+def _run_trainings(
+    kind: str,
+    data: list[list[Path]],
+    outs: list[Path],
+    st: dict[str, Any],
+    seed: int,
+    inits: list[Path | None],
+    threads: int,
+) -> list[list[str]]:
+    """The trainings of one stage, each in a worker process: side by side when there are
+    threads for each (one thread each: small models gain little from a second one), else one
+    after the other. Their ``delay-comp train`` arguments (without threads and progress)."""
+    from delay_comp_ros.core.neural.fit import FitJob, fit_all
+
+    parallel = threads >= len(outs)
+    each = max(1, threads // len(outs)) if parallel else threads
+    argvs = [
+        _train_argv(kind, d, o, st, seed, i) for d, o, i in zip(data, outs, inits, strict=True)
     ]
-    groups = [cmds] if parallel else [[cmd] for cmd in cmds]
-    for group in groups:
-        procs = [subprocess.Popen(cmd) for cmd in group]
-        for proc, cmd in zip(procs, group, strict=True):
-            if proc.wait() != 0:
-                for other in procs:
-                    other.kill()
-                raise ConfigError(
-                    f"training: `delay-comp {' '.join(cmd[3:])}` failed (exit {proc.returncode})"
-                )
+    jobs = [
+        FitJob(
+            data=[str(p) for p in d],
+            cfg=_train_config(kind, st, seed, i, each),
+            out=str(o),
+            command=" ".join(["delay-comp", *argv, "--threads", str(each), "--no-progress"]),
+        )
+        for d, o, i, argv in zip(data, outs, inits, argvs, strict=True)
+    ]
+    for job in jobs:
+        job.cfg.validate()
+    for line in fit_all(jobs, parallel):
+        print(line, flush=True)
+    return argvs
 
 
 def stage_training(run: Run) -> None:
@@ -293,13 +342,8 @@ def stage_training(run: Run) -> None:
             )
             for path in outs:
                 path.parent.mkdir(parents=True, exist_ok=True)
-            argvs = [
-                _train_argv(
-                    kind, d, o, st, c.seed, previous[i] if st.get("init") and previous else None
-                )
-                for i, (d, o) in enumerate(zip(data, outs, strict=True))
-            ]
-            _run_trainings(argvs, c.train_threads)
+            inits = [previous[i] if st.get("init") and previous else None for i in range(len(outs))]
+            argvs = _run_trainings(kind, data, outs, st, c.seed, inits, c.train_threads)
             trained += [
                 {"path": _shown(o), "stage": n, "command": "delay-comp " + " ".join(a)}
                 for a, o in zip(argvs, outs, strict=True)
@@ -388,6 +432,12 @@ def stage_table1(run: Run) -> None:
         f"held-out seed {c.test_seed} (initial states (1, 1, 1) + U(-0.2, 0.2)^3, no "
         "disturbance), fixed point at dx = 0.01"
     )
+
+
+def stage_models_and_table1(run: Run) -> None:
+    """What the evaluated checkpoints are, then Table I."""
+    describe_models(run)
+    stage_table1(run)
 
 
 def stage_table2(run: Run) -> None:
@@ -515,7 +565,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         (
             "table1",
             "closed-loop test of exact, fixed_point and the networks",
-            lambda: (describe_models(run), stage_table1(run))[-1],
+            lambda: stage_models_and_table1(run),
         ),
         ("table2", "ms per control step, one thread, side by side", lambda: stage_table2(run)),
         ("figure1", "one test trajectory per predictor", lambda: stage_figure1(run)),

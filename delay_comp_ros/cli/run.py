@@ -10,12 +10,10 @@ then SIGKILL if they hang), and a summary of the recorded bag is printed.
 from __future__ import annotations
 
 import argparse
-import ast
 import contextlib
 import importlib.util
 import json
 import math
-import re
 import subprocess
 import sys
 import tempfile
@@ -26,16 +24,22 @@ from typing import Any
 
 import numpy as np
 
-from delay_comp_ros.cli.processes import NodeProcess, cleanup_shm, ros_env, shm_files
+from delay_comp_ros.cli.processes import (
+    NodeProcess,
+    cleanup_shm,
+    in_state,
+    ros_env,
+    shm_files,
+)
+from delay_comp_ros.conventions import CMD_TOPIC, STATUS_TOPIC, quaternion_yaw, unwrap
+from delay_comp_ros.core.defaults import DT
+from delay_comp_ros.core.defaults import T as DEFAULT_T
 from delay_comp_ros.core.errors import ConfigError
 
 NODES_PKG = "delay_comp_ros.nodes"
 
 
 MODES = ("lockstep", "realtime")
-
-
-EPISODE_DONE = re.compile(r"episode done: (\d+) steps in ([0-9.]+) s wall")
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -177,7 +181,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
         if not math.isfinite(args.T) or args.T <= 0:
             raise ConfigError(f"--T: {args.T!r} not accepted; give a positive duration in seconds")
         ov["simulator_node"]["T"] = _ros_value(float(args.T))
-    elif float(plan.sim.get("T", 10.0)) <= 0:
+    elif float(plan.sim.get("T", DEFAULT_T)) <= 0:
         raise ConfigError("--T: the file's simulator_node T is 0 (no end); give --T for a run")
     if args.predictor:
         ov["predictor_node"]["predictor"] = args.predictor
@@ -198,7 +202,8 @@ def make_plan(args: argparse.Namespace) -> Plan:
     return plan
 
 
-def node_command(exe: str, plan: Plan) -> list[str]:
+def node_command(exe: str, plan: Plan, summary: Path | None = None) -> list[str]:
+    """The command line of one node: the parameter file, the overrides, its summary file."""
     cmd = [
         sys.executable,
         "-m",
@@ -209,13 +214,15 @@ def node_command(exe: str, plan: Plan) -> list[str]:
     ]
     for name, value in plan.overrides.get(exe, {}).items():
         cmd += ["-p", f"{name}:={value}"]
+    if summary is not None:
+        cmd += ["-p", f"summary_file:={summary}"]
     return cmd
 
 
 def episode_timeout(plan: Plan, given: float) -> float:
     if given > 0:
         return given
-    length = float(plan.value("simulator_node", "T", 10.0))
+    length = float(plan.value("simulator_node", "T", DEFAULT_T))
     mode = plan.value("simulator_node", "mode", "lockstep")
     return 60.0 + (2.0 * length if mode == "realtime" else 10.0 * length)
 
@@ -257,6 +264,8 @@ def run_stack(args: argparse.Namespace) -> int:
     if not args.keep_logs and code == 0:
         for proc in procs.values():
             proc.log_path.unlink(missing_ok=True)
+            if proc.summary_path is not None:
+                proc.summary_path.unlink(missing_ok=True)
         _rmdir(log_dir)
     return code
 
@@ -269,20 +278,42 @@ def _rmdir(path: Path) -> None:
 def _start(
     exe: str, plan: Plan, env: dict[str, str], log_dir: Path, procs: dict[str, NodeProcess]
 ) -> NodeProcess:
-    proc = NodeProcess(exe, node_command(exe, plan), log_dir / f"{exe}.log", env)
+    summary = log_dir / f"{exe}.json"
+    cmd = node_command(exe, plan, summary)
+    proc = NodeProcess(exe, cmd, log_dir / f"{exe}.log", env, summary)
     procs[exe] = proc
     return proc
 
 
 #: the predictor's topics the logger must have matched before step 0, or it misses the first steps
-PREDICTOR_TOPICS = ("cmd_vel", "predictor/status")
+PREDICTOR_TOPICS = (CMD_TOPIC, STATUS_TOPIC)
+
+
+def _names(topic: str, names: Any) -> list[str]:
+    """The names among ``names`` that are ``topic`` itself or it under a namespace."""
+    return [str(n) for n in names if str(n).lstrip("/") == topic or str(n).endswith("/" + topic)]
+
+
+def _publishers(summary: dict[str, Any], topic: str) -> int:
+    """Publishers the logger's summary counts on a topic (any namespace); 0 if none or unknown."""
+    matched = summary.get("matched")
+    if not isinstance(matched, dict):
+        return 0
+    counts = [matched[n] for n in _names(topic, matched)]
+    return max((int(c) for c in counts if isinstance(c, int | float)), default=0)
 
 
 def _wait_logger_matched(logger: NodeProcess, topics: tuple[str, ...], timeout: float) -> None:
-    """Wait until the logger reports a publisher on each topic ('<topic>: N publisher(s)')."""
-    for topic in topics:
-        pattern = re.compile(rf"{re.escape(topic)}: [1-9]\d* publisher")
-        if logger.wait_for(pattern, timeout) is None:
+    """Wait until the logger's summary counts a publisher on each of the topics it records."""
+    recorded = (logger.summary() or {}).get("topics") or []
+    wanted = [t for t in topics if not recorded or _names(t, recorded)]
+
+    def all_matched(summary: dict[str, Any]) -> bool:
+        return all(_publishers(summary, t) > 0 for t in wanted)
+
+    last = logger.wait_summary(all_matched, timeout) or logger.summary() or {}
+    for topic in wanted:
+        if _publishers(last, topic) <= 0:
             print(
                 f"delay-comp run: warning: the logger has not matched {topic} after "
                 f"{timeout:g} s; the first steps may be missing from the bag",
@@ -308,14 +339,14 @@ def _run_nodes(
     # starts once both are up and waits for its subscribers before step 0.
     logger = _start("logger_node", plan, env, log_dir, procs) if plan.logger else None
     predictor = _start("predictor_node", plan, env, log_dir, procs)
-    if logger is not None and not logger.wait_for(re.compile(r"recording \d+ topics"), startup):
+    if logger is not None and logger.wait_summary(in_state("recording"), startup) is None:
         return _fail("logger_node did not start", logger)
-    if not predictor.wait_for(re.compile(r"predictor_node ready"), startup):
+    if predictor.wait_summary(in_state("ready"), startup) is None:
         return _fail("predictor_node did not start", predictor)
     if logger is not None:
         _wait_logger_matched(logger, PREDICTOR_TOPICS, 10.0)
     sim = _start("simulator_node", plan, env, log_dir, procs)
-    done = sim.wait_for(EPISODE_DONE, episode_timeout(plan, args.timeout))
+    done = sim.wait_summary(in_state("done"), episode_timeout(plan, args.timeout))
     if done is None:
         return _fail("the episode did not end in time (or the simulator failed)", sim)
     # Stop the predictor at once (before its odometry timeout sends a zero command), let the
@@ -326,13 +357,7 @@ def _run_nodes(
     except subprocess.TimeoutExpired:
         sim_rc = sim.stop()
     result["exit_codes"] = {"simulator_node": sim_rc, "predictor_node": predictor.proc.returncode}
-    steps, wall = int(done.group(1)), float(done.group(2))
-    result.update(steps=steps, wall_s=wall, steps_per_s=steps / max(wall, 1e-9))
-    result["final_norm_log"] = _final_norm(sim.output())
-    result["simulator_counters"] = _counters(sim.output(), "counters")
-    rtt = re.search(r"round trip mean ([0-9.]+) ms max ([0-9.]+) ms", sim.output())
-    if rtt:
-        result["round_trip_ms_mean"], result["round_trip_ms_max"] = map(float, rtt.groups())
+    result.update(episode_figures(done))
     if sim_rc != 0:
         return _fail(f"simulator_node exited with {sim_rc}", sim)
     if plan.logger:
@@ -341,73 +366,75 @@ def _run_nodes(
     return 0
 
 
-def _counters(text: str, key: str) -> dict[str, int]:
-    match = re.search(key + r" (\{[^}]*\})", text)
-    if not match:
-        return {}
-    try:
-        value = ast.literal_eval(match.group(1))
-    except (ValueError, SyntaxError):
-        return {}
-    return value if isinstance(value, dict) else {}
+def episode_figures(done: dict[str, Any]) -> dict[str, Any]:
+    """Steps, wall time, rate, counters, round trip and final |X| of the simulator's summary."""
+    steps = int(done.get("steps", 0))
+    wall = float(done.get("wall_s", 0.0))
+    out: dict[str, Any] = {
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": float(done.get("steps_per_s", steps / max(wall, 1e-9))),
+        "final_norm_log": _number(done.get("final_norm")),
+        "simulator_counters": dict(done.get("counters") or {}),
+    }
+    mean, peak = _number(done.get("round_trip_ms_mean")), _number(done.get("round_trip_ms_max"))
+    if mean is not None and peak is not None:
+        out["round_trip_ms_mean"], out["round_trip_ms_max"] = mean, peak
+    return out
 
 
-def _final_norm(text: str) -> float | None:
-    match = re.search(r"final \|X\| = ([0-9.eE+-]+|nan|inf)", text)
-    return float(match.group(1)) if match else None
+def _number(value: Any) -> float | None:
+    return float(value) if isinstance(value, int | float) else None
 
 
 def read_bag_topics(path: Path, topics: list[str]) -> dict[str, list[Any]]:
-    """Deserialised messages of some topics of a bag, in log order (rosbags AnyReader)."""
-    from rosbags.highlevel import AnyReader
+    """Deserialised messages of some topics (names with or without '/') of a bag, in log order."""
+    from delay_comp_ros.recording.run import iter_messages
 
+    names = {"/" + t.lstrip("/"): t for t in topics}
     out: dict[str, list[Any]] = {t: [] for t in topics}
-    with AnyReader([path]) as reader:
-        conns = [c for c in reader.connections if c.topic.lstrip("/") in out]
-        for conn, _, raw in reader.messages(connections=conns):
-            out[conn.topic.lstrip("/")].append(reader.deserialize(raw, conn.msgtype))
+    for topic, _, msg in iter_messages(Path(path), list(names)):
+        out[names[topic]].append(msg)
     return out
 
 
 def odom_states(msgs: list[Any]) -> np.ndarray:
-    """(N, 3) unwrapped states (x, y, theta) of deserialised Odometry messages."""
+    """(N, 3) states (x, y, theta) of deserialised Odometry messages, yaw unwrapped."""
     xs = np.empty((len(msgs), 3))
-    theta = None
+    theta: float | None = None
     for i, msg in enumerate(msgs):
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-        if theta is not None:
-            yaw += 2.0 * math.pi * round((theta - yaw) / (2.0 * math.pi))
-        xs[i] = (p.x, p.y, yaw)
-        theta = yaw
+        yaw = quaternion_yaw(q.x, q.y, q.z, q.w)
+        theta = yaw if theta is None else unwrap(yaw, theta)
+        xs[i] = (p.x, p.y, theta)
     return xs
 
 
 def summarise(plan: Plan, result: dict[str, Any]) -> dict[str, Any]:
-    """Final |X|, trajectory L2, max realised prediction error from the bag."""
+    """Final |X|, trajectory L2, max realised prediction error from the bag (``read_run``)."""
     from delay_comp_ros.core.metrics import trajectory_l2
+    from delay_comp_ros.recording.run import read_run
 
     out: dict[str, Any] = {}
     if plan.bag_path is None or not plan.bag_path.exists():
         out["final_norm"] = result.get("final_norm_log")
         return out
-    data = read_bag_topics(plan.bag_path, ["odom", "predictor/status"])
-    xs = odom_states(data["odom"])
-    dt = float(plan.value("simulator_node", "dt", 1e-3))
+    run = read_run(plan.bag_path, require=())
+    xs = run.odom.values
+    dt = float(plan.value("simulator_node", "dt", DT))
     out.update(
         odom_messages=len(xs),
         final_norm=float(np.linalg.norm(xs[-1])) if len(xs) else None,
         l2=trajectory_l2(xs, dt) if len(xs) > 1 else None,
     )
-    rows = [np.asarray(msg.data) for msg in data["predictor/status"]]
-    if rows:
-        table = np.vstack(rows)
+    table = run.status.values
+    if len(table):
         errors = table[:, 2:-1]
         out["max_prediction_error"] = [
             float(np.nanmax(col)) if np.isfinite(col).any() else None for col in errors.T
         ]
         out["compute_ms_mean"] = float(table[:, 1].mean())
-        out["status_messages"] = len(rows)
+        out["status_messages"] = len(table)
     return out
 
 

@@ -198,12 +198,12 @@ def run_mismatch(args: argparse.Namespace) -> int:
         if not cells:
             continue
         bar = _bar(len(cells), f"mismatch {name}", args.no_progress)
-        mismatch[name] = study.mismatch(name, cells, progress=lambda b=bar: b.update())
+        mismatch[name] = study.mismatch(name, cells, progress=bar.update)
         bar.close()
         if name in NEURAL_PREDICTORS and gen_cells:
             cfg.options.setdefault(name, {})[NEURAL_OTHER_DELAYS_OPTION] = True
             bar = _bar(len(gen_cells), f"generalisation {name}", args.no_progress)
-            general[name] = study.generalisation(name, gen_cells, progress=lambda b=bar: b.update())
+            general[name] = study.generalisation(name, gen_cells, progress=bar.update)
             bar.close()
             cfg.options[name].pop(NEURAL_OTHER_DELAYS_OPTION)
     wall = time.perf_counter() - start
