@@ -9,7 +9,8 @@ import numpy as np
 from delay_comp_ros.core.registry import make_predictor
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import build, simulate_batch
-from delay_comp_ros.studies.bench import PAPER_DX, PAPER_TABLE_II, sample_states, time_predictor
+from delay_comp_ros.studies.bench import sample_states, time_predictor
+from delay_comp_ros.studies.paper import PAPER_DX, PAPER_TABLE_II
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

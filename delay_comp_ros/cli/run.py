@@ -193,6 +193,8 @@ def make_plan(args: argparse.Namespace) -> Plan:
         plan.bag_path = args.bag_dir.resolve() / name
         ov["logger_node"]["output_dir"] = str(args.bag_dir.resolve())
         ov["logger_node"]["bag_name"] = name
+        if "system" not in params.get("logger_node", {}):  # the bag records the stack's system
+            ov["logger_node"]["system"] = str(plan.value("predictor_node", "system", "unicycle"))
         waiting = int(plan.sim.get("wait_for_subscribers", 1))
         ov["simulator_node"]["wait_for_subscribers"] = str(max(waiting, 2))
     for text in args.param:

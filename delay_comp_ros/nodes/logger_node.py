@@ -161,7 +161,8 @@ class LoggerNode(Node):
     def __init__(self) -> None:
         super().__init__("logger_node")
         try:
-            p = declare_all(self, logger_params(declare_system(self).m))
+            system = declare_system(self)
+            p = declare_all(self, logger_params(system.m))
         except (NodeConfigError, ParameterException, InvalidTopicNameException) as err:
             raise LoggerError(str(err), EXIT_CONFIG) from err
         self.summary_file = str(p["summary_file"])
@@ -173,6 +174,7 @@ class LoggerNode(Node):
         _check_free(self.path.parent, float(p["min_free_mb"]))
         try:
             self.recorder = BagRecorder(self.path, fsync=bool(p["fsync"]))
+            self.recorder.annotate("system", str(self.get_parameter("system").value))
         except BagError as err:
             raise LoggerError(f"parameter 'output_dir': {err}", EXIT_CONFIG) from err
         self.error: LoggerError | None = None

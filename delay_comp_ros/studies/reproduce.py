@@ -19,17 +19,11 @@ from typing import Any
 import numpy as np
 
 from delay_comp_ros.core.simulate import SimResult
-from delay_comp_ros.studies.evaluate import PAPER as PAPER_TABLE_I
+from delay_comp_ros.studies.paper import PAPER_DX as PAPER_DX
+from delay_comp_ros.studies.paper import PAPER_SPEEDUP as PAPER_SPEEDUP
+from delay_comp_ros.studies.paper import PAPER_TABLE_I as PAPER_TABLE_I
+from delay_comp_ros.studies.paper import PAPER_TABLE_II as PAPER_TABLE_II
 
-#: paper Table II: ms per prediction at dx = 0.01, 0.005, 0.001, 0.0005 (mean over 1,000;
-#: fixed point on a laptop CPU, the networks on a GPU) and the speed-up column
-PAPER_DX = (0.01, 0.005, 0.001, 0.0005)
-PAPER_TABLE_II: dict[str, tuple[float, ...]] = {
-    "fixed_point": (8.762, 17.735, 97.676, 218.740),
-    "fno": (30.850, 29.664, 34.653, 31.093),
-    "deeponet": (7.245, 9.704, 10.816, 23.126),
-}
-PAPER_SPEEDUP = {"fno": 7.04, "deeponet": 9.46}
 FIGURE_COLOURS = {
     "exact": "black",
     "fixed_point": "tab:green",
@@ -331,7 +325,7 @@ def plot_figure1(
     title: str = "",
 ) -> None:
     """States and inputs against time, one colour per predictor (the paper's Figure 1)."""
-    from delay_comp_ros.studies.plots import _pyplot
+    from delay_comp_ros.recording.figures import pyplot as _pyplot
 
     plt = _pyplot()
     rows = len(state_names) + len(input_names)
