@@ -6,6 +6,7 @@ import argparse
 
 import numpy as np
 
+from delay_comp_ros.core import defaults
 from delay_comp_ros.core.registry import make_predictor
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import build, simulate_batch
@@ -42,7 +43,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="B closed loops of T seconds with the compiled exact predictor.",
     )
     b.add_argument("--trajectories", type=int, default=100)
-    b.add_argument("--T", type=float, default=10.0)
+    b.add_argument("--T", type=float, default=defaults.T)
     b.add_argument("--noise", type=float, default=0.2)
     b.set_defaults(func=run_batch)
 

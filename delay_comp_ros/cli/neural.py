@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from delay_comp_ros.core import defaults
+
 COMMANDS = ("dataset", "train", "evaluate-models")
 
 
@@ -51,8 +53,13 @@ def register(sub: Any) -> None:
         default=None,
         help="seconds, e.g. 0.25,0.6 (default: the system's)",
     )
-    p.add_argument("--dt", type=float, default=1e-3)
-    p.add_argument("--T", type=float, default=10.0, help="seconds per trajectory (default 10)")
+    p.add_argument("--dt", type=float, default=defaults.DT)
+    p.add_argument(
+        "--T",
+        type=float,
+        default=defaults.T,
+        help=f"seconds per trajectory (default {defaults.T:g})",
+    )
     p.add_argument("--trajectories", type=int, default=100)
     p.add_argument(
         "--x0-center", type=_floats, default=None, help="default: (1, 1, 1) or the system's x0"
@@ -145,7 +152,7 @@ def register(sub: Any) -> None:
     p.add_argument("--predictors", default="exact,fixed_point,fno,deeponet,deeponet_compact")
     p.add_argument("--trajectories", type=int, default=25)
     p.add_argument("--seed", type=int, default=1000, help="held-out seed (datasets use 0)")
-    p.add_argument("--T", type=float, default=10.0)
+    p.add_argument("--T", type=float, default=defaults.T)
     p.add_argument(
         "--noise", type=float, default=0.0, help="disturbance amplitude in the test loops"
     )

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from delay_comp_ros.core import defaults
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import PREDICTORS, SYSTEMS
 from delay_comp_ros.core.scenario import Scenario
@@ -34,9 +35,14 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--predictor", default="exact", help=f"{', '.join(PREDICTORS)} (default exact)")
     p.add_argument("--x0", type=_float_list, default=None, help="initial state, e.g. '1,1,1'")
-    p.add_argument("--T", type=float, default=10.0, help="duration in seconds (default 10)")
     p.add_argument(
-        "--dt", type=float, default=1e-3, help="control and simulation step in s (default 0.001)"
+        "--T", type=float, default=defaults.T, help=f"duration in seconds (default {defaults.T:g})"
+    )
+    p.add_argument(
+        "--dt",
+        type=float,
+        default=defaults.DT,
+        help=f"control and simulation step in s (default {defaults.DT:g})",
     )
     p.add_argument(
         "--delays", type=_float_list, default=None, help="D_1..D_m in s, e.g. '0.25,0.6'"
@@ -49,7 +55,10 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="random seed of the disturbance")
     p.add_argument(
-        "--dx", type=float, default=0.01, help="grid spacing of fixed_point (default 0.01)"
+        "--dx",
+        type=float,
+        default=defaults.DX,
+        help=f"grid spacing of fixed_point (default {defaults.DX:g})",
     )
 
 

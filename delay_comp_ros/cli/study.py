@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from delay_comp_ros.core import defaults
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import NEURAL_PREDICTORS, PREDICTORS
 from delay_comp_ros.studies.mismatch import (
@@ -91,8 +92,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--system", default="unicycle")
     p.add_argument("--delays", default=None, help="nominal D_1..D_m in s (default: the system's)")
-    p.add_argument("--dt", type=float, default=1e-3)
-    p.add_argument("--T", type=float, default=10.0)
+    p.add_argument("--dt", type=float, default=defaults.DT)
+    p.add_argument("--T", type=float, default=defaults.T)
     p.add_argument(
         "--trajectories",
         type=int,
@@ -101,7 +102,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--noise", type=float, default=0.0)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dx", type=float, default=0.01, help="fixed_point grid (default 0.01)")
+    p.add_argument(
+        "--dx", type=float, default=defaults.DX, help=f"fixed_point grid (default {defaults.DX:g})"
+    )
     p.add_argument("--models-dir", default=None, help="neural checkpoints (default: shipped)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run_mismatch)

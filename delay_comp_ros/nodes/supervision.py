@@ -24,6 +24,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
+from delay_comp_ros.conventions import FLAG_FALLBACK, FLAG_SWITCH
 from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.registry import make_predictor
 from delay_comp_ros.core.supervisor import (
@@ -34,8 +35,6 @@ from delay_comp_ros.core.supervisor import (
 )
 from delay_comp_ros.nodes.params import declare, describe
 
-FLAG_FALLBACK = 16  # the fallback (exact) predictor computed this step's command
-FLAG_SWITCH = 32  # the supervisor switched on this step
 PREFIX = "supervisor."
 #: parameter -> (SupervisorConfig field, default, accepted range)
 FIELDS: dict[str, tuple[str, Any, tuple[float, float]]] = {

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from delay_comp_ros.core import defaults
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.metrics import prediction_errors, trajectory_l2, trajectory_l2_published
@@ -107,7 +108,7 @@ def evaluate_models(
         raise ConfigError("trajectories/T: give at least one trajectory and a positive T")
     system = make_system(system_name)
     controller = make_controller(None, system)
-    delays = Delays(system.default_delays, 1e-3)
+    delays = Delays(system.default_delays, defaults.DT)
     x0, seeds = test_initial_states(n_traj, seed, system.default_x0)
     n_steps = round(T / delays.dt)
     rows = []

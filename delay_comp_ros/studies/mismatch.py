@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from delay_comp_ros.core import defaults
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
@@ -163,12 +164,12 @@ class StudyConfig:
 
     system: str = "unicycle"
     delays: tuple[float, ...] | None = None
-    dt: float = 1e-3
-    T: float = 10.0
+    dt: float = defaults.DT
+    T: float = defaults.T
     x0: tuple[tuple[float, ...], ...] = ()
     noise: float = 0.0
     seed: int = 0
-    dx: float = 0.01
+    dx: float = defaults.DX
     threads: int = 1  # torch threads of the neural predictors
     options: dict[str, dict[str, Any]] = field(default_factory=dict)  # per predictor
 
