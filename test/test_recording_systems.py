@@ -69,7 +69,8 @@ def test_names_come_from_the_argument_then_the_bag_then_fall_back(tmp_path: Path
     assert signal_names(recorded) == (("x", "y", "theta"), ("omega", "v"))
     unnamed = read_run(write_simulation_bag(tmp_path / "plain", sim))
     assert unnamed.system is None
-    assert signal_names(unnamed) == (("x1", "x2", "x3"), ("u1", "u2"))
+    # a bag without a recorded system is read as the unicycle's, as bags recorded before were
+    assert signal_names(unnamed) == (("x", "y", "theta"), ("omega", "v"))
     assert signal_names(unnamed, "unicycle") == (("x", "y", "theta"), ("omega", "v"))
     # a system whose shape is not the recording's is not taken
     assert signal_names(unnamed, "chain3") == (("x1", "x2", "x3"), ("u1", "u2"))

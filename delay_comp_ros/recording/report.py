@@ -19,8 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.metrics import trajectory_l2, trajectory_l2_published
-from delay_comp_ros.core.registry import SYSTEMS, make_controller, make_predictor, make_system
+from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
 from delay_comp_ros.recording.figures import pyplot
 from delay_comp_ros.recording.run import (
     Run,
@@ -37,13 +38,16 @@ DEFAULT_SYSTEM = "unicycle"
 
 
 def signal_names(run: Run, system: str | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """Names of the states and inputs: the system's (``system``, else the one the bag records)
-    when it is known and has the recorded n and m, else x1..xn and u1..um."""
-    name = system or run.system
-    if name in SYSTEMS:
+    """Names of the states and inputs: the system's (``system``, else the one the bag records,
+    else the unicycle, as bags recorded without one are) when it can be built and has the
+    recorded n and m, else x1..xn and u1..um."""
+    name = system or run.system or "unicycle"
+    try:
         sys_ = make_system(name)
-        if (sys_.n, sys_.m) == (run.n, run.m):
-            return tuple(sys_.state_names), tuple(sys_.input_names)
+    except ConfigError:
+        sys_ = None
+    if sys_ is not None and (sys_.n, sys_.m) == (run.n, run.m):
+        return tuple(sys_.state_names), tuple(sys_.input_names)
     return (
         tuple(f"x{j + 1}" for j in range(run.n)),
         tuple(f"u{j + 1}" for j in range(run.m)),
