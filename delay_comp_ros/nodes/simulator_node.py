@@ -15,9 +15,22 @@ Modes (parameter ``mode``):
   command the hold policy decides: ``hold_last`` applies the previous command again (what the
   predictor's command history assumes for a missing step), ``zero`` applies zeros. Misses are
   counted and reported.
-* ``realtime``: a wall-clock tick every dt steps the plant with the latest command received;
-  ticks without a new command are counted as late, ticks that start more than dt after their
-  due time as missed, and the achieved rate is reported.
+* ``realtime``: a wall-clock tick every dt steps the plant; ticks without a new command are
+  counted as late, ticks that start more than dt after their due time as missed, and the
+  achieved rate is reported. With plain Twist the plant takes the latest command received.
+  With TwistStamped each command enters a stamp-indexed queue (core ``StampQueue``, SPEC §6):
+  input i of a command stamped s acts from step round(s / dt) + d_i, so any arrival before then
+  costs nothing; one that arrives after is counted ``too_late`` and acts at once.
+
+Realism (defaults off, docs/real-robot.md):
+
+* ``odom_rate`` (Hz, 0 = every step): odometry is sampled at steps round(j / (odom_rate dt)),
+  j = 0, 1, ...; the plant still integrates at dt and /clock still ticks every step.
+* ``odom_latency`` (s): a sample of step k, stamped t_k, is published at step
+  k + round(odom_latency / dt) (before that step's /clock), in both modes.
+* ``link_delay``, ``link_jitter`` (s, realtime only): each received command is held back by
+  link_delay + |U(-link_jitter, link_jitter)| of wall time (seeded with ``seed``) before the
+  plant takes it; commands may so overtake each other. Ignored (with a warning) in lockstep.
 
 The node exits with code 0 once t >= T (``T`` > 0), after a short linger so that reliable
 subscribers receive the last messages.
@@ -25,7 +38,9 @@ subscribers receive the last messages.
 
 from __future__ import annotations
 
+import heapq
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -48,7 +63,7 @@ from delay_comp_ros.conventions import (
 )
 from delay_comp_ros.core import defaults
 from delay_comp_ros.core.delays import Delays
-from delay_comp_ros.core.loop import DelayedPlant
+from delay_comp_ros.core.stamp_queue import StampQueue
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.nodes.convert import (
     OdometryWriter,
@@ -65,6 +80,7 @@ from delay_comp_ros.nodes.params import (
     STARTUP_TIMEOUT_PARAM,
     SUMMARY_FILE_PARAM,
     USE_STAMPED_PARAM,
+    NodeConfigError,
     Param,
     config_call,
     declare_all,
@@ -73,9 +89,11 @@ from delay_comp_ros.nodes.params import (
     initial_history_param,
     on_change,
 )
+from delay_comp_ros.nodes.physics_params import PLANT_PARAMS, physics_options
 from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SubscriptionWaiter, run_node
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.validation import warn_unknown_parameters
+from delay_comp_ros.physics.plants import make_plant
 
 MODES = ("lockstep", "realtime")
 HOLD_POLICIES = ("hold_last", "zero")
@@ -98,7 +116,31 @@ def simulator_params(system: System) -> tuple[Param, ...]:
             "uniform disturbance amplitude on dX/dt (0 = off)",
             float_range=(0.0, 1e3),
         ),
-        Param("seed", 0, "disturbance seed", int_range=(0, 2**31 - 1)),
+        Param("seed", 0, "disturbance (and link jitter) seed", int_range=(0, 2**31 - 1)),
+        Param(
+            "odom_rate",
+            0.0,
+            "odometry rate, Hz (0: every step)",
+            float_range=(0.0, 1e6),
+        ),
+        Param(
+            "odom_latency",
+            0.0,
+            "s from an odometry sample to its publication (rounded to steps)",
+            float_range=(0.0, 3600.0),
+        ),
+        Param(
+            "link_delay",
+            0.0,
+            "realtime: wall s each received command is held back",
+            float_range=(0.0, 3600.0),
+        ),
+        Param(
+            "link_jitter",
+            0.0,
+            "realtime: extra hold-back |U(-j, j)| s per command (seeded)",
+            float_range=(0.0, 3600.0),
+        ),
         USE_STAMPED_PARAM,
         ODOM_FRAME_PARAM,
         BASE_FRAME_PARAM,
@@ -126,6 +168,7 @@ def simulator_params(system: System) -> tuple[Param, ...]:
         Param("publish_clock", True, "publish /clock (sim time = k dt)"),
         DIAGNOSTICS_PERIOD_PARAM,
         SUMMARY_FILE_PARAM,
+        *PLANT_PARAMS,
     )
 
 
@@ -136,8 +179,15 @@ class SimulatorNode(Node):
         super().__init__("simulator_node")
         self.exit_code = 0
         self._declare_parameters()
-        self.plant = DelayedPlant(
-            self.system, self.delays, self.x0, self.initial_history, self.noise, self.seed
+        self.plant = make_plant(
+            self.plant_name,
+            self.system,
+            self.delays,
+            self.x0,
+            self.initial_history,
+            self.noise,
+            self.seed,
+            self.physics,
         )
         m = self.system.m
         self.n_steps = round(self.T / self.delays.dt) if self.T > 0 else 0
@@ -147,6 +197,18 @@ class SimulatorNode(Node):
         self.cmd_ready = False
         self.done = False
         self.counters = dict.fromkeys(("commands", "misses", "rejected", "stale", "late"), 0)
+        self.stamp_queue: StampQueue | None = None
+        if self.use_stamped and self.mode == "realtime":
+            self.stamp_queue = StampQueue(self.delays, self.initial_history)
+            self.plant.line = self.stamp_queue
+            self.counters["too_late"] = 0
+        self._odom_every_step = self.odom_rate == 0.0 and self.odom_latency_steps == 0
+        self._odom_period = 1.0 / (self.odom_rate * self.delays.dt) if self.odom_rate else 1.0
+        self._odom_samples = 0
+        self._odom_queue: deque[tuple[int, bytes]] = deque()
+        self._link: list[tuple[float, int, Any]] = []  # (release wall time, seq, message)
+        self._link_seq = 0
+        self._link_rng = np.random.default_rng(self.seed)
         self._applied_prev = np.zeros(m)
         self._make_io()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -172,6 +234,15 @@ class SimulatorNode(Node):
         self.x0 = np.array(p["x0"], dtype=np.float64)
         self.initial_history = np.array(p["initial_history"], dtype=np.float64)
         self.noise, self.seed = p["noise"], p["seed"]
+        self.plant_name, self.physics = p["plant"], physics_options(p)
+        self.odom_rate, self.odom_latency = p["odom_rate"], p["odom_latency"]
+        if self.odom_rate and self.odom_rate * self.delays.dt > 1.0 + 1e-9:
+            raise NodeConfigError(
+                f"odom_rate: {self.odom_rate:g} not accepted; give at most 1/dt = "
+                f"{1.0 / self.delays.dt:g} Hz, or 0 for every step"
+            )
+        self.odom_latency_steps = round(self.odom_latency / self.delays.dt)
+        self.link_delay, self.link_jitter = p["link_delay"], p["link_jitter"]
         self.use_stamped = p["use_stamped_cmd"]
         self.odom_frame, self.base_frame = p["odom_frame"], p["base_frame"]
         self.lockstep_timeout, self.hold_policy = p["lockstep_timeout"], p["hold_policy"]
@@ -204,7 +275,26 @@ class SimulatorNode(Node):
         self._applied.header.frame_id = self.base_frame
         self._clock_msg = ClockMsg()
 
+    @property
+    def link_active(self) -> bool:
+        """Whether received commands are held back by the link (realtime only)."""
+        return self.mode == "realtime" and (self.link_delay > 0.0 or self.link_jitter > 0.0)
+
     def _on_cmd(self, msg: Twist | TwistStamped) -> None:
+        if self.link_active:
+            hold = self.link_delay + abs(self._link_rng.uniform(-1.0, 1.0)) * self.link_jitter
+            self._link_seq += 1
+            heapq.heappush(self._link, (time.monotonic() + hold, self._link_seq, msg))
+            return
+        self._take_cmd(msg)
+
+    def release_link(self, now: float) -> float | None:
+        """Hand the commands whose link hold-back has passed to the plant; the next release."""
+        while self._link and self._link[0][0] <= now:
+            self._take_cmd(heapq.heappop(self._link)[2])
+        return self._link[0][0] if self._link else None
+
+    def _take_cmd(self, msg: Twist | TwistStamped) -> None:
         twist = msg.twist if self.use_stamped else msg
         u = twist_vector(twist, self.system.m, self._incoming)
         if not np.isfinite(u).all():
@@ -213,7 +303,10 @@ class SimulatorNode(Node):
                 "cmd_vel: non-finite command rejected", throttle_duration_sec=1.0
             )
             return
-        if self.use_stamped and step_of(msg.header.stamp, self.dt_ns) < self.plant.k:
+        if self.stamp_queue is not None:
+            if self.stamp_queue.receive(step_of(msg.header.stamp, self.dt_ns), u):
+                self.counters["too_late"] += 1
+        elif self.use_stamped and step_of(msg.header.stamp, self.dt_ns) < self.plant.k:
             self.counters["stale"] += 1
             return
         self.counters["commands"] += 1
@@ -227,11 +320,22 @@ class SimulatorNode(Node):
     def publish_state(self) -> None:
         """Publish odom and /clock for the current step (X_k at t_k); odom first, since the
         predictor's answer to it is what the lockstep loop waits for."""
-        ns = self.plant.k * self.dt_ns
-        raw = self._odom.write(ns, self.plant.x, self._applied_prev)
-        self.cmd_ready = False
-        self._published_at = time.perf_counter()
-        self.odom_pub.publish(raw)
+        k = self.plant.k
+        ns = k * self.dt_ns
+        if self._odom_every_step:
+            raw = self._odom.write(ns, self.plant.x, self._applied_prev)
+            self.cmd_ready = False
+            self._published_at = time.perf_counter()
+            self.odom_pub.publish(raw)
+        else:
+            if k >= round(self._odom_samples * self._odom_period):
+                self._odom_samples += 1
+                raw = self._odom.write(ns, self.plant.x, self._applied_prev)
+                self._odom_queue.append((k + self.odom_latency_steps, raw))
+            self.cmd_ready = False
+            self._published_at = time.perf_counter()
+            while self._odom_queue and self._odom_queue[0][0] <= k:
+                self.odom_pub.publish(self._odom_queue.popleft()[1])
         if self.publish_clock:
             set_stamp(self._clock_msg.clock, ns)
             self.clock_pub.publish(self._clock_msg)
@@ -298,6 +402,14 @@ class SimulatorNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
+        if self.summary_file and not self.done and self._ticks + self.plant.k > 0:
+            self.write_summary(
+                "running",
+                steps=self.plant.k,
+                ticks=self._ticks,
+                missed_ticks=self._missed_ticks,
+                counters=dict(self.counters),
+            )
 
     # -- start-up ----------------------------------------------------------------------------
     def peers_ready(self) -> bool:
@@ -343,6 +455,8 @@ def spin(node: Node) -> None:
             f"delays={list(node.delays.seconds)} s, T={node.T:g} s, x0={node.x0.tolist()}"
         )
         node.write_summary("ready")
+        if node.mode == "lockstep" and (node.link_delay > 0.0 or node.link_jitter > 0.0):
+            node.get_logger().warn("link_delay / link_jitter act in realtime only; ignored")
         start = time.monotonic()
         node.publish_state()
         if node.mode == "lockstep":
@@ -386,12 +500,18 @@ def _realtime(node: SimulatorNode, executor: Any) -> None:
     node._ticks = 0
     due += period
     try:
+        release: float | None = None
         while not node.done and node.context.ok():
             now = time.monotonic()
+            if release is not None and now >= release:
+                release = node.release_link(now)
             if now < due:
-                msg = waiter.take(min(due - now, 0.01))
+                wake = due if release is None else min(due, release)
+                msg = waiter.take(min(wake - now, 0.01))
                 if msg is not None:
                     node._on_cmd(msg)
+                    if node.link_active:
+                        release = node._link[0][0]
                 waiter.service()
                 continue
             node.realtime_tick(now - due)

@@ -1,0 +1,70 @@
+"""Stamp-indexed delay queue (SPEC §6): input i of a command stamped s acts from s + D_i."""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from delay_comp_ros.core.delays import Delays, FloatArray
+from delay_comp_ros.core.loop import DelayLine
+
+
+class StampQueue(DelayLine):
+    """One queue per input, keyed by the step at which each command's input acts.
+
+    A command stamped at step j = round(s / dt) is taken by :meth:`receive`; input i then acts
+    from step j + d_i on, until a command with a later application step replaces it (the last
+    received if several share one). A command received after its application step for an input
+    is too late: it acts at once (from the step being applied next) unless a newer command
+    already acts on that input, in which case it is dropped. :meth:`push` (called by the plant)
+    returns what each input applies on step k; its argument is ignored, since the commands
+    arrive through :meth:`receive`.
+    """
+
+    def __init__(self, delays: Delays, initial_history: ArrayLike | None = None) -> None:
+        super().__init__(delays, initial_history)
+        m = delays.m
+        first = np.zeros(m) if initial_history is None else np.asarray(initial_history, float)
+        self.current = np.array(first, dtype=np.float64).reshape(m)
+        self._current_step = [-(2**62)] * m  # stamp step of the command acting on each input
+        self._queues: list[list[tuple[int, int, int, float]]] = [[] for _ in range(m)]
+        self._seq = 0
+        self._next_k = 0
+        self.too_late = 0
+        self.dropped = 0
+
+    def receive(self, j: int, u: FloatArray) -> bool:
+        """Take a command stamped at step j; True if it came too late for some input."""
+        late = False
+        self._seq += 1
+        for i, d in enumerate(self.delays.steps):
+            at = j + d
+            if at < self._next_k:
+                late = True
+                if j >= self._current_step[i]:
+                    self.current[i] = float(u[i])
+                    self._current_step[i] = j
+                else:
+                    self.dropped += 1
+            else:
+                heapq.heappush(self._queues[i], (at, self._seq, j, float(u[i])))
+        if late:
+            self.too_late += 1
+        return late
+
+    def push(self, k: int, u: FloatArray) -> FloatArray:
+        """What each input applies on step k (the argument u is not used)."""
+        for i, queue in enumerate(self._queues):
+            while queue and queue[0][0] <= k:
+                _, _, j, value = heapq.heappop(queue)
+                if j >= self._current_step[i]:
+                    self.current[i] = value
+                    self._current_step[i] = j
+        self._next_k = k + 1
+        return self.current.copy()
+
+    def pending(self) -> int:
+        """Queued entries (all inputs)."""
+        return sum(len(q) for q in self._queues)
