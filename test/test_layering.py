@@ -12,13 +12,14 @@ PACKAGE = Path(__file__).resolve().parents[1] / "delay_comp_ros"
 ALLOWED: dict[str, set[str]] = {
     "core": set(),
     "conventions": set(),
+    "physics": {"core", "conventions"},
     "recording": {"core", "conventions"},
-    "studies": {"core", "conventions", "recording"},
-    "nodes": {"core", "conventions", "recording"},
-    "cli": {"core", "conventions", "recording", "studies", "nodes"},
+    "studies": {"core", "conventions", "recording", "physics"},
+    "nodes": {"core", "conventions", "recording", "physics"},
+    "cli": {"core", "conventions", "recording", "studies", "nodes", "physics"},
 }
 #: layers that must run without ROS installed
-NO_RCLPY = ("core", "conventions", "recording", "studies")
+NO_RCLPY = ("core", "conventions", "recording", "studies", "physics")
 
 
 def layer_of(module: str) -> str:

@@ -22,6 +22,7 @@ SUBCOMMAND_MODULES = (
     "neural",
     "reproduce",
     "study",
+    "physics",
 )
 
 

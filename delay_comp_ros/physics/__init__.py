@@ -1,0 +1,1 @@
+"""Physics-engine plants behind the delay queues (a wheeled robot in PyBullet)."""
