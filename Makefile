@@ -12,7 +12,7 @@ REQS        := requirements/base.txt requirements/ros.txt requirements/dev.txt
 STAMP_REQS  := $(VENV)/.stamp-requirements
 STAMP_PKG   := $(VENV)/.stamp-package
 PKG         := delay_comp_ros
-EXES        := simulator_node predictor_node logger_node bag_player_node
+EXES        := simulator_node predictor_node logger_node bag_player_node command_buffer_node
 PYTEST_ARGS ?=
 DEMO_ARGS   ?=
 

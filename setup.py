@@ -40,6 +40,7 @@ setup(
             f"predictor_node = {PACKAGE}.nodes.predictor_node:main",
             f"logger_node = {PACKAGE}.nodes.logger_node:main",
             f"bag_player_node = {PACKAGE}.nodes.bag_player_node:main",
+            f"command_buffer_node = {PACKAGE}.nodes.command_buffer_node:main",
             f"delay-comp = {PACKAGE}.cli:main",
         ],
     },

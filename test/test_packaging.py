@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from conftest import Child
 
-EXES = ("simulator_node", "predictor_node", "logger_node")
+EXES = ("simulator_node", "predictor_node", "logger_node", "command_buffer_node")
 
 
 @pytest.fixture(scope="module")

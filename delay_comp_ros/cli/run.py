@@ -5,6 +5,12 @@ here override it. The logger starts first (when its module is installed), then t
 then the simulator, which waits for its subscribers before step 0. The episode ends when the
 simulator exits (t >= T); the predictor and the logger are then stopped with SIGINT (SIGTERM,
 then SIGKILL if they hang), and a summary of the recorded bag is printed.
+
+``--robots N`` runs N such stacks in one domain, robot r under the namespace ``/robot<r>`` (its
+/clock remapped to ``/robot<r>/clock``), each with its own bag ``<bag-name>_robot<r>``;
+``--param robot<r>/NODE:NAME:=VALUE`` overrides a key for one robot. ``--buffer B`` puts a
+command_buffer_node between the predictor (stamped commands, told D_i = B + the simulator's
+delays) and the simulator (plain Twist): docs/real-robot.md.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import math
 import subprocess
 import sys
 import tempfile
+import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -84,6 +91,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="extra parameter override, e.g. predictor_node:odom_timeout:=1.0",
     )
     p.add_argument("--keep-logs", action="store_true", help="keep the nodes' output files")
+    p.add_argument(
+        "--robots",
+        type=int,
+        default=0,
+        help="N stacks under the namespaces /robot1 .. /robotN in one domain (default 0: one "
+        "stack, no namespace)",
+    )
+    p.add_argument(
+        "--buffer",
+        type=float,
+        default=0.0,
+        help="B in s: a command_buffer_node releases the predictor's stamped commands at "
+        "stamp + B to the simulator (plain Twist); the predictor is told D_i = B + delays",
+    )
     p.set_defaults(func=run_stack)
 
 
@@ -159,6 +180,9 @@ class Plan:
     overrides: dict[str, dict[str, str]] = field(default_factory=dict)
     logger: bool = True
     bag_path: Path | None = None
+    namespace: str = ""
+    remaps: dict[str, list[str]] = field(default_factory=dict)
+    buffer: bool = False
 
     @property
     def sim(self) -> dict[str, Any]:
@@ -201,7 +225,76 @@ def make_plan(args: argparse.Namespace) -> Plan:
         node, name, value = _parse_param(text)
         ov.setdefault(node, {})[name] = value
     plan.overrides = ov
+    buffer = float(getattr(args, "buffer", 0.0) or 0.0)
+    if buffer:
+        add_buffer(plan, buffer)
     return plan
+
+
+def add_buffer(plan: Plan, buffer: float) -> None:
+    """A command_buffer_node between predictor and simulator; the predictor's delays + B."""
+    if not math.isfinite(buffer) or buffer < 0:
+        raise ConfigError(f"--buffer: {buffer!r} not accepted; give seconds >= 0")
+    ov = plan.overrides
+    delays = plan.value("simulator_node", "delays", None)
+    if isinstance(delays, str):
+        import yaml
+
+        delays = yaml.safe_load(delays)
+    if not isinstance(delays, list) or not delays:
+        raise ConfigError("--buffer: the simulator_node's delays are not known; give them")
+    told = [round(float(d) + buffer, 9) for d in delays]
+    ov.setdefault("predictor_node", {}).update(use_stamped_cmd="true", delays=_ros_value(told))
+    ov.setdefault("simulator_node", {})["use_stamped_cmd"] = "false"
+    buf = ov.setdefault("command_buffer_node", {})
+    buf.setdefault("buffer", _ros_value(float(buffer)))
+    buf.setdefault("system", str(plan.value("predictor_node", "system", "unicycle")))
+    sim_time = plan.value("predictor_node", "use_sim_time", False)
+    buf.setdefault("use_sim_time", _ros_value(sim_time in (True, "true", "True")))
+    plan.remaps["predictor_node"] = [f"{CMD_TOPIC}:={BUFFER_IN_TOPIC}"]
+    plan.remaps["command_buffer_node"] = [
+        f"{CMD_TOPIC}:={BUFFER_IN_TOPIC}",
+        f"cmd_vel_buffered:={CMD_TOPIC}",
+    ]
+    plan.buffer = True
+
+
+#: the predictor's stamped commands, on their way to the command buffer
+BUFFER_IN_TOPIC = "cmd_vel_stamped"
+
+
+def robot_plans(plan: Plan, n: int) -> list[Plan]:
+    """N copies of a plan, robot r under /robot<r> with its own bag and overrides."""
+    if n < 0 or n > 1000:
+        raise ConfigError(f"--robots: {n!r} not accepted; give 0 (one stack) .. 1000")
+    if n == 0:
+        return [plan]
+    plans = []
+    for r in range(1, n + 1):
+        label = f"robot{r}"
+        ov = {node: dict(values) for node, values in plan.overrides.items() if "/" not in node}
+        for node, values in plan.overrides.items():
+            prefix, _, name = node.partition("/")
+            if prefix == label:
+                ov.setdefault(name, {}).update(values)
+        bag_path = None
+        if plan.logger and plan.bag_path is not None:
+            bag_path = plan.bag_path.with_name(f"{plan.bag_path.name}_{label}")
+            ov["logger_node"]["bag_name"] = bag_path.name
+        remaps = {node: list(items) for node, items in plan.remaps.items()}
+        plans.append(
+            Plan(
+                plan.config,
+                plan.params,
+                ov,
+                plan.logger,
+                bag_path,
+                namespace="/" + label,
+                remaps=remaps,
+                buffer=plan.buffer,
+            )
+        )
+    return plans
 
 
 def node_command(exe: str, plan: Plan, summary: Path | None = None) -> list[str]:
@@ -216,6 +309,10 @@ def node_command(exe: str, plan: Plan, summary: Path | None = None) -> list[str]
     ]
     for name, value in plan.overrides.get(exe, {}).items():
         cmd += ["-p", f"{name}:={value}"]
+    if plan.namespace:
+        cmd += ["-r", f"__ns:={plan.namespace}", "-r", f"/clock:={plan.namespace}/clock"]
+    for remap in plan.remaps.get(exe, []):
+        cmd += ["-r", remap]
     if summary is not None:
         cmd += ["-p", f"summary_file:={summary}"]
     return cmd
@@ -232,44 +329,69 @@ def episode_timeout(plan: Plan, given: float) -> float:
 def run_stack(args: argparse.Namespace) -> int:
     """Start the nodes, wait for the episode, stop them, print the summary."""
     plan = make_plan(args)
+    plans = robot_plans(plan, int(getattr(args, "robots", 0) or 0))
     env = ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix="delay_comp_run_"))
-    procs: dict[str, NodeProcess] = {}
+    stacks = [Stack(p, log_dir / p.namespace.strip("/") if p.namespace else log_dir) for p in plans]
     print(
         f"delay-comp run: {plan.config} (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
-        f"node output in {log_dir})",
+        f"{len(stacks)} stack(s), node output in {log_dir})",
         flush=True,
     )
-    result: dict[str, Any] = {}
     code = 0
     shm_before = shm_files()
     try:
-        code = _run_nodes(plan, env, log_dir, procs, args, result)
+        code = _run_stacks(stacks, env, args)
     finally:
-        for exe in ("predictor_node", "logger_node", "simulator_node"):
-            if exe in procs:
-                rc = procs[exe].stop()
-                result.setdefault("exit_codes", {})[exe] = rc
+        for exe in ("predictor_node", "command_buffer_node", "logger_node", "simulator_node"):
+            for stack in stacks:
+                if exe in stack.procs:
+                    rc = stack.procs[exe].stop()
+                    stack.result.setdefault("exit_codes", {})[exe] = rc
         cleanup_shm(shm_before)
     if code == 0:
-        for exe, rc in result.get("exit_codes", {}).items():
-            if rc != 0:
-                print(
-                    f"delay-comp run: {exe} exited with {rc}:\n{procs[exe].tail()}", file=sys.stderr
-                )
-                code = 1
+        for stack in stacks:
+            for exe, rc in stack.result.get("exit_codes", {}).items():
+                if rc != 0:
+                    print(
+                        f"delay-comp run: {_label(stack.plan)}{exe} exited with {rc}:\n"
+                        f"{stack.procs[exe].tail()}",
+                        file=sys.stderr,
+                    )
+                    code = 1
     if code == 0:
-        result.update(summarise(plan, result))
-        print_summary(result)
+        for stack in stacks:
+            stack.result.update(summarise(stack.plan, stack.result))
+            if stack.plan.namespace:
+                stack.result["namespace"] = stack.plan.namespace
+                print(f"robot {stack.plan.namespace}")
+            print_summary(stack.result)
         if args.json:
-            args.json.write_text(json.dumps(result, indent=2, default=str) + "\n")
+            out = (
+                stacks[0].result
+                if len(stacks) == 1 and not plans[0].namespace
+                else {"robots": [s.result for s in stacks]}
+            )
+            args.json.write_text(json.dumps(out, indent=2, default=str) + "\n")
     if not args.keep_logs and code == 0:
-        for proc in procs.values():
-            proc.log_path.unlink(missing_ok=True)
-            if proc.summary_path is not None:
-                proc.summary_path.unlink(missing_ok=True)
+        for stack in stacks:
+            for proc in stack.procs.values():
+                proc.log_path.unlink(missing_ok=True)
+                if proc.summary_path is not None:
+                    proc.summary_path.unlink(missing_ok=True)
+            _rmdir(stack.log_dir)
         _rmdir(log_dir)
     return code
+
+
+@dataclass
+class Stack:
+    """One robot's nodes: its plan, its processes, its figures."""
+
+    plan: Plan
+    log_dir: Path
+    procs: dict[str, NodeProcess] = field(default_factory=dict)
+    result: dict[str, Any] = field(default_factory=dict)
 
 
 def _rmdir(path: Path) -> None:
@@ -328,6 +450,54 @@ def _fail(message: str, proc: NodeProcess) -> int:
     return 2 if proc.proc.poll() == 2 else 1
 
 
+def _run_stacks(stacks: list[Stack], env: dict[str, str], args: argparse.Namespace) -> int:
+    """Start every stack's logger, predictor (and buffer), then the simulators; wait for all."""
+    startup = 60.0 + 5.0 * len(stacks)
+    for stack in stacks:
+        stack.log_dir.mkdir(parents=True, exist_ok=True)
+        plan, procs = stack.plan, stack.procs
+        if plan.logger:
+            _start("logger_node", plan, env, stack.log_dir, procs)
+        _start("predictor_node", plan, env, stack.log_dir, procs)
+        if plan.buffer:
+            _start("command_buffer_node", plan, env, stack.log_dir, procs)
+    for stack in stacks:
+        procs = stack.procs
+        for exe, state in (
+            ("logger_node", "recording"),
+            ("predictor_node", "ready"),
+            ("command_buffer_node", "ready"),
+        ):
+            if exe in procs and procs[exe].wait_summary(in_state(state), startup) is None:
+                return _fail(f"{_label(stack.plan)}{exe} did not start", procs[exe])
+        if "logger_node" in procs:
+            _wait_logger_matched(procs["logger_node"], PREDICTOR_TOPICS, 10.0)
+    if len(stacks) == 1:
+        stack = stacks[0]
+        return _run_nodes(stack.plan, env, stack.log_dir, stack.procs, args, stack.result)
+    for stack in stacks:
+        _start("simulator_node", stack.plan, env, stack.log_dir, stack.procs)
+    # Each stack is wound down as soon as its simulator is done (its predictor stopped at once).
+    pending = list(stacks)
+    deadline = time.monotonic() + episode_timeout(stacks[0].plan, args.timeout)
+    while pending and time.monotonic() < deadline:
+        for stack in list(pending):
+            sim = stack.procs["simulator_node"]
+            if sim.proc.poll() is not None or in_state("done")(sim.summary() or {}):
+                pending.remove(stack)
+                code = _run_nodes(stack.plan, env, stack.log_dir, stack.procs, args, stack.result)
+                if code:
+                    return code
+        time.sleep(0.01)
+    for stack in pending:
+        return _fail("the episode did not end in time", stack.procs["simulator_node"])
+    return 0
+
+
+def _label(plan: Plan) -> str:
+    return plan.namespace.strip("/") + "/" if plan.namespace else ""
+
+
 def _run_nodes(
     plan: Plan,
     env: dict[str, str],
@@ -336,18 +506,9 @@ def _run_nodes(
     args: argparse.Namespace,
     result: dict[str, Any],
 ) -> int:
-    startup = 60.0
-    # Logger and predictor start together (their imports dominate start-up); the simulator
-    # starts once both are up and waits for its subscribers before step 0.
-    logger = _start("logger_node", plan, env, log_dir, procs) if plan.logger else None
-    predictor = _start("predictor_node", plan, env, log_dir, procs)
-    if logger is not None and logger.wait_summary(in_state("recording"), startup) is None:
-        return _fail("logger_node did not start", logger)
-    if predictor.wait_summary(in_state("ready"), startup) is None:
-        return _fail("predictor_node did not start", predictor)
-    if logger is not None:
-        _wait_logger_matched(logger, PREDICTOR_TOPICS, 10.0)
-    sim = _start("simulator_node", plan, env, log_dir, procs)
+    """Start the simulator (unless started), wait for its episode, stop the others."""
+    predictor = procs["predictor_node"]
+    sim = procs.get("simulator_node") or _start("simulator_node", plan, env, log_dir, procs)
     done = sim.wait_summary(in_state("done"), episode_timeout(plan, args.timeout))
     if done is None:
         return _fail("the episode did not end in time (or the simulator failed)", sim)
@@ -360,6 +521,10 @@ def _run_nodes(
         sim_rc = sim.stop()
     result["exit_codes"] = {"simulator_node": sim_rc, "predictor_node": predictor.proc.returncode}
     result.update(episode_figures(done))
+    if "command_buffer_node" in procs:
+        buffer = procs["command_buffer_node"]
+        result["buffer_counters"] = dict((buffer.summary() or {}).get("counters") or {})
+        result["exit_codes"]["command_buffer_node"] = buffer.stop()
     if sim_rc != 0:
         return _fail(f"simulator_node exited with {sim_rc}", sim)
     if plan.logger:
@@ -415,13 +580,21 @@ def odom_states(msgs: list[Any]) -> np.ndarray:
 def summarise(plan: Plan, result: dict[str, Any]) -> dict[str, Any]:
     """Final |X|, trajectory L2, max realised prediction error from the bag (``read_run``)."""
     from delay_comp_ros.core.metrics import trajectory_l2
-    from delay_comp_ros.recording.run import read_run
+    from delay_comp_ros.recording.run import TopicNames, read_run
 
     out: dict[str, Any] = {}
     if plan.bag_path is None or not plan.bag_path.exists():
         out["final_norm"] = result.get("final_norm_log")
         return out
-    run = read_run(plan.bag_path, require=())
+    names = TopicNames()
+    if plan.namespace:
+        names = TopicNames(
+            **{
+                role: plan.namespace + getattr(names, role)
+                for role in ("odom", "cmd", "applied", "status")
+            }
+        )
+    run = read_run(plan.bag_path, names, require=())
     xs = run.odom.values
     dt = float(plan.value("simulator_node", "dt", DT))
     out.update(
