@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from delay_comp_ros.cli.plant import add_plant_arguments, factory_from_args
 from delay_comp_ros.core import defaults
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import PREDICTORS, SYSTEMS
@@ -55,6 +56,21 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="random seed of the disturbance")
     p.add_argument(
+        "--odom-period", type=float, default=0.0, help="s between odometry samples (0 = every step)"
+    )
+    p.add_argument(
+        "--odom-latency", type=float, default=0.0, help="s from a sample to the predictor (0)"
+    )
+    p.add_argument(
+        "--trigger",
+        choices=("odom", "timer"),
+        default="odom",
+        help="control step per odometry sample (odom, default) or every dt (timer)",
+    )
+    p.add_argument(
+        "--max-odom-age", type=float, default=0.5, help="timer: oldest sample used, s (0.5)"
+    )
+    p.add_argument(
         "--dx",
         type=float,
         default=defaults.DX,
@@ -76,6 +92,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         noise=args.noise,
         seed=args.seed,
         dx=args.dx,
+        odom_period=getattr(args, "odom_period", 0.0),
+        odom_latency=getattr(args, "odom_latency", 0.0),
+        trigger=getattr(args, "trigger", "odom"),
+        max_odom_age=getattr(args, "max_odom_age", 0.5),
     )
 
 
@@ -87,6 +107,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Run one closed-loop simulation offline and print its summary.",
     )
     add_scenario_arguments(p)
+    add_plant_arguments(p)
     p.add_argument("--csv", type=Path, help="write one row per step")
     p.add_argument("--json", type=Path, help="write the summary")
     p.add_argument(
@@ -131,7 +152,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             raise ConfigError(
                 f"output: folder {path.parent} does not exist; create it or choose another path"
             )
-    result = simulate(scenario)
+    result = simulate(scenario, plant_factory=factory_from_args(args))
     system = make_system(scenario.system)
     summary: dict[str, Any] = {"scenario": scenario.to_dict(), **result.summary()}
     if args.csv:
@@ -167,4 +188,7 @@ def print_summary(summary: dict[str, Any]) -> None:
     print(f"  final |X|                 {summary['final_norm']:.3e}")
     errs = ", ".join(f"P{i + 1}: {e:.3e}" for i, e in enumerate(summary["max_prediction_error"]))
     print(f"  max prediction error      {errs}")
+    if "max_realised_error" in summary:
+        real = ", ".join(f"e{i + 1}: {e:.3e}" for i, e in enumerate(summary["max_realised_error"]))
+        print(f"  max realised error        {real} ({summary['controlled_steps']} steps sent)")
     print(f"  steps / wall time         {summary['steps']} / {summary['wall_time_s']:.3f} s")

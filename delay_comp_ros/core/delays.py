@@ -103,19 +103,25 @@ class CommandHistory:
     """
 
     def __init__(
-        self, delays: Delays, initial: ArrayLike | None = None, capacity: int = 4096
+        self,
+        delays: Delays,
+        initial: ArrayLike | None = None,
+        capacity: int = 4096,
+        keep: int = 0,
     ) -> None:
         self.delays = delays
         self.length = delays.max_steps
-        self._buf = np.empty((self.length + max(capacity, 1), delays.m))
+        self.keep = max(int(keep), 0)  # steps kept beyond d_m, for span() (measurement delay)
+        self._buf = np.empty((self.length + self.keep + max(capacity, 1), delays.m))
         self._buf[: self.length] = initial_history_array(initial, delays)
         self._pos = self.length  # row where the command of step `next_step` goes
         self.next_step = 0
 
     def _append(self, u: FloatArray) -> None:
         if self._pos == self._buf.shape[0]:
-            self._buf[: self.length] = self._buf[self._pos - self.length : self._pos]
-            self._pos = self.length
+            kept = self.length + self.keep
+            self._buf[:kept] = self._buf[self._pos - kept : self._pos]
+            self._pos = kept
         self._buf[self._pos] = u
         self._pos += 1
         self.next_step += 1
@@ -123,7 +129,7 @@ class CommandHistory:
     def fill_to(self, k: int) -> int:
         """Hold the last command for steps next_step .. k-1; return how many steps were filled."""
         missing = k - self.next_step
-        held = min(missing, self.length + 1)  # beyond d_m steps the window is all the held value
+        held = min(missing, self.length + self.keep + 1)  # beyond: all the held value
         self.next_step += max(missing - held, 0)
         for _ in range(max(held, 0)):
             self._append(self._buf[self._pos - 1].copy())
@@ -151,3 +157,14 @@ class CommandHistory:
     def last(self) -> FloatArray:
         """The most recent command (or the initial history's last row)."""
         return self._buf[self._pos - 1]
+
+    def span(self, start: int, stop: int) -> FloatArray:
+        """The (stop - start, m) commands of steps start .. stop-1 (a view; stop <= next_step,
+        start >= next_step - d_m - keep)."""
+        first = self._pos - (self.next_step - start)
+        if stop > self.next_step or start > stop or first < 0:
+            raise ValueError(
+                f"history holds steps {self.next_step - self.length - self.keep} .. "
+                f"{self.next_step - 1}, asked for {start} .. {stop - 1}"
+            )
+        return self._buf[first : first + (stop - start)]

@@ -15,6 +15,7 @@ from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import RealisedErrors
 from delay_comp_ros.core.safety import CommandLimiter, CommandLimits
 from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.timing import carry, grid_step
 
 FloatArray = NDArray[np.float64]
 
@@ -33,6 +34,7 @@ class Step:
     limited: bool = False
     nonfinite: bool = False
     resumed: bool = False
+    x: FloatArray | None = None  # the state the prediction started from (X^(t_k) when carried)
 
     def __iter__(self) -> Iterator[Any]:
         return iter((self.u, self.prediction))
@@ -42,7 +44,9 @@ class PredictorFeedback:
     """Predictor feedback u_i,k = kappa_i(P_i,k, t_k + D_i), keeping its own command history.
 
     ``step`` is the one control step of the offline loop and of the predictor node: realised
-    errors, prediction, command safety, command history.
+    errors, prediction, command safety, command history. ``step_measured`` is the same step
+    from odometry stamped t_m <= t_k, carried to t_k first (SPEC §6); ``lookback`` is the
+    largest t_k - t_m it must carry over, in steps.
     """
 
     def __init__(
@@ -53,8 +57,10 @@ class PredictorFeedback:
         predictor: Predictor,
         initial_history: ArrayLike | None = None,
         limits: CommandLimits | None = None,
+        lookback: int = 0,
     ) -> None:
         self.system, self.controller, self.delays = system, controller, delays
+        self.lookback = max(int(lookback), 0)
         self.predictor = predictor
         self.initial_history = initial_history
         self.limiter = CommandLimiter(
@@ -64,24 +70,45 @@ class PredictorFeedback:
 
     def reset(self) -> None:
         """Start a new episode: the initial command history, no predictions, no pending command."""
-        self.history = CommandHistory(self.delays, self.initial_history)
+        self.history = CommandHistory(self.delays, self.initial_history, keep=self.lookback)
         self.limiter.reset(self.history.last())
-        self.realised = RealisedErrors(self.delays, self.system.n)
+        self.predictor.reset()  # a predictor's own state (equalized: commands not yet sent)
+        self.realised = RealisedErrors(self.delays, self.system.n, self.lookback)
         self._sent_between: FloatArray | None = None
 
     def step(self, x: FloatArray, k: int) -> Step:
         """Predict from the state measured at step k, compute the safe u_k and record it."""
+        resumed = self._resume(k)
+        errors = self.realised.measure(x, k).copy()
+        return self._control(x, k, errors, resumed)
+
+    def step_measured(self, x_m: FloatArray, t_m: float, k: int, new: bool = True) -> Step:
+        """The step at t_k from X(t_m), t_m <= t_k: carried to t_k, then as ``step``. The
+        realised errors are measured at the sample when it is ``new`` and on the grid."""
+        resumed = self._resume(k)
+        self.history.window(k)  # the held commands of skipped steps, as the plant holds them
+        x = carry(self.system, self.delays, self.history, x_m, t_m, k)
+        j_m, rest = grid_step(t_m, self.delays.dt)
+        if new and rest == 0.0 and j_m <= k:
+            errors = self.realised.measure(np.asarray(x_m, dtype=np.float64), j_m).copy()
+        else:
+            errors = np.full(self.delays.m, np.nan)
+        return self._control(x, k, errors, resumed)
+
+    def _resume(self, k: int) -> bool:
         resumed = self._sent_between is not None
         if self._sent_between is not None:
             if self.history.next_step < k:  # the plant applies it from the first missing step
                 self.history.record(self.history.next_step, self._sent_between)
             self._sent_between = None
-        errors = self.realised.measure(x, k).copy()
+        return resumed
+
+    def _control(self, x: FloatArray, k: int, errors: FloatArray, resumed: bool) -> Step:
         u, prediction = self.predictor.control(x, k, self.history)
         safe = self.limiter.apply(np.asarray(u, dtype=np.float64))
         self.history.record(k, safe.u)
         self.realised.store(np.asarray(prediction.P, dtype=np.float64), k)
-        return Step(safe.u, prediction, errors, safe.limited, safe.nonfinite, resumed)
+        return Step(safe.u, prediction, errors, safe.limited, safe.nonfinite, resumed, x)
 
     def send_between(self, u: ArrayLike) -> None:
         """A command sent outside a control step (a zero after an odometry timeout): the next

@@ -15,9 +15,9 @@ FloatArray = NDArray[np.float64]
 class RealisedErrors:
     """Each P_i is kept at the step it predicts, k + d_i, and compared with X when that comes."""
 
-    def __init__(self, delays: Delays, n: int) -> None:
+    def __init__(self, delays: Delays, n: int, lookback: int = 0) -> None:
         self.steps = delays.steps
-        self._ring = delays.max_steps + 1
+        self._ring = delays.max_steps + 1 + max(int(lookback), 0)  # lookback: late measurements
         self._pred = np.full((delays.m, self._ring, n), np.nan)
         self._pred_k = np.full((delays.m, self._ring), -1, dtype=np.int64)
         self.errors = np.full(delays.m, np.nan)  # e_i at the last measured step

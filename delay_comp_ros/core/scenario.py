@@ -6,11 +6,15 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from delay_comp_ros.core import references as refs
+from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.defaults import DT, DX
 from delay_comp_ros.core.defaults import T as T_END
 from delay_comp_ros.core.delays import Delays, validate_dt
 from delay_comp_ros.core.errors import ConfigError
-from delay_comp_ros.core.registry import PREDICTORS, make_controller, make_system
+from delay_comp_ros.core.references import Reference
+from delay_comp_ros.core.registry import PREDICTORS, make_controller, make_guided, make_system
+from delay_comp_ros.core.timing import TRIGGERS, OdomSchedule
 
 __all__ = ["ConfigError", "Scenario"]
 
@@ -43,6 +47,13 @@ class Scenario:
     seed: int = 0
     dx: float = DX
     options: dict[str, Any] = field(default_factory=dict)
+    goal: tuple[float, ...] | None = None  # x, y, theta: regulate to this pose (docs/goals.md)
+    reference: str | None = None  # figure8[,size[,speed]], circle[,radius[,speed]] or a CSV
+    goal_law: str = "polar"  # the goal's law: polar or pomet
+    odom_period: float = 0.0  # s between odometry samples (0 = every step; docs/timing.md)
+    odom_latency: float = 0.0  # s from a sample to its arrival at the predictor
+    trigger: str = "odom"  # odom: one step per sample at its stamp; timer: a step every dt
+    max_odom_age: float = 0.5  # timer: samples older than this at a step are not used (s)
 
     def __post_init__(self) -> None:
         sys_ = make_system(self.system)
@@ -67,11 +78,46 @@ class Scenario:
                 f"noise: {self.noise!r} not accepted; give an amplitude >= 0 (0 = off)"
             )
         Delays(self.delays, self.dt)  # validates multiples of dt and the order
+        if self.goal is not None:
+            self.goal = _floats("goal", self.goal, 3)
+        if self.goal is not None and self.reference is not None:
+            raise ConfigError("goal: given with a reference; give one of goal and reference")
+        if self.goal is not None or self.reference is not None:
+            self.make_controller()  # validates the reference, the law and the system
+        self._check_timing()
+
+    def _check_timing(self) -> None:
+        if self.trigger not in TRIGGERS:
+            raise ConfigError(
+                f"trigger: {self.trigger!r} not accepted; give one of {', '.join(TRIGGERS)}"
+            )
+        schedule = OdomSchedule(self.dt, self.odom_period, self.odom_latency)
+        if self.trigger == "odom" and schedule.latency_steps:
+            raise ConfigError(
+                f"odom_latency: {self.odom_latency!r} not accepted with trigger 'odom' (its step "
+                "is the odometry's stamp); give trigger 'timer'"
+            )
+        if not math.isfinite(self.max_odom_age) or self.max_odom_age <= 0:
+            raise ConfigError(f"max_odom_age: {self.max_odom_age!r} not accepted; give seconds > 0")
 
     @property
     def n_steps(self) -> int:
         """Number of control steps in [0, T)."""
         return round(self.T / self.dt)
+
+    def make_reference(self) -> Reference | None:
+        """The goal or timed reference the scenario names, or None."""
+        if self.goal is not None:
+            return refs.goal(*self.goal)
+        return refs.parse_reference(self.reference) if self.reference is not None else None
+
+    def make_controller(self) -> Controller:
+        """The controller, with the goal or reference if one is given."""
+        system = make_system(self.system)
+        reference = self.make_reference()
+        if reference is None:
+            return make_controller(self.controller, system)
+        return make_guided(self.controller, system, reference, self.goal_law)
 
     def make_delays(self) -> Delays:
         """The validated delays."""

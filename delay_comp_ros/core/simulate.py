@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,9 +17,10 @@ from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
 from delay_comp_ros.core.metrics import prediction_errors, trajectory_l2, trajectory_l2_published
 from delay_comp_ros.core.predictors import Predictor
-from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
+from delay_comp_ros.core.registry import make_predictor, make_system
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.timing import MeasurementBuffer, OdomSchedule, OdomStream, lookback_steps
 
 FloatArray = NDArray[np.float64]
 
@@ -44,6 +46,9 @@ class SimResult:
     def summary(self) -> dict[str, Any]:
         """SPEC §5 figures of the run."""
         errors = self.prediction_errors()
+        controlled = self.extra.get("controlled")
+        if controlled is not None:  # steps that sent no command made no prediction
+            errors = [e[controlled[: e.size]] for e in errors]
         out: dict[str, Any] = {
             "l2": trajectory_l2(self.x, self.delays.dt),
             "l2_published_convention": trajectory_l2_published(self.x),
@@ -54,13 +59,16 @@ class SimResult:
         }
         if self.iterations is not None and self.iterations.size:
             out["fixed_point_iterations_mean"] = float(self.iterations.mean())
+        if controlled is not None:
+            out["controlled_steps"] = int(controlled.sum())
+            out["max_realised_error"] = self.extra["max_realised_error"]
         return out
 
 
 def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
     """The parts a scenario names."""
     system = make_system(scenario.system)
-    controller = make_controller(scenario.controller, system)
+    controller = scenario.make_controller()
     delays = scenario.make_delays()
     options = {"dx": scenario.dx, **scenario.options}
     return (
@@ -76,16 +84,23 @@ def simulate(
     predictor: Predictor | None = None,
     progress: bool = False,
     plant_delays: Delays | None = None,
+    plant_factory: Callable[..., Any] | None = None,
 ) -> SimResult:
     """Run the closed loop step by step with PredictorFeedback and DelayedPlant.
+
+    ``plant_factory`` (default DelayedPlant, same arguments) builds another plant behind the
+    delays, e.g. a physics-engine robot (``delay_comp_ros.physics.plants.plant_factory``).
 
     ``plant_delays`` (default: the scenario's) are the plant's true delays, for mismatch studies;
     the predictor and the reported prediction errors use the scenario's.
     """
     system, controller, delays, default_predictor = build(scenario)
     predictor = predictor or default_predictor
+    schedule = OdomSchedule(delays.dt, scenario.odom_period, scenario.odom_latency)
+    if scenario.trigger != "odom" or not schedule.every_step:
+        return simulate_timed(scenario, predictor, schedule, progress, plant_delays)
     fb = PredictorFeedback(system, controller, delays, predictor, scenario.initial_history)
-    plant = DelayedPlant(
+    plant = (plant_factory or DelayedPlant)(
         system,
         plant_delays or delays,
         scenario.x0 or (),
@@ -113,6 +128,75 @@ def simulate(
     wall = time.perf_counter() - start
     t = np.arange(n_steps + 1, dtype=np.float64) * delays.dt
     return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None)
+
+
+def simulate_timed(
+    scenario: Scenario,
+    predictor: Predictor,
+    schedule: OdomSchedule,
+    progress: bool = False,
+    plant_delays: Delays | None = None,
+) -> SimResult:
+    """The closed loop with odometry on its own schedule (period, latency) and a trigger.
+
+    ``odom``: one control step per sample, at the sample's step. ``timer``: a control step
+    every dt from the latest sample that has arrived (t_m <= t_k, at most ``max_odom_age``
+    old), carried to t_k (``PredictorFeedback.step_measured``). A step without such a sample
+    sends nothing: the plant holds the last command (as the node and the simulator do), and its
+    row of P is NaN. ``extra``: ``controlled`` (steps with a command), ``max_realised_error``.
+    """
+    system, controller, delays, _ = build(scenario)
+    lookback = lookback_steps(scenario.max_odom_age, delays.dt)
+    fb = PredictorFeedback(
+        system, controller, delays, predictor, scenario.initial_history, lookback=lookback
+    )
+    plant = DelayedPlant(
+        system,
+        plant_delays or delays,
+        scenario.x0 or (),
+        scenario.initial_history,
+        scenario.noise,
+        scenario.seed,
+    )
+    n_steps = scenario.n_steps
+    xs = np.empty((n_steps + 1, system.n))
+    us, applied = np.empty((n_steps, system.m)), np.empty((n_steps, system.m))
+    ps = np.full((n_steps, system.m, system.n), np.nan)
+    iters = np.zeros(n_steps, dtype=np.int64)
+    controlled = np.zeros(n_steps, dtype=bool)
+    xs[0] = plant.x
+    stream, buffer = OdomStream(schedule), MeasurementBuffer()
+    predictor.warmup()
+    steps: Any = range(n_steps)
+    if progress:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc=f"simulate {scenario.predictor}", unit="step", mininterval=0.5)
+    dt = delays.dt
+    start = time.perf_counter()
+    for k in steps:
+        stream.sample(k, plant.x)
+        arrived = stream.due(k)
+        for t_m, x_m in arrived:
+            buffer.push(t_m, x_m)
+        sample = buffer.latest(k * dt, dt)
+        if scenario.trigger == "odom":
+            sample = sample if arrived and sample is not None and not sample.used else None
+        elif sample is not None and k * dt - sample.t > scenario.max_odom_age + 1e-9 * dt:
+            sample = None
+        if sample is None:
+            u = fb.history.last().copy()  # nothing sent: the plant holds the last command
+        else:
+            step = fb.step_measured(sample.x, sample.t, k, new=not sample.used)
+            sample.used = True
+            u, controlled[k] = step.u, True
+            ps[k], iters[k] = step.prediction.P, step.prediction.iterations
+        xs[k + 1] = plant.step(u)
+        us[k], applied[k] = u, plant.applied
+    wall = time.perf_counter() - start
+    t = np.arange(n_steps + 1, dtype=np.float64) * dt
+    extra = {"controlled": controlled, "max_realised_error": fb.realised.max.tolist()}
+    return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None, extra)
 
 
 @dataclass
@@ -189,6 +273,7 @@ def simulate_batch(
         us,
         applied,
         ps,
+        kernels.params_of(controller),
     )
     return BatchResult(xs, us, applied, ps, delays, time.perf_counter() - start)
 
