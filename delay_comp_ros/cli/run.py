@@ -463,12 +463,12 @@ def _run_stacks(stacks: list[Stack], env: dict[str, str], args: argparse.Namespa
             _start("command_buffer_node", plan, env, stack.log_dir, procs)
     for stack in stacks:
         procs = stack.procs
-        for exe, state in (
-            ("logger_node", "recording"),
-            ("predictor_node", "ready"),
-            ("command_buffer_node", "ready"),
+        for exe, states in (
+            ("logger_node", ("recording",)),
+            ("predictor_node", ("ready",)),
+            ("command_buffer_node", ("ready", "running")),
         ):
-            if exe in procs and procs[exe].wait_summary(in_state(state), startup) is None:
+            if exe in procs and procs[exe].wait_summary(in_state(*states), startup) is None:
                 return _fail(f"{_label(stack.plan)}{exe} did not start", procs[exe])
         if "logger_node" in procs:
             _wait_logger_matched(procs["logger_node"], PREDICTOR_TOPICS, 10.0)
