@@ -19,6 +19,7 @@ SUBCOMMAND_MODULES = (
     "bench",
     "run",
     "report",
+    "identify",
     "neural",
     "reproduce",
     "study",

@@ -25,6 +25,9 @@ from delay_comp_ros.conventions import (
     status_labels,
     yaw_quaternion,
 )
+from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import SimResult, build
 from delay_comp_ros.recording.run import bag_topic
 from delay_comp_ros.recording.writer import BagRecorder
 
@@ -109,6 +112,9 @@ def write_simulation_bag(
     cmd_skew_ns: int = 2,
     trailing_zero_cmd: bool = False,
     system: str | None = None,
+    odom_every: int = 1,
+    twist: bool = True,
+    storage: str = "mcap",
 ) -> Path:
     """Record an offline closed loop (core SimResult) as the stack would: odom, cmd_vel, ...
 
@@ -116,10 +122,13 @@ def write_simulation_bag(
     received ``cmd_skew_ns`` after its odometry (negative: before it, as two readers may);
     ``trailing_zero_cmd`` adds a zero command after the last step (a watchdog's); topics named
     in ``skip`` ('/odom', '/cmd_vel', ...) are left out; ``system`` (its name) goes into the
-    bag's custom data. Every input has its prediction_<i>, i = 1..m. Returns the bag path.
+    bag's custom data. Every input has its prediction_<i>, i = 1..m. ``odom_every`` N writes
+    the odometry of every N-th step only; ``twist=False`` leaves its twist zero (pose only); the
+    twist is ``result.extra['velocity']`` where given (a lagged plant), else the applied commands;
+    ``storage`` is 'mcap' or 'sqlite3'. Returns the bag path.
     """
     path = Path(path)
-    rec = BagRecorder(path, fsync=False)
+    rec = BagRecorder(path, fsync=False, storage=storage)
     if system is not None:
         rec.annotate("system", system)
     b = _Msgs(rec.typestore)
@@ -142,6 +151,9 @@ def write_simulation_bag(
     conns = {t: rec.add_topic(t, ty) for t, ty in kinds.items() if t not in skip}
     errors = result.prediction_errors()
     n_steps = result.u.shape[0]
+    velocity = np.asarray(getattr(result, "extra", {}).get("velocity", result.applied)) * (
+        1.0 if twist else 0.0
+    )
 
     def put(topic: str, log: int, make: Callable[..., bytes], *args: Any) -> None:
         if topic in conns:
@@ -151,14 +163,8 @@ def write_simulation_bag(
     for k in range(n_steps + 1):
         ns, log = k * dt_ns, 1_000_000_000 + k * wall_step_ns
         put(clock, log, b.clock, ns)
-        put(
-            odom,
-            log + 1,
-            b.odometry,
-            ns,
-            result.x[k],
-            result.applied[k - 1] if k else np.zeros(m),
-        )
+        if k % odom_every == 0 or k == n_steps:
+            put(odom, log + 1, b.odometry, ns, result.x[k], velocity[k - 1] if k else np.zeros(m))
         if k == n_steps:
             break
         put(applied, log + 2, b.twist_stamped, ns, result.applied[k])
@@ -187,3 +193,61 @@ def write_simulation_bag(
         )
     rec.close()
     return path
+
+
+class LaggedPlant(DelayedPlant):
+    """A DelayedPlant whose inputs pass a first-order lag after the delays (time constant tau_i).
+
+    On step k the plant moves with z_k = a z_{k-1} + (1 - a) u_{., k-d}, a_i = exp(-dt / tau_i),
+    held over the step (tau_i = 0: no lag); ``velocity`` is z_k.
+    """
+
+    def __init__(self, *args: Any, lag: Sequence[float] = (), **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        tau = np.broadcast_to(
+            np.asarray(lag if len(lag) else 0.0, dtype=np.float64), self.applied.shape
+        )
+        dt = self.delays.dt
+        self.a = np.where(tau > 0, np.exp(-dt / np.where(tau > 0, tau, 1.0)), 0.0)
+        self.velocity = np.zeros_like(self.applied)
+
+    def step(self, u: FloatArray) -> FloatArray:
+        """Delays, then the lag, then one step of the plant with the lagged inputs."""
+        self.applied = self.line.push(self.k, u)
+        self.velocity = self.a * self.velocity + (1.0 - self.a) * self.applied
+        x = self.system.step(self.x, self.velocity, self.delays.dt)
+        if self.noise > 0.0:
+            x = x + self.rng.uniform(-self.noise, self.noise, size=self.system.n) * self.delays.dt
+        self.x = np.asarray(x, dtype=np.float64)
+        self.k += 1
+        return self.x
+
+
+def simulate_lagged(scenario: Scenario, lag: Sequence[float]) -> SimResult:
+    """``core.simulate.simulate`` with a first-order lag of ``lag`` s on each plant input.
+
+    The predictor does not know the lag. ``extra['velocity']`` holds the lagged inputs.
+    """
+    system, controller, delays, predictor = build(scenario)
+    fb = PredictorFeedback(system, controller, delays, predictor, scenario.initial_history)
+    plant = LaggedPlant(
+        system,
+        delays,
+        scenario.x0 or (),
+        scenario.initial_history,
+        scenario.noise,
+        scenario.seed,
+        lag=lag,
+    )
+    n = scenario.n_steps
+    xs = np.empty((n + 1, system.n))
+    us, applied, vel = (np.empty((n, system.m)) for _ in range(3))
+    ps = np.empty((n, system.m, system.n))
+    xs[0] = plant.x
+    predictor.warmup()
+    for k in range(n):
+        u, prediction = fb.step(plant.x, k)
+        xs[k + 1] = plant.step(u)
+        us[k], applied[k], vel[k], ps[k] = u, plant.applied, plant.velocity, prediction.P
+    t = np.arange(n + 1, dtype=np.float64) * delays.dt
+    return SimResult(t, xs, us, applied, ps, delays, extra={"velocity": vel})

@@ -21,7 +21,7 @@ from delay_comp_ros.recording.storage import BagError, ensure_type, jazzy_typest
 class BagRecorder:
     """Write serialized messages into a new rosbag2 bag (MCAP, version 9) with real flushes."""
 
-    def __init__(self, path: Path | str, *, fsync: bool = True) -> None:
+    def __init__(self, path: Path | str, *, fsync: bool = True, storage: str = "mcap") -> None:
         self.path = Path(path)
         self.fsync = fsync
         self.typestore = jazzy_typestore()
@@ -29,7 +29,8 @@ class BagRecorder:
         self.written = 0
         self.flushed = 0
         self._conns: dict[str, Connection] = {}
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+        self._writer = Writer(self.path, version=9, storage_plugin=plugin)
         try:
             self._writer.open()
             self._flush_file()
@@ -64,7 +65,7 @@ class BagRecorder:
         if storage is None:
             return self.flushed
         try:
-            if storage.chunk.msgs:
+            if getattr(getattr(storage, "chunk", None), "msgs", None):
                 storage.close_chunk()
             self._flush_file()
         except OSError as err:
@@ -74,6 +75,8 @@ class BagRecorder:
 
     def _flush_file(self) -> None:
         storage: Any = self._writer.storage
+        if not hasattr(storage, "bio"):  # SQLite 3 storage: the database writes itself
+            return
         storage.bio.flush()
         if self.fsync:
             os.fsync(storage.bio.fileno())

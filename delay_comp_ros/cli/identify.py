@@ -1,0 +1,161 @@
+"""``delay-comp identify BAG``: each input's delay from a recording's commands and odometry.
+
+Reads cmd_vel (Twist or TwistStamped) and odom from a bag of the logger or of ``ros2 bag
+record`` (MCAP or SQLite 3), estimates per input the dead time (and with ``--lag`` a first-order
+lag), prints the fit and the uncertainty, and writes a parameter file for the simulator and
+predictor nodes (``--yaml``), a plot of the cost against the delay (``--plot``) and the figures
+as JSON (``--json``). A recording that does not excite an input, a bag that lacks a topic or a
+bad option: one line, exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from delay_comp_ros.cli.report import _floats
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.recording.identify import MAX_DELAY, MIN_FIT, Identification, InputEstimate
+from delay_comp_ros.recording.run import TopicNames, read_run
+from delay_comp_ros.recording.storage import BagError
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``identify``."""
+    p = sub.add_parser(
+        "identify",
+        help="identify each input's delay from a recording (commands and odometry)",
+        description="Estimate each input's dead time (optionally a first-order lag) from the "
+        "commands on cmd_vel and the odometry on odom: from the odometry's twist where it is "
+        "filled, else from the pose. Prints the fit and the uncertainty; writes a parameter "
+        "file with the delays for the simulator and predictor nodes.",
+    )
+    p.add_argument("bag", type=Path, help="bag folder (rosbag2, MCAP or SQLite 3 storage)")
+    p.add_argument(
+        "--topic",
+        action="append",
+        default=[],
+        metavar="ROLE=TOPIC",
+        help="remap a topic: odom or cmd (e.g. --topic odom=/robot/odom); repeatable",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("rosbags", "mcap"),
+        default="rosbags",
+        help="reader: rosbags AnyReader (default, MCAP and SQLite 3) or mcap + mcap_ros2",
+    )
+    p.add_argument(
+        "--source",
+        choices=("auto", "twist", "pose"),
+        default="auto",
+        help="what measures the inputs: the odometry's twist, its pose (yaw rate and speed "
+        "from consecutive poses), or auto (the twist where it is filled, default)",
+    )
+    p.add_argument("--lag", action="store_true", help="also fit a first-order lag per input")
+    p.add_argument(
+        "--max-delay",
+        type=float,
+        default=MAX_DELAY,
+        help=f"longest dead time searched, s (default {MAX_DELAY:g}, at most half the recording)",
+    )
+    p.add_argument(
+        "--min-fit",
+        type=float,
+        default=MIN_FIT,
+        help=f"lowest R^2 accepted as an identification (default {MIN_FIT:g})",
+    )
+    p.add_argument(
+        "--initial-history",
+        type=_floats,
+        default=None,
+        help="inputs applied before the first command, per input (default zeros)",
+    )
+    p.add_argument("--yaml", type=Path, help="write a parameter file with the delays here")
+    p.add_argument(
+        "--base",
+        type=Path,
+        default=None,
+        help="parameter file the --yaml output starts from (default: the paper scenario, "
+        "config/paper_scenario.yaml); its delays are replaced",
+    )
+    p.add_argument("--plot", type=Path, help="write a PNG of the cost against the delay")
+    p.add_argument("--json", type=Path, help="write the figures as JSON")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run_identify)
+
+
+def _error(message: str) -> int:
+    print(f"delay-comp identify: error: {message}", file=sys.stderr)
+    return 2
+
+
+def describe(e: InputEstimate, h: float) -> str:
+    """One line of figures for an identified input."""
+    lag = f", lag {e.lag:.4g} s" if e.lag > 0 else ""
+    limit = " (at the search limit: give --max-delay larger)" if e.at_limit else ""
+    lo, hi = e.interval
+    return (
+        f"  {e.label}: dead time {e.delay_fine:.4f} s ({e.steps} steps of {h:g} s){lag}, "
+        f"fit R^2 {e.fit:.4f}, +/- {e.std:.2g} s (95 %: {lo:.4f} .. {hi:.4f}), "
+        f"from the odometry {e.source}{limit}"
+    )
+
+
+def run_identify(args: argparse.Namespace) -> int:
+    """Read, identify, print and write; exit code 2 on bad input or missing excitation."""
+    from delay_comp_ros.recording.identify import identify, parameter_file, plot_costs
+
+    if not math.isfinite(args.max_delay) or args.max_delay <= 0:
+        return _error(f"--max-delay: {args.max_delay!r} not accepted; give seconds > 0")
+    try:
+        names = TopicNames.from_overrides(args.topic)
+        run = read_run(args.bag, names, require=("odom", "cmd"), backend=args.backend)
+    except BagError as err:
+        return _error(str(err))
+    result: Identification = identify(
+        run,
+        source=args.source,
+        max_delay=args.max_delay,
+        lag=args.lag,
+        initial=args.initial_history or (),
+        min_fit=args.min_fit,
+        seed=args.seed,
+    )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    if args.plot:
+        plot_costs(result, args.plot)
+    if result.reasons:
+        return _error("; ".join(result.reasons) + "; no delays identified")
+    if not args.quiet:
+        print(
+            f"identify: {args.bag}: {result.samples} odometry samples, commands every "
+            f"{result.h:g} s (times from {result.cmd_times})"
+        )
+        for e in result.inputs:
+            print(describe(e, result.h))
+    if args.yaml:
+        import yaml
+
+        from delay_comp_ros.cli.run import default_config
+
+        base_path = args.base or default_config()
+        try:
+            base = yaml.safe_load(base_path.read_text()) or {}
+            text, delays = parameter_file(result, base)
+        except (OSError, yaml.YAMLError) as err:
+            return _error(f"--base: {base_path} cannot be read: {err}")
+        except ConfigError as err:
+            return _error(f"the identified delays cannot configure the stack: {err}")
+        args.yaml.parent.mkdir(parents=True, exist_ok=True)
+        args.yaml.write_text(text)
+        if not args.quiet:
+            print(f"yaml: {args.yaml} (delays {list(delays)})")
+    if args.plot and not args.quiet:
+        print(f"plot: {args.plot}")
+    return 0
