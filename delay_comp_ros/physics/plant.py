@@ -19,6 +19,10 @@ from delay_comp_ros.physics.engine import World, model_path
 FloatArray = NDArray[np.float64]
 
 ODOMETRY = ("truth", "wheels")
+#: resolution of the wheel motors' rate setpoints, rad/s. The engine's contact solver turns
+#: differences at round-off level into differences of 1e-6 within a second, so commands equal
+#: to round-off (an odometry message's yaw quaternion and back) must give equal setpoints.
+SETPOINT_RESOLUTION = 1e-6
 
 
 def _in_range(name: str, value: float, low: float, high: float, give: str) -> float:
@@ -161,8 +165,10 @@ class PhysicsPlant:
         return float(np.mean(rates[:n])), float(np.mean(rates[n:]))
 
     def drive_wheels(self, u: FloatArray) -> None:
-        """Wheel rate targets for (omega, v) = u, each motor limited to max_wheel_torque."""
-        left, right = self.drive.wheel_speeds(float(u[0]), float(u[1]))
+        """Wheel rate targets for (omega, v) = u (to SETPOINT_RESOLUTION), each motor limited
+        to max_wheel_torque."""
+        rates = self.drive.wheel_speeds(float(u[0]), float(u[1]))
+        left, right = (round(r / SETPOINT_RESOLUTION) * SETPOINT_RESOLUTION for r in rates)
         joints = self.left + self.right
         targets = [left * self._sign[j] for j in self.left]
         targets += [right * self._sign[j] for j in self.right]
