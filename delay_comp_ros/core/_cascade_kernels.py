@@ -12,8 +12,18 @@ from numba import prange
 
 from delay_comp_ros.core.kernels import FUTURE_KAPPA, pair_of
 
-#: this instance's system one-step map, controller kappa, and whether numba caches on disk
-step_fn, kappa_fn, CACHE = pair_of(__name__)
+#: this instance's system one-step map, controller kappa, whether numba caches on disk, and
+#: whether kappa takes a parameter array (kappa_fn(x, t, params, out))
+step_fn, kappa_fn, CACHE, WITH_PARAMS = pair_of(__name__)
+
+if WITH_PARAMS:
+    kappa_p = kappa_fn
+else:
+
+    @numba.njit(cache=CACHE)
+    def kappa_p(x: Any, t: float, params: Any, out: Any) -> None:
+        """The 3-argument kappa kernel; params (empty) unused."""
+        kappa_fn(x, t, out)
 
 
 @numba.njit(cache=CACHE)
@@ -27,8 +37,10 @@ def cascade(
     p_out: Any,
     traj: Any,
     want_traj: bool,
+    params: Any,
 ) -> None:
-    """P_i for i = 1..m from x0 at t0; hist[L + j - d_l] is input l on prediction step j."""
+    """P_i for i = 1..m from x0 at t0; hist[L + j - d_l] is input l on prediction step j;
+    params: what kappa reads (empty for a 3-argument kernel)."""
     m = steps.size
     length = hist.shape[0]
     x = x0.copy()
@@ -40,7 +52,7 @@ def cascade(
     for i in range(m):
         for j in range(start, steps[i]):
             if i > 0 and mode == FUTURE_KAPPA:
-                kappa_fn(x, t0 + j * dt, kap)
+                kappa_p(x, t0 + j * dt, params, kap)
             for ll in range(m):
                 if ll < i:
                     u[ll] = kap[ll]
@@ -54,12 +66,12 @@ def cascade(
 
 
 @numba.njit(cache=CACHE)
-def commands(p: Any, t0: float, delays_s: Any, u_out: Any) -> None:
+def commands(p: Any, t0: float, delays_s: Any, u_out: Any, params: Any) -> None:
     """u_i = kappa_i(P_i, t0 + D_i)."""
     m = delays_s.size
     kap = np.empty(m)
     for i in range(m):
-        kappa_fn(p[i], t0 + delays_s[i], kap)
+        kappa_p(p[i], t0 + delays_s[i], params, kap)
         u_out[i] = kap[i]
 
 
@@ -74,11 +86,12 @@ def control_step(
     mode: int,
     p_out: Any,
     u_out: Any,
+    params: Any,
 ) -> None:
     """One whole control step: the cascade, then the commands."""
     dummy = np.empty((1, x0.size))
-    cascade(x0, t0, hist, steps, dt, mode, p_out, dummy, False)
-    commands(p_out, t0, delays_s, u_out)
+    cascade(x0, t0, hist, steps, dt, mode, p_out, dummy, False, params)
+    commands(p_out, t0, delays_s, u_out, params)
 
 
 @numba.njit(cache=CACHE, parallel=True)
@@ -95,8 +108,9 @@ def closed_loop(
     us: Any,
     applied: Any,
     ps: Any,
+    params: Any,
 ) -> None:
-    """B closed loops of N steps under the compiled predictor.
+    """B closed loops of N steps under the compiled predictor (kappa reading params).
 
     x0 (B, n); u_init (B, L, m) initial histories, L >= the longest delay of either the predictor
     (steps, delays_s) or the plant (plant_steps, which may differ: a delay mismatch);
@@ -125,8 +139,9 @@ def closed_loop(
                 ps[b, k],
                 dummy,
                 False,
+                params,
             )
-            commands(ps[b, k], t, delays_s, us[b, k])
+            commands(ps[b, k], t, delays_s, us[b, k], params)
             hist[k + length] = us[b, k]
             for ll in range(m):
                 ua[ll] = hist[k + length - plant_steps[ll], ll]

@@ -30,17 +30,24 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import numpy as np
+
 #: how undecided inputs 1..i-1 are filled on window i: along the prediction, or by zero
 FUTURE_KAPPA = 0
 FUTURE_ZERO = 1
 #: the kernels' source, run once per system/controller pair
 SOURCE = Path(__file__).with_name("_cascade_kernels.py")
-#: module name -> (step kernel, kappa kernel, whether numba caches it): see pair_of
-_PAIRS: dict[str, tuple[Any, Any, bool]] = {}
+#: the files a reference-reading kappa kernel calls into (part of the cache digest)
+REFERENCES = Path(__file__).with_name("references.py")
+#: module name -> (step kernel, kappa kernel, whether numba caches it, whether kappa takes a
+#: parameter array): see pair_of
+_PAIRS: dict[str, tuple[Any, Any, bool, bool]] = {}
+#: the parameter array passed to 3-argument kappa kernels (unused by them)
+NO_PARAMS = np.empty(0)
 
 
-def pair_of(module: str) -> tuple[Any, Any, bool]:
-    """(step_fn, kappa_fn, CACHE) of the cascade instance named ``module``."""
+def pair_of(module: str) -> tuple[Any, Any, bool, bool]:
+    """(step_fn, kappa_fn, CACHE, WITH_PARAMS) of the cascade instance named ``module``."""
     try:
         return _PAIRS[module]
     except KeyError:
@@ -62,6 +69,21 @@ def _reference(fn: Any) -> str | None:
     except (ImportError, AttributeError):
         return None
     return f"{module}:{name}" if found is fn else None
+
+
+def takes_params(fn: Any) -> bool:
+    """True for a kappa kernel of the form kappa(x, t, params, out)."""
+    py = getattr(fn, "py_func", fn)
+    try:
+        return len(inspect.signature(py).parameters) == 4
+    except (TypeError, ValueError):
+        return False
+
+
+def params_of(controller: Any) -> Any:
+    """The parameter array the compiled kernels pass to the controller's kappa kernel."""
+    params = getattr(controller, "kappa_params", None)
+    return NO_PARAMS if params is None else params
 
 
 def _defining_text(fn: Any) -> str:
@@ -118,12 +140,12 @@ def instantiate(step_fn: Any, kappa_fn: Any) -> ModuleType:
     refs = (_reference(step_fn), _reference(kappa_fn))
     cached = refs[0] is not None and refs[1] is not None
     if cached:
-        deps = _defining_text(step_fn) + _defining_text(kappa_fn)
+        deps = _defining_text(step_fn) + _defining_text(kappa_fn) + REFERENCES.read_text()
         digest = hashlib.sha1((repr(refs) + source + deps).encode()).hexdigest()[:16]
         name = f"delay_comp_cascade_{digest}"
     else:
         name = f"delay_comp_cascade_local_{id(step_fn):x}_{id(kappa_fn):x}"
-    _PAIRS[name] = (step_fn, kappa_fn, cached)
+    _PAIRS[name] = (step_fn, kappa_fn, cached, takes_params(kappa_fn))
     return _from_file(name, source) if cached else _in_memory(name, source)
 
 

@@ -6,21 +6,33 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from delay_comp_ros.core.controllers import Chain3Controller, Controller, Pomet
+from delay_comp_ros.core.controllers import (
+    Chain3Controller,
+    Controller,
+    GuidedController,
+    Pomet,
+)
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import (
+    EqualizedPredictor,
     ExactPredictor,
     FixedPointPredictor,
+    NoPredictor,
     Predictor,
     PublishedPredictor,
 )
+from delay_comp_ros.core.references import Reference
 from delay_comp_ros.core.systems import Chain3, System, Unicycle
 
 SYSTEMS: dict[str, Callable[[], System]] = {"unicycle": Unicycle, "chain3": Chain3}
-CONTROLLERS: dict[str, Callable[[], Controller]] = {"pomet": Pomet, "chain3": Chain3Controller}
-NUMERICAL_PREDICTORS = ("exact", "fixed_point", "published")
-NEURAL_PREDICTORS = ("fno", "deeponet", "deeponet_compact")
+CONTROLLERS: dict[str, Callable[[], Controller]] = {
+    "pomet": Pomet,
+    "chain3": Chain3Controller,
+    "guided": GuidedController,
+}
+NUMERICAL_PREDICTORS = ("exact", "fixed_point", "published", "none", "equalized")
+NEURAL_PREDICTORS = ("fno", "deeponet", "deeponet_compact", "fno_generic")
 PREDICTORS = NUMERICAL_PREDICTORS + NEURAL_PREDICTORS
 
 
@@ -97,6 +109,10 @@ def make_predictor(
         return ExactPredictor(system, controller, delays)
     if name == "published":
         return PublishedPredictor(system, controller, delays)
+    if name == "none":
+        return NoPredictor(system, controller, delays)
+    if name == "equalized":
+        return EqualizedPredictor(system, controller, delays)
     if name == "fixed_point":
         keys = ("dx", "tol", "max_iter")
         return FixedPointPredictor(
@@ -107,3 +123,21 @@ def make_predictor(
 
         return make_neural_predictor(name, system, controller, delays, **options)
     raise _unknown("predictor", name, PREDICTORS)
+
+
+def make_guided(
+    name: str | None,
+    system: System,
+    reference: Reference | None,
+    goal_law: str = "polar",
+    without: str = "origin",
+) -> GuidedController:
+    """The unicycle's controller with a goal or reference (``name``: pomet, guided or None)."""
+    if system.name != "unicycle" or (name or "pomet") not in ("pomet", "guided"):
+        raise ConfigError(
+            f"goal: not accepted with system {system.name!r}, controller {name!r}; goals and "
+            "references need the unicycle with controller pomet or guided"
+        )
+    controller = GuidedController(goal_law, without)
+    controller.set_reference(reference)
+    return controller
