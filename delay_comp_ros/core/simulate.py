@@ -98,7 +98,7 @@ def simulate(
     predictor = predictor or default_predictor
     schedule = OdomSchedule(delays.dt, scenario.odom_period, scenario.odom_latency)
     if scenario.trigger != "odom" or not schedule.every_step:
-        return simulate_timed(scenario, predictor, schedule, progress, plant_delays)
+        return simulate_timed(scenario, predictor, schedule, progress, plant_delays, plant_factory)
     fb = PredictorFeedback(system, controller, delays, predictor, scenario.initial_history)
     plant = (plant_factory or DelayedPlant)(
         system,
@@ -136,6 +136,7 @@ def simulate_timed(
     schedule: OdomSchedule,
     progress: bool = False,
     plant_delays: Delays | None = None,
+    plant_factory: Callable[..., Any] | None = None,
 ) -> SimResult:
     """The closed loop with odometry on its own schedule (period, latency) and a trigger.
 
@@ -150,7 +151,7 @@ def simulate_timed(
     fb = PredictorFeedback(
         system, controller, delays, predictor, scenario.initial_history, lookback=lookback
     )
-    plant = DelayedPlant(
+    plant = (plant_factory or DelayedPlant)(
         system,
         plant_delays or delays,
         scenario.x0 or (),
