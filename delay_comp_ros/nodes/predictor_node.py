@@ -18,6 +18,14 @@ Odometry faults (non-finite fields, a stamp that does not advance, a frame id ot
 ``odom_frame`` / ``base_frame``) are rejected and counted; after ``odom_timeout`` s (wall)
 without sane odometry one zero command is sent (and recorded in the history for the next step,
 since that is what the plant then applies), and the node resumes when sane data returns.
+
+With ``trigger: timer`` the node steps every dt on its own clock instead (/clock with
+``use_sim_time``, else ROS time; ``nodes/timebase.py``): at t_c = k dt it takes the latest sane
+odometry stamped t_m <= t_c, carries it to t_c with the commands acting on [t_m, t_c) (core
+``PredictorFeedback.step_measured``) and publishes the command stamped t_c. Odometry older
+than ``max_odom_age`` or stamped more than dt + ``future_tolerance`` ahead of the clock is
+rejected and counted; a clock that goes back restarts the command history (``clock_jumps``).
+Details: docs/timing.md.
 """
 
 from __future__ import annotations
@@ -33,9 +41,11 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from delay_comp_ros.conventions import (
+    CLOCK_TOPIC,
     CMD_TOPIC,
     DIAGNOSTICS_TOPIC,
     FLAG_GAP,
@@ -61,6 +71,7 @@ from delay_comp_ros.core.registry import (
 )
 from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.timing import TRIGGERS, MeasurementBuffer, lookback_steps
 from delay_comp_ros.nodes.convert import (
     OdometryWriter,
     OdomSample,
@@ -68,6 +79,7 @@ from delay_comp_ros.nodes.convert import (
     odom_sample,
     parse_odometry_cdr,
     set_stamp,
+    stamp_ns,
 )
 from delay_comp_ros.nodes.params import (
     BASE_FRAME_PARAM,
@@ -88,11 +100,14 @@ from delay_comp_ros.nodes.params import (
 from delay_comp_ros.nodes.spin import run_node, spin_waiting
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.supervision import Supervision
+from delay_comp_ros.nodes.timebase import ControlClock, TimerWaiter, spin_timer
 from delay_comp_ros.nodes.validation import warn_unknown_parameters
 
 QOS_DEPTH = 1000
 #: rejected odometry, counted (no status row is published for a rejected message)
 ODOM_FAULTS = ("nonfinite", "stamp_not_advancing", "wrong_frame")
+#: further odometry faults under trigger ``timer`` (its own clock): too old, from the future
+TIMER_FAULTS = ("too_old", "future")
 
 
 CONTROLLER_TEXT = "delay-free controller kappa: " + ", ".join(CONTROLLERS) + ", or module:Class"
@@ -134,6 +149,24 @@ def parameter_table(system: System) -> list[Param]:
         ).live(),
         *limits,
         Param("publish_predictions", True, "publish prediction_i").live(),
+        Param(
+            "trigger",
+            "odom",
+            "control step per odometry message (odom) or every dt on the node's clock (timer)",
+            choices=TRIGGERS,
+        ),
+        Param(
+            "max_odom_age",
+            0.5,
+            "timer: odometry older than this (s, node's clock) is not used",
+            float_range=(1e-3, 60.0),
+        ),
+        Param(
+            "future_tolerance",
+            0.05,
+            "timer: odometry stamped over dt + this (s) ahead of the node's clock is rejected",
+            float_range=(0.0, 3600.0),
+        ).live(),
         DIAGNOSTICS_PERIOD_PARAM,
         SUMMARY_FILE_PARAM,
     ]
@@ -153,6 +186,7 @@ class PredictorNode(Node):
             self.predictor,
             self.initial_history,
             self._limits(),
+            lookback_steps(self.max_odom_age, self.delays.dt) if self.timer_mode else 0,
         )
         self._init_state()
         self._make_io()
@@ -193,6 +227,10 @@ class PredictorNode(Node):
             name: float(values[name]) for pair in limit_names(self.system) for name in pair
         }
         self.publish_predictions = bool(values["publish_predictions"])
+        self.trigger = str(values["trigger"])
+        self.timer_mode = self.trigger == "timer"
+        self.max_odom_age = float(values["max_odom_age"])
+        self.future_tolerance = float(values["future_tolerance"])
         self.diagnostics_period = float(values["diagnostics_period"])
         self.summary_file = str(values["summary_file"])
         self._built: tuple[str, float, Predictor] | None = None
@@ -243,6 +281,7 @@ class PredictorNode(Node):
         self.base_frame = str(values.get("base_frame", self.base_frame))
         self.odom_timeout = float(values.get("odom_timeout", self.odom_timeout))
         self.publish_predictions = bool(values.get("publish_predictions", self.publish_predictions))
+        self.future_tolerance = float(values.get("future_tolerance", self.future_tolerance))
         self.model_paths = list(values.get("model_paths", self.model_paths))
         self.fb.predictor = self.supervision.update(values, self.fb.predictor)
         self.predictor = self.fb.predictor
@@ -268,6 +307,11 @@ class PredictorNode(Node):
             "gaps": 0,
             **{f"odom_{f}": 0 for f in ODOM_FAULTS},
         }
+        self.buffer = MeasurementBuffer()
+        self.clock = ControlClock(self.dt_ns)
+        if self.timer_mode:
+            self.counters.update({f"odom_{f}": 0 for f in TIMER_FAULTS})
+            self.counters.update(clock_jumps=0, skipped_steps=0)
         self._stats = {"compute_sum": 0.0, "compute_max": 0.0, "compute_n": 0}
 
     def _make_io(self) -> None:
@@ -289,6 +333,9 @@ class PredictorNode(Node):
         ]
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self._on_odom, qos, raw=True)
+        self.clock_sub = None
+        if self.timer_mode and self._sim_time:
+            self.clock_sub = self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock, qos)
 
     # -- the control step --------------------------------------------------------------------
     def _odom_fault(self, odom: OdomSample) -> str | None:
@@ -309,6 +356,9 @@ class PredictorNode(Node):
         """One control step (raw CDR from the subscription, or a deserialised message)."""
         start = time.perf_counter()
         odom = odom_sample(msg) if isinstance(msg, Odometry) else parse_odometry_cdr(msg)
+        if self.timer_mode:
+            self._take_odom(odom)
+            return
         fault = self._odom_fault(odom)
         if fault is not None:
             self.counters[f"odom_{fault}"] += 1
@@ -344,6 +394,125 @@ class PredictorNode(Node):
         self.counters["steps"] += 1
         self._status_row(ns, flags, start)
 
+    # -- the timer trigger (docs/timing.md) ---------------------------------------------------
+    def _now_ns(self) -> int | None:
+        """The node's clock: the last /clock received with sim time (None before it), else ROS
+        time."""
+        if self.clock_sub is not None:
+            return self.clock.last_ns
+        return int(self.get_clock().now().nanoseconds)
+
+    def _timer_fault(self, odom: OdomSample) -> str | None:
+        if fault := self._odom_fault_timer(odom):
+            return fault
+        now = self._now_ns()
+        if now is not None:
+            if odom.stamp_ns > now + self.dt_ns + round(self.future_tolerance * 1e9):
+                return "future"
+            if now - odom.stamp_ns > round(self.max_odom_age * 1e9):
+                return "too_old"
+        return None
+
+    def _odom_fault_timer(self, odom: OdomSample) -> str | None:
+        if not odom.finite():
+            return "nonfinite"
+        if odom.frame_id != self.odom_frame or odom.child_frame_id != self.base_frame:
+            return "wrong_frame"
+        if odom.stamp_ns < 0 or (self.last_ns is not None and odom.stamp_ns <= self.last_ns):
+            return "stamp_not_advancing"
+        return None
+
+    def _take_odom(self, odom: OdomSample) -> None:
+        """Trigger timer: a sane sample goes into the buffer for the next control steps."""
+        fault = self._timer_fault(odom)
+        if fault is not None:
+            self.counters[f"odom_{fault}"] += 1
+            self.get_logger().warn(
+                f"odom rejected: {fault.replace('_', ' ')}", throttle_duration_sec=1.0
+            )
+            return
+        x = odom.state(self.theta)
+        self.buffer.push(odom.stamp_ns * 1e-9, x)
+        self.last_ns, self.theta = odom.stamp_ns, float(x[2])
+        self.last_sane_wall = time.monotonic()
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        """A /clock message (sim time): odometry received so far first, then the step, if due."""
+        while (odom := TimerWaiter.take(self.odom_sub)) is not None:
+            self._on_odom(odom)
+        self._read_clock(stamp_ns(msg.clock))
+
+    def _on_wall(self) -> None:
+        self._read_clock(int(self.get_clock().now().nanoseconds))
+
+    def wall_due_s(self) -> float:
+        """Seconds of ROS time to the next control step (trigger timer without sim time)."""
+        return (self.clock.next_due_ns() - int(self.get_clock().now().nanoseconds)) * 1e-9
+
+    def _read_clock(self, now_ns: int) -> None:
+        k, jumped = self.clock.read(now_ns)
+        if jumped:
+            self._clock_jump(now_ns)
+        if k is not None:
+            self._tick(k)
+
+    def _clock_jump(self, now_ns: int) -> None:
+        """The clock went back (sim time reset): a new episode, from a new history."""
+        self.counters["clock_jumps"] += 1
+        self.get_logger().warn(
+            f"clock jumped back to {now_ns * 1e-9:.6f} s: command history restarted",
+            throttle_duration_sec=1.0,
+        )
+        self.fb.reset()
+        self.buffer.clear()
+        self.last_k = self.last_ns = None
+        self.theta = None
+        self.timed_out = False
+
+    def _tick(self, k: int) -> None:
+        """The control step at t_c = k dt from the latest sane odometry with t_m <= t_c."""
+        start = time.perf_counter()
+        t_c = k * self.delays.dt
+        sample = self.buffer.latest(t_c, self.delays.dt)
+        if sample is None:
+            return  # no odometry yet (or none since a timeout / clock jump)
+        if k * self.dt_ns - round(sample.t * 1e9) > round(self.max_odom_age * 1e9):
+            self.counters["skipped_steps"] += 1
+            self.get_logger().warn(
+                f"step {k}: latest odometry is {t_c - sample.t:.3f} s old; nothing sent",
+                throttle_duration_sec=1.0,
+            )
+            return
+        flags = 0
+        if self.last_k is not None and k > self.last_k + 1:
+            self.counters["gaps"] += 1
+            flags |= FLAG_GAP
+        step = self.fb.step_measured(sample.x, sample.t, k, new=not sample.used)
+        sample.used = True
+        flags |= self._step_flags(step)
+        ns = k * self.dt_ns
+        self._publish_step(ns, step.u, step.prediction.P)
+        flags |= self.supervision.step_flags(self.fb.predictor)
+        if not np.isnan(step.errors).all():
+            self.errors = step.errors
+        self.last_k = k
+        self.timed_out = False
+        self.counters["steps"] += 1
+        self._status_row(ns, flags, start, step.errors)
+
+    def _step_flags(self, step: Any) -> int:
+        flags = FLAG_RESUMED if step.resumed else 0
+        if step.nonfinite:
+            self.counters["nonfinite_cmd"] += 1
+            self.get_logger().error(
+                "predictor gave a non-finite command; sending zero", throttle_duration_sec=1.0
+            )
+            flags |= FLAG_NONFINITE_CMD
+        if step.limited:
+            self.counters["limited"] += 1
+            flags |= FLAG_LIMITED
+        return flags
+
     def _publish_step(self, ns: int, u: np.ndarray, p: np.ndarray) -> None:
         if self.use_stamped:
             set_stamp(self._cmd.header.stamp, ns)
@@ -353,13 +522,16 @@ class PredictorNode(Node):
             for i in range(self.system.m):
                 self.pred_pubs[i].publish(self._pred_msgs[i].write(ns + self.delay_ns[i], p[i]))
 
-    def _status_row(self, ns: int, flags: int, start: float) -> None:
+    def _status_row(
+        self, ns: int, flags: int, start: float, errors: np.ndarray | None = None
+    ) -> None:
         compute_ms = (time.perf_counter() - start) * 1e3
         stats = self._stats
         stats["compute_sum"] += compute_ms
         stats["compute_n"] += 1
         stats["compute_max"] = max(stats["compute_max"], compute_ms)
-        self._status.data = [ns * 1e-9, compute_ms, *self.errors.tolist(), float(flags)]
+        errors = self.errors if errors is None else errors
+        self._status.data = [ns * 1e-9, compute_ms, *errors.tolist(), float(flags)]
         self.status_pub.publish(self._status)
 
     @property
@@ -390,13 +562,21 @@ class PredictorNode(Node):
             return
         if time.monotonic() - self.last_sane_wall < self.odom_timeout:
             return
-        if self._sim_time and self.get_clock().now().nanoseconds <= (self.last_ns or 0):
+        if self.timer_mode:
+            now = self._now_ns()
+            if self._sim_time and (now is None or now <= (self.last_ns or 0)):
+                return
+        elif self._sim_time and self.get_clock().now().nanoseconds <= (self.last_ns or 0):
             return
         self.timed_out = True
         self.counters["timeouts"] += 1
         zero = np.zeros(self.system.m)
         self.fb.send_between(zero)
-        if self.use_stamped:
+        if self.timer_mode:
+            self.buffer.clear()  # steps resume from odometry received after the timeout
+        if self.use_stamped and self.timer_mode:
+            set_stamp(self._cmd.header.stamp, self._now_ns() or 0)
+        elif self.use_stamped:
             self._cmd.header.stamp = self.get_clock().now().to_msg()
         fill_twist(self._cmd_twist, zero)
         self.cmd_pub.publish(self._cmd)
@@ -407,7 +587,8 @@ class PredictorNode(Node):
 
     def _publish_diagnostics(self) -> None:
         c, stats = self.counters, self._stats
-        faults = sum(c[f"odom_{f}"] for f in ODOM_FAULTS) + c["timeouts"] + c["nonfinite_cmd"]
+        faults = sum(c.get(f"odom_{f}", 0) for f in ODOM_FAULTS + TIMER_FAULTS)
+        faults += c["timeouts"] + c["nonfinite_cmd"] + c.get("clock_jumps", 0)
         status = DiagnosticStatus(name="predictor_node: predictor", hardware_id=self.get_name())
         status.level = DiagnosticStatus.OK if faults == 0 else DiagnosticStatus.WARN
         if self.timed_out:
@@ -459,7 +640,18 @@ def spin(node: Node) -> None:
     """Odometry messages straight to the control step; timers and parameters in between."""
     assert isinstance(node, PredictorNode)
     try:
-        spin_waiting(node, node.odom_sub, node._on_odom)
+        if node.timer_mode:
+            spin_timer(
+                node,
+                node.odom_sub,
+                node._on_odom,
+                node.clock_sub,
+                node._on_clock,
+                node._on_wall,
+                node.wall_due_s,
+            )
+        else:
+            spin_waiting(node, node.odom_sub, node._on_odom)
     finally:
         _report(node)
 
