@@ -96,6 +96,24 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         odom_latency=getattr(args, "odom_latency", 0.0),
         trigger=getattr(args, "trigger", "odom"),
         max_odom_age=getattr(args, "max_odom_age", 0.5),
+        goal=tuple(args.goal) if getattr(args, "goal", None) else None,
+        reference=getattr(args, "reference", None),
+        goal_law=getattr(args, "goal_law", "polar"),
+    )
+
+
+def add_reference_arguments(p: argparse.ArgumentParser) -> None:
+    """--goal, --reference, --goal-law (docs/goals.md)."""
+    p.add_argument(
+        "--goal", type=_float_list, default=None, help="drive to the pose x,y,theta (unicycle)"
+    )
+    p.add_argument(
+        "--reference",
+        default=None,
+        help="track figure8[,size[,speed]], circle[,radius[,speed]] or a CSV path (t,x,y[,theta])",
+    )
+    p.add_argument(
+        "--goal-law", choices=("polar", "pomet"), default="polar", help="the goal's law (polar)"
     )
 
 
@@ -108,6 +126,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     add_scenario_arguments(p)
     add_plant_arguments(p)
+    add_reference_arguments(p)
     p.add_argument("--csv", type=Path, help="write one row per step")
     p.add_argument("--json", type=Path, help="write the summary")
     p.add_argument(
@@ -155,6 +174,11 @@ def run_simulate(args: argparse.Namespace) -> int:
     result = simulate(scenario, plant_factory=factory_from_args(args))
     system = make_system(scenario.system)
     summary: dict[str, Any] = {"scenario": scenario.to_dict(), **result.summary()}
+    reference = scenario.make_reference()
+    if reference is not None:
+        from delay_comp_ros.core.references import tracking_summary
+
+        summary["tracking"] = tracking_summary(reference, result.t, result.x)
     if args.csv:
         write_csv(args.csv, result, system.state_names, system.input_names)
     if args.json:
@@ -168,6 +192,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             system.input_names,
             args.plot,
             title=f"{scenario.predictor} predictor",
+            reference=scenario.make_reference(),
         )
     if not args.quiet:
         print_summary(summary)
@@ -192,3 +217,6 @@ def print_summary(summary: dict[str, Any]) -> None:
         real = ", ".join(f"e{i + 1}: {e:.3e}" for i, e in enumerate(summary["max_realised_error"]))
         print(f"  max realised error        {real} ({summary['controlled_steps']} steps sent)")
     print(f"  steps / wall time         {summary['steps']} / {summary['wall_time_s']:.3f} s")
+    for key, value in summary.get("tracking", {}).items():
+        shown = f"{value:.4g}" if isinstance(value, float) else value
+        print(f"  {key.replace('_', ' '):<34}{shown}")

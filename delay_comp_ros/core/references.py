@@ -261,3 +261,56 @@ def parse_reference(spec: str) -> Reference:
         f"reference: {spec!r} not accepted; give figure8[,size[,speed]], "
         "circle[,radius[,speed]] or a CSV file (t, x, y[, theta])"
     )
+
+
+def tracking_error(ref: Reference, t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Position error (m) and heading error (rad, wrapped) of states x (N, 3) at times t."""
+    r = ref.at(np.asarray(t, dtype=np.float64))
+    pos = np.hypot(x[:, 0] - r[:, 0], x[:, 1] - r[:, 1])
+    head = np.abs((x[:, 2] - r[:, 2] + np.pi) % (2.0 * np.pi) - np.pi)
+    return pos, head
+
+
+def tracking_summary(
+    ref: Reference, t: FloatArray, x: FloatArray, pos_tol: float = 0.01, head_tol_deg: float = 1.0
+) -> dict[str, float | str | None]:
+    """Figures of a run against its reference.
+
+    A goal: the final position and heading errors and the time from which both stay within
+    the tolerances (None if never). A timed reference: the RMS and maximum position error, over
+    the run and after the first lap (circle, figure-eight) or after the path's start.
+    """
+    pos, head = tracking_error(ref, t, x)
+    out: dict[str, float | str | None] = {"reference": ref.label}
+    finite = bool(np.all(np.isfinite(pos)))
+    if ref.is_goal:
+        inside = (pos < pos_tol) & (np.degrees(head) < head_tol_deg)
+        outside = np.flatnonzero(~inside)
+        settled = (
+            None
+            if inside.size == 0 or not inside[-1]
+            else float(t[outside[-1] + 1])
+            if outside.size
+            else float(t[0])
+        )
+        out.update(
+            final_position_error=float(pos[-1]),
+            final_heading_error_deg=float(np.degrees(head[-1])),
+            settled_s=settled,
+        )
+        return out
+    out["rms_position_error"] = float(np.sqrt(np.mean(pos**2))) if finite else math.inf
+    out["max_position_error"] = float(np.max(pos)) if finite else math.inf
+    if ref.kind in (KIND_CIRCLE, KIND_FIGURE8):
+        after = t >= ref.data[4] + lap_time(ref)
+        label = "after_first_lap"
+    else:
+        after = t >= float(ref.data[1])
+        label = "after_start"
+    if np.any(after):
+        tail = pos[after]
+        ok = bool(np.all(np.isfinite(tail)))
+        out[f"rms_position_error_{label}"] = float(np.sqrt(np.mean(tail**2))) if ok else math.inf
+    bad = np.flatnonzero(~np.isfinite(pos) | (np.linalg.norm(x, axis=1) > 1e6))
+    out["diverged_at_s"] = float(t[bad[0]]) if bad.size else None
+    return out

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from delay_comp_ros.recording.figures import pyplot
+from delay_comp_ros.recording.plan import plan_view
 
 
 def plot_run(
@@ -16,11 +17,30 @@ def plot_run(
     input_names: tuple[str, ...],
     path: Path,
     title: str = "",
+    reference: Any = None,
 ) -> None:
-    """States; commands computed and applied; each P_i against the truth shifted by D_i; e_i."""
+    """States; commands computed and applied; each P_i against the truth shifted by D_i; e_i.
+
+    For a planar robot (states x, y, theta) a plan view beside them: the path with heading
+    marks, the reference (a ``core.references.Reference``) or goal, the predicted poses P_i.
+    """
     plt = pyplot()
     t, x, delays = result.t, result.x, result.delays
-    fig, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
+    planar = tuple(state_names[:3]) == ("x", "y", "theta")
+    if planar:
+        fig = plt.figure(figsize=(17, 11))
+        grid = fig.add_gridspec(4, 2, width_ratios=(1.0, 0.9))
+        axes = [fig.add_subplot(grid[0, 0])]
+        axes += [fig.add_subplot(grid[r, 0], sharex=axes[0]) for r in range(1, 4)]
+        plan_ax = fig.add_subplot(grid[:, 1])
+        goal = ref_track = None
+        if reference is not None and reference.is_goal:
+            goal = np.asarray(reference.data[:3])[None]
+        elif reference is not None:
+            ref_track = reference.at(t)
+        plan_view(plan_ax, t, x, result.P, ref_track, goal)
+    else:
+        fig, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
     for j, name in enumerate(state_names):
         axes[0].plot(t, x[:, j], label=name)
     axes[0].set_ylabel("state")
@@ -47,7 +67,7 @@ def plot_run(
         axes[3].semilogy(t[d : d + err.size], np.maximum(err, 1e-17), label=f"e{i + 1}")
     axes[3].set_ylabel("|P_i(t - D_i) - X(t)|")
     axes[3].set_xlabel("t [s]")
-    for ax in axes:
+    for ax in axes[:4]:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7, ncol=3)
     fig.suptitle(title)
