@@ -263,15 +263,23 @@ def add_buffer(plan: Plan, buffer: float) -> None:
 BUFFER_IN_TOPIC = "cmd_vel_stamped"
 
 
-def robot_plans(plan: Plan, n: int) -> list[Plan]:
+def robot_plans(plan: Plan, n: int, folder: Path) -> list[Plan]:
     """N copies of a plan, robot r under /robot<r> with its own bag and overrides."""
     if n < 0 or n > 1000:
         raise ConfigError(f"--robots: {n!r} not accepted; give 0 (one stack) .. 1000")
     if n == 0:
         return [plan]
+    import yaml
+
     plans = []
+    raw = yaml.safe_load(plan.config.read_text()) or {}
     for r in range(1, n + 1):
         label = f"robot{r}"
+        # a parameter file's node names match the node's full name: key the sections by it
+        config = folder / f"{label}_params.yaml"
+        config.write_text(
+            yaml.safe_dump({f"/{label}/{str(k).lstrip('/')}": v for k, v in raw.items()})
+        )
         ov = {node: dict(values) for node, values in plan.overrides.items() if "/" not in node}
         for node, values in plan.overrides.items():
             prefix, _, name = node.partition("/")
@@ -284,7 +292,7 @@ def robot_plans(plan: Plan, n: int) -> list[Plan]:
         remaps = {node: list(items) for node, items in plan.remaps.items()}
         plans.append(
             Plan(
-                plan.config,
+                config,
                 plan.params,
                 ov,
                 plan.logger,
@@ -329,9 +337,9 @@ def episode_timeout(plan: Plan, given: float) -> float:
 def run_stack(args: argparse.Namespace) -> int:
     """Start the nodes, wait for the episode, stop them, print the summary."""
     plan = make_plan(args)
-    plans = robot_plans(plan, int(getattr(args, "robots", 0) or 0))
     env = ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix="delay_comp_run_"))
+    plans = robot_plans(plan, int(getattr(args, "robots", 0) or 0), log_dir)
     stacks = [Stack(p, log_dir / p.namespace.strip("/") if p.namespace else log_dir) for p in plans]
     print(
         f"delay-comp run: {plan.config} (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
@@ -380,6 +388,9 @@ def run_stack(args: argparse.Namespace) -> int:
                 if proc.summary_path is not None:
                     proc.summary_path.unlink(missing_ok=True)
             _rmdir(stack.log_dir)
+        for p in plans:
+            if p.namespace:
+                p.config.unlink(missing_ok=True)
         _rmdir(log_dir)
     return code
 

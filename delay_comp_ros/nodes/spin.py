@@ -13,6 +13,13 @@ from rclpy.node import Node
 from rclpy.subscription import Subscription
 
 from delay_comp_ros.core.errors import ConfigError
+
+try:
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
+
+    _RCLError: type[Exception] = _impl.RCLError
+except (ImportError, AttributeError):  # another rclpy: nothing extra to catch
+    _RCLError = ExternalShutdownException
 from delay_comp_ros.nodes.validation import check_ros_args
 
 EXIT_OK, EXIT_RUNTIME, EXIT_CONFIG = 0, 1, 2
@@ -115,6 +122,9 @@ def run_node(
         (spin or rclpy.spin)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _RCLError:  # a wait set made just as SIGINT / SIGTERM shut the context down
+        if rclpy.ok():
+            raise
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr, flush=True)
         code = EXIT_CONFIG
