@@ -1,6 +1,7 @@
 """SPEC §5 Table I: closed-loop test of the predictors on held-out initial states.
 
 All trajectories of one predictor run at once: ``exact`` through the compiled ``simulate_batch``,
+the baselines ``none`` and ``equalized`` one after the other through ``simulate``,
 the neural predictors through a batched loop that makes the same calls as PredictorFeedback and
 DelayedPlant (checked against simulate_batch in the tests), ``fixed_point`` (dx = 0.01, the
 core's, one trajectory after the other: slow) through the same loop, optionally on fewer
@@ -96,8 +97,10 @@ def evaluate_models(
     threads: int = 1,
     system_name: str = "unicycle",
     fixed_point_trajectories: int = 25,
+    delays_s: tuple[float, ...] | None = None,
 ) -> list[dict[str, Any]]:
-    """One row of figures per predictor (see format_table)."""
+    """One row of figures per predictor (see format_table); ``delays_s``: the delays of the
+    loops (default the system's; a delay-generic model, e.g. fno_generic, serves any in its box)."""
     import torch
 
     torch.set_num_threads(threads)
@@ -108,7 +111,7 @@ def evaluate_models(
         raise ConfigError("trajectories/T: give at least one trajectory and a positive T")
     system = make_system(system_name)
     controller = make_controller(None, system)
-    delays = Delays(system.default_delays, defaults.DT)
+    delays = Delays(delays_s or system.default_delays, defaults.DT)
     x0, seeds = test_initial_states(n_traj, seed, system.default_x0)
     n_steps = round(T / delays.dt)
     rows = []
@@ -120,6 +123,8 @@ def evaluate_models(
                 system, controller, delays, x0, n_steps, noise, seeds, published=name == "published"
             )
             xs, ps, us = res.x, res.P, res.u
+        elif name in ("none", "equalized"):
+            xs, ps, us = step_by_step(name, system_name, delays, x0, T, noise, seeds)
         elif name == "fixed_point":
             fp = serial(make_predictor("fixed_point", system, controller, delays, dx=0.01))
             nf = min(fixed_point_trajectories, n_traj)
@@ -175,6 +180,42 @@ def _l2_cell(r: dict[str, Any], key: str, digits: int) -> str:
             return f"diverged; {np.mean(np.asarray(each)[ok]):.{digits}f} over {int(ok.sum())}"
         return "diverged"
     return f"{r[key + '_mean' if key == 'l2' else key]:.{digits}f}"
+
+
+def step_by_step(
+    name: str,
+    system_name: str,
+    delays: Delays,
+    x0: FloatArray,
+    T: float,  # noqa: N803
+    noise: float,
+    seeds: NDArray[np.int64],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """States (B, N+1, n), predictions and commands of loops closed one after the other by
+    ``simulate`` (PredictorFeedback and DelayedPlant): for predictors whose commands are not
+    kappa_i(P_i, t + D_i) of a stateless prediction (the baselines none and equalized)."""
+    from delay_comp_ros.core.scenario import Scenario
+    from delay_comp_ros.core.simulate import simulate
+
+    runs = []
+    with np.errstate(all="ignore"):  # the uncompensated loop diverges to inf
+        for b in range(x0.shape[0]):
+            scenario = Scenario(
+                system=system_name,
+                predictor=name,
+                delays=delays.seconds,
+                dt=delays.dt,
+                T=T,
+                x0=tuple(float(v) for v in x0[b]),
+                noise=noise,
+                seed=int(seeds[b]),
+            )
+            runs.append(simulate(scenario))
+    return (
+        np.stack([r.x for r in runs]),
+        np.stack([r.P for r in runs]),
+        np.stack([r.u for r in runs]),
+    )
 
 
 def serial(predictor: Predictor) -> BatchPredict:
