@@ -28,7 +28,7 @@ env $(ROS_ENV) ROS_DOMAIN_ID=$$domain ROS_LOG_DIR=$$logdir $(1); rc=$$?; \
 rm -rf "$$logdir"; exit $$rc
 endef
 
-.PHONY: venv test lint demo bench clean distclean
+.PHONY: venv test lint demo demo-physics bench clean distclean
 
 venv: $(STAMP_PKG)
 
@@ -67,6 +67,16 @@ test: lint
 demo: venv
 	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
 	  --mode lockstep --T 10 --bag-dir runs/bags $(DEMO_ARGS))
+
+# The same on the physics plant (the Clearpath Husky in PyBullet behind the delay queues,
+# docs/physics.md): exact, then fno; one bag each under runs/bags.
+demo-physics: venv
+	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
+	  --mode lockstep --T 10 --bag-dir runs/bags --predictor exact --timeout 900 \
+	  --param simulator_node:plant:=husky $(DEMO_ARGS))
+	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
+	  --mode lockstep --T 10 --bag-dir runs/bags --predictor fno --timeout 900 \
+	  --param simulator_node:plant:=husky $(DEMO_ARGS))
 
 bench: venv
 	@$(call with_ros_env,$(VENV)/bin/delay-comp bench predictors)

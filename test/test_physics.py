@@ -117,7 +117,7 @@ def test_comparison_rows_and_files(tmp_path: Path) -> None:
     assert min(rows["husky", "exact"].max_error) > 1e-3
     assert rows["husky", "delay_free"].max_error == []
     files = physics.write_results(tmp_path, loops, None, [], {"command": "x"}, 0.5)
-    assert all(f.stat().st_size > 0 for f in files)
+    assert all(f.stat().st_size > 0 for f in files) and len(files) == 4
     assert "| husky | exact |" in (tmp_path / "table.md").read_text()
 
 

@@ -237,13 +237,18 @@ def plot_errors(
     errors: Sequence[tuple[FloatArray, FloatArray]],
     path: Path,
     extra: Sequence[tuple[str, FloatArray, FloatArray]] = (),
+    bound: float | None = None,
 ) -> Path:
+    """e_i over time (log scale); ``bound``: a supervisor error bound drawn across (on a
+    physics plant e_i is the model error, docs/physics.md)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 3.8))
     for i, (t, e) in enumerate(errors):
         ax.semilogy(t, np.maximum(e, 1e-17), lw=1, label=f"e_{i + 1} (recorded P_{i + 1})")
     for label, t, e in extra:
         ax.semilogy(t, np.maximum(e, 1e-17), lw=1, ls="--", label=label)
+    if bound is not None:
+        ax.axhline(bound, color="k", ls=":", lw=1, label=f"error bound {bound:g}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|P_i(t - D_i) - X(t)|")
     ax.set_title("realised prediction error")

@@ -19,6 +19,7 @@ from delay_comp_ros.core.simulate import SimResult, build, simulate, simulate_de
 from delay_comp_ros.core.supervisor import SupervisedPredictor, SupervisorConfig
 from delay_comp_ros.physics.plant import PhysicsOptions, PhysicsPlant
 from delay_comp_ros.physics.plants import make_plant, plant_factory
+from delay_comp_ros.recording.report import plot_errors
 
 FloatArray = NDArray[np.float64]
 
@@ -279,6 +280,10 @@ def write_results(
     files.append(
         plot_realised([lp for lp in loops if lp.errors], out_dir / "realised_errors.png", bound)
     )
+    for lp in loops:  # the report's plot of a run, for the exact predictor on a physics plant
+        if lp.row.predictor == "exact" and lp.row.plant != "kinematic":
+            path = out_dir / f"realised_errors_exact_{lp.row.plant}.png"
+            files.append(plot_errors(lp.errors, path, bound=bound))
     return files
 
 
