@@ -16,6 +16,10 @@ from delay_comp_ros.core.errors import ConfigError
 SHIPPED_MODELS = {"husky": "husky/husky.urdf"}
 #: revolute (continuous) joints, in PyBullet's joint-type numbering
 JOINT_REVOLUTE = 0
+MISSING = (
+    "plant: the physics plant needs the pybullet package, which is not installed; "
+    "give plant kinematic or install requirements/base.txt"
+)
 
 
 @contextlib.contextmanager
@@ -39,15 +43,21 @@ def quiet() -> Iterator[None]:
 def bullet() -> Any:
     """The pybullet module (imported quietly: it prints its build time on import)."""
     if "pybullet" not in sys.modules:
-        with quiet():
-            import pybullet  # noqa: F401
+        try:
+            with quiet():
+                import pybullet  # noqa: F401
+        except ImportError:
+            raise ConfigError(MISSING) from None
     return sys.modules["pybullet"]
 
 
 def model_path(model: str) -> Path:
     """A shipped model's URDF (``husky``) or a URDF file, checked to exist and to parse."""
     if model in SHIPPED_MODELS:
-        import pybullet_data
+        try:
+            import pybullet_data
+        except ImportError:
+            raise ConfigError(MISSING) from None
 
         path = Path(pybullet_data.getDataPath()) / SHIPPED_MODELS[model]
     else:
