@@ -185,7 +185,9 @@ def test_timer_trigger_bad_timing_is_counted_and_recovered(
         k += 1
     zero = robot.cmds[-1]
     assert zero.angular.z == 0.0 and zero.linear.x == 0.0
-    robot.ref.send_between(np.zeros(2))
+    found = child.wait_for(r"zero command sent \(from step (\d+)\)", timeout=10)
+    assert k - 5 <= int(found.group(1)) < k  # the step of the node's clock when it was sent
+    robot.ref.send_between(np.zeros(2), int(found.group(1)))
     robot.pending, robot.sample = np.zeros(2), None
     # recovery from the next sane sample, flagged as resumed
     rows = len(robot.status)
@@ -214,7 +216,7 @@ def test_timer_trigger_bad_timing_is_counted_and_recovered(
     for text in (
         "odom rejected: future",  # (the too old one within the same second is throttled)
         "latest odometry is 0.104 s old; nothing sent",
-        "no sane odometry for 1 s: zero command sent",
+        "no sane odometry for 1 s: zero command sent (from step",
         "clock jumped back to 0.000000 s: command history restarted",
     ):
         assert text in output, output[-3000:]

@@ -75,6 +75,7 @@ class PredictorFeedback:
         self.predictor.reset()  # a predictor's own state (equalized: commands not yet sent)
         self.realised = RealisedErrors(self.delays, self.system.n, self.lookback)
         self._sent_between: FloatArray | None = None
+        self._sent_at = -1
 
     def step(self, x: FloatArray, k: int) -> Step:
         """Predict from the state measured at step k, compute the safe u_k and record it."""
@@ -98,8 +99,9 @@ class PredictorFeedback:
     def _resume(self, k: int) -> bool:
         resumed = self._sent_between is not None
         if self._sent_between is not None:
-            if self.history.next_step < k:  # the plant applies it from the first missing step
-                self.history.record(self.history.next_step, self._sent_between)
+            at = max(self._sent_at, self.history.next_step)  # by default the first missing step
+            if at < k:  # the plant applies it from there
+                self.history.record(at, self._sent_between)
             self._sent_between = None
         return resumed
 
@@ -110,10 +112,12 @@ class PredictorFeedback:
         self.realised.store(np.asarray(prediction.P, dtype=np.float64), k)
         return Step(safe.u, prediction, errors, safe.limited, safe.nonfinite, resumed, x)
 
-    def send_between(self, u: ArrayLike) -> None:
+    def send_between(self, u: ArrayLike, k: int | None = None) -> None:
         """A command sent outside a control step (a zero after an odometry timeout): the next
-        step records it for the steps it was acting on and rate-limits from it."""
+        step records it for the steps it was acting on (from step k, default the first step
+        not recorded; the last command is held before it) and rate-limits from it."""
         self._sent_between = np.array(u, dtype=np.float64)
+        self._sent_at = -1 if k is None else int(k)
         self.limiter.reset(self._sent_between)
 
 

@@ -571,14 +571,23 @@ class PredictorNode(Node):
         self.timed_out = True
         self.counters["timeouts"] += 1
         zero = np.zeros(self.system.m)
-        self.fb.send_between(zero)
-        if self.timer_mode:
-            self.buffer.clear()  # steps resume from odometry received after the timeout
-        if self.use_stamped and self.timer_mode:
-            set_stamp(self._cmd.header.stamp, self._now_ns() or 0)
-        elif self.use_stamped:
-            self._cmd.header.stamp = self.get_clock().now().to_msg()
         fill_twist(self._cmd_twist, zero)
+        if self.timer_mode:  # stamped, recorded and acting from the step of the node's clock
+            k_zero = (self._now_ns() or 0) // self.dt_ns
+            self.fb.send_between(zero, k_zero)
+            self.buffer.clear()  # steps resume from odometry received after the timeout
+            if self.use_stamped:
+                set_stamp(self._cmd.header.stamp, k_zero * self.dt_ns)
+            self.cmd_pub.publish(self._cmd)
+            self.get_logger().warn(
+                f"no sane odometry for {self.odom_timeout:g} s: zero command sent "
+                f"(from step {k_zero})",
+                throttle_duration_sec=1.0,
+            )
+            return
+        self.fb.send_between(zero)
+        if self.use_stamped:
+            self._cmd.header.stamp = self.get_clock().now().to_msg()
         self.cmd_pub.publish(self._cmd)
         self.get_logger().warn(
             f"no sane odometry for {self.odom_timeout:g} s: zero command sent",
