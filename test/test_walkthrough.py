@@ -1,0 +1,89 @@
+"""docs/your-robot.md end to end: its commands, run as written, give its expected output.
+
+Record (a short lockstep run whose plant has delays the stack does not know), identify ->
+parameter file, configure, run the stack with that file. The commands are read from the doc's
+blocks marked ``<!-- walkthrough -->``; the lines of their expected output that carry the
+identified figures must match. The training step (``<!-- walkthrough: train -->``) runs only
+with DELAY_COMP_WALKTHROUGH_TRAIN=1: even at its smallest size it costs more than the 20 s CI
+allows it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "your-robot.md"
+MARK = re.compile(r"<!-- walkthrough(: (\w+))? -->\s*\n```\w*\n(.*?)```", re.S)
+#: expected-output lines compared exactly: the identified figures and the parameter file
+CHECKED = ("  input ", "yaml:", "    delays:")
+
+
+def blocks() -> list[tuple[str, list[tuple[str, list[str]]]]]:
+    """(kind, [(command, expected lines)]) of each marked block, in the doc's order."""
+    out = []
+    for match in MARK.finditer(DOC.read_text()):
+        steps: list[tuple[str, list[str]]] = []
+        for line in match.group(3).splitlines():
+            if line.startswith("$ "):
+                steps.append((line[2:], []))
+            elif steps:
+                steps[-1][1].append(line)
+        out.append((match.group(2) or "", steps))
+    return out
+
+
+def _argv(command: str) -> list[str]:
+    words = shlex.split(command)
+    if words[0] == "delay-comp":
+        return [sys.executable, "-m", "delay_comp_ros.cli", *words[1:]]
+    return words
+
+
+def test_the_doc_has_every_step() -> None:
+    kinds = [kind for kind, _ in blocks()]
+    commands = [c for _, steps in blocks() for c, _ in steps]
+    assert kinds.count("train") == 1 and len(kinds) >= 4
+    assert any(c.startswith("delay-comp identify") and "--yaml" in c for c in commands)
+    assert any(c.startswith("delay-comp run --config") for c in commands)
+
+
+def _walk(tmp_path: Path, train: bool) -> None:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    for kind, steps in blocks():
+        if kind == "train" and not train:
+            continue
+        for command, expected in steps:
+            done = subprocess.run(
+                _argv(command),
+                cwd=tmp_path,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=300,
+                check=False,
+            )
+            assert done.returncode == 0, f"{command}\n{done.stdout}\n{done.stderr}"
+            lines = done.stdout.splitlines()
+            for line in expected:
+                if line.startswith(CHECKED):
+                    assert line in lines, f"{command}: {line!r} not in\n{done.stdout}"
+
+
+def test_walkthrough(tmp_path: Path) -> None:
+    _walk(tmp_path, train=False)
+
+
+@pytest.mark.skipif(
+    os.environ.get("DELAY_COMP_WALKTHROUGH_TRAIN") != "1",
+    reason="the training step costs more than 20 s even at its smallest size; "
+    "DELAY_COMP_WALKTHROUGH_TRAIN=1 runs it",
+)
+def test_walkthrough_with_training(tmp_path: Path) -> None:
+    _walk(tmp_path, train=True)
