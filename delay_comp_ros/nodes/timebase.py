@@ -94,29 +94,36 @@ def spin_timer(
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     subs = [odom_sub] + ([clock_sub] if clock_sub is not None else [])
-    waiter = TimerWaiter(node, subs)
+    waiter: TimerWaiter | None = None
+    try:
+        waiter = TimerWaiter(node, subs)
+    except (ImportError, AttributeError, TypeError):  # another rclpy: the subscriptions'
+        waiter = None  # callbacks (the same handlers) through the executor
     next_service = 0.0
 
-    def drain_odom() -> None:
-        while (msg := waiter.take(odom_sub)) is not None:
+    def drain_odom(w: TimerWaiter) -> None:
+        while (msg := w.take(odom_sub)) is not None:
             on_odom(msg)
 
     try:
         while node.context.ok():
             timeout = 0.01 if clock_sub is not None else min(max(wall_due_s(), 0.0), 0.01)
-            waiter.wait(timeout)
-            drain_odom()
-            if clock_sub is not None:
-                while (msg := waiter.take(clock_sub)) is not None:
-                    drain_odom()
+            if waiter is None:
+                executor.spin_once(timeout_sec=timeout)
+            else:
+                waiter.wait(timeout)
+                drain_odom(waiter)
+                while clock_sub is not None and (msg := waiter.take(clock_sub)) is not None:
+                    drain_odom(waiter)
                     on_clock(msg)
-            elif wall_due_s() <= 0.0:
+            if clock_sub is None and wall_due_s() <= 0.0:
                 on_wall()
             now = time.monotonic()
-            if now >= next_service:
+            if waiter is not None and now >= next_service:
                 next_service = now + 0.01
                 executor.spin_once(timeout_sec=0.0)
     finally:
-        waiter.destroy()
+        if waiter is not None:
+            waiter.destroy()
         executor.remove_node(node)
         executor.shutdown()
