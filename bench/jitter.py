@@ -6,7 +6,8 @@ in [0, J], seeded) one short realtime episode of the paper scenario at dt = 10 m
 * (a) plain Twist, no buffer: the simulator applies the latest command received;
 * (b) stamped commands into the simulator's stamp queue (input i acts at stamp + D_i);
 * (c) a plain driver behind command_buffer_node: the predictor's stamped commands cross the
-  link into the buffer, which releases them at stamp + B (B = J + 20 ms, on the dt grid) to
+  link into the buffer, which releases them at stamp + B (B = J + margin, default 100 ms, on
+  the dt grid: a loaded machine adds tens of ms per hop) to
   the simulator as plain Twist; the predictor is told D_i = B + the simulator's delays.
 
 Prints a Markdown table: max realised prediction errors e_1, e_2, trajectory L2, the
@@ -40,7 +41,7 @@ def ten_ms_config(folder: Path) -> Path:
     return path
 
 
-def variant_args(variant: str, jitter: float) -> tuple[list[str], float]:
+def variant_args(variant: str, jitter: float, margin: float) -> tuple[list[str], float]:
     """delay-comp run options of a variant at a jitter; the buffer B (0 without)."""
     params: list[str] = ["predictor_node:odom_timeout:=5.0"]
     buffer = 0.0
@@ -53,7 +54,7 @@ def variant_args(variant: str, jitter: float) -> tuple[list[str], float]:
             f"simulator_node:link_jitter:={jitter!r}",
         ]
     else:
-        buffer = round(math.ceil((jitter + 0.02) / DT - 1e-9) * DT, 9)
+        buffer = round(math.ceil((jitter + margin) / DT - 1e-9) * DT, 9)
         params += [f"command_buffer_node:link_jitter:={jitter!r}"]
     args: list[str] = []
     for item in params:
@@ -63,9 +64,16 @@ def variant_args(variant: str, jitter: float) -> tuple[list[str], float]:
     return args, buffer
 
 
-def run_once(config: Path, folder: Path, variant: str, jitter: float, T: float) -> dict[str, Any]:  # noqa: N803
+def run_once(
+    config: Path,
+    folder: Path,
+    variant: str,
+    jitter: float,
+    T: float,  # noqa: N803
+    margin: float,
+) -> dict[str, Any]:
     out = folder / f"{variant}_{jitter:g}.json"
-    extra, buffer = variant_args(variant, jitter)
+    extra, buffer = variant_args(variant, jitter, margin)
     cmd = [sys.executable, "-m", "delay_comp_ros.cli", "run", "--config", str(config)]
     cmd += ["--mode", "realtime", "--T", str(T), "--json", str(out)]
     cmd += ["--bag-dir", str(folder / "bags"), *extra]
@@ -101,6 +109,7 @@ def main() -> int:
     parser.add_argument("--T", type=float, default=5.0, help="episode length, s (default 5)")
     parser.add_argument("--jitter", type=float, nargs="+", default=[0.0, 0.01, 0.05, 0.1])
     parser.add_argument("--variants", default="abc")
+    parser.add_argument("--margin", type=float, default=0.1, help="B - jitter, s (0.1)")
     parser.add_argument("--out", type=Path, help="also write the table to this file")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="jitter_bench_"))
@@ -115,7 +124,9 @@ def main() -> int:
     print("\n".join(lines), flush=True)
     for jitter in args.jitter:
         for variant in args.variants:
-            line = row(variant, jitter, run_once(config, folder, variant, jitter, args.T))
+            line = row(
+                variant, jitter, run_once(config, folder, variant, jitter, args.T, args.margin)
+            )
             lines.append(line)
             print(line, flush=True)
     from delay_comp_ros.core.metrics import trajectory_l2

@@ -192,7 +192,9 @@ class SimulatorNode(Node):
         m = self.system.m
         self.n_steps = round(self.T / self.delays.dt) if self.T > 0 else 0
         self.dt_ns = dt_to_ns(self.delays.dt)
-        self.command = np.zeros(m)  # the command used on the current step
+        # the command used on the current step; before the first one, the initial history (what
+        # the predictor assumes was sent before step 0)
+        self.command = self.initial_history.copy()
         self._incoming = np.zeros(m)
         self.cmd_ready = False
         self.done = False
