@@ -9,7 +9,11 @@ import time
 from pathlib import Path
 
 from delay_comp_ros.cli.plant import add_plant_arguments, options_from_args
-from delay_comp_ros.cli.simulate import add_scenario_arguments, scenario_from_args
+from delay_comp_ros.cli.simulate import (
+    add_reference_arguments,
+    add_scenario_arguments,
+    scenario_from_args,
+)
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import PREDICTORS
 from delay_comp_ros.core.supervisor import SupervisorConfig
@@ -31,6 +35,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "supervisor at its default bound and at the bound measured on the physics plant.",
     )
     add_scenario_arguments(p)
+    add_reference_arguments(p)
     add_plant_arguments(p, plant=False)
     p.add_argument(
         "--predictors",

@@ -13,7 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from delay_comp_ros.core.metrics import trajectory_l2
-from delay_comp_ros.core.registry import make_controller, make_system
+from delay_comp_ros.core.references import tracking_summary
+from delay_comp_ros.core.registry import make_system
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, build, simulate, simulate_delay_free
 from delay_comp_ros.core.supervisor import SupervisedPredictor, SupervisorConfig
@@ -40,6 +41,7 @@ class Row:
     max_error: list[float] = field(default_factory=list)
     mean_error: list[float] = field(default_factory=list)
     wall_s: float = 0.0
+    tracking: dict[str, Any] = field(default_factory=dict)  # goal or reference figures
 
 
 @dataclass
@@ -77,14 +79,21 @@ def closed_loop(
         [float(e.max()) if e.size else float("nan") for _, e in errors],
         [float(e.mean()) if e.size else float("nan") for _, e in errors],
         wall,
+        tracking(scenario, result.t, result.x),
     )
     return Loop(row, result.t, result.x, errors)
+
+
+def tracking(scenario: Scenario, t: FloatArray, x: FloatArray) -> dict[str, Any]:
+    """The goal's or the reference's figures of a run ({} without either)."""
+    reference = scenario.make_reference()
+    return {} if reference is None else dict(tracking_summary(reference, t, x))
 
 
 def delay_free(scenario: Scenario, plant: str, options: PhysicsOptions | None = None) -> Loop:
     """The loop without delays from x0 at t = 0, u_k = kappa(X_k, t_k), on ``plant``."""
     system = make_system(scenario.system)
-    controller = make_controller(scenario.controller, system)
+    controller = scenario.make_controller()
     delays = scenario.make_delays()
     n, dt = scenario.n_steps, scenario.dt
     start = time.perf_counter()
@@ -101,6 +110,7 @@ def delay_free(scenario: Scenario, plant: str, options: PhysicsOptions | None = 
     wall = time.perf_counter() - start
     t = np.arange(n + 1, dtype=np.float64) * dt
     row = Row(plant, DELAY_FREE, trajectory_l2(xs, dt), float(np.linalg.norm(xs[-1])), wall_s=wall)
+    row.tracking = tracking(scenario, t, xs)
     return Loop(row, t, xs, [])
 
 
@@ -208,16 +218,30 @@ def _fmt(v: float) -> str:
     return "—" if not np.isfinite(v) else f"{v:.4g}"
 
 
+def tracking_keys(rows: Sequence[Row]) -> list[str]:
+    """The numerical tracking figures the rows share, in the order they report them."""
+    keys: list[str] = []
+    for r in rows:
+        for k, v in r.tracking.items():
+            if k not in keys and (isinstance(v, float | int) or v is None) and k != "diverged_at_s":
+                keys.append(k)
+    return keys
+
+
 def table_markdown(rows: Sequence[Row]) -> str:
     """The comparison as a Markdown table, one line per (plant, predictor)."""
     m = max((len(r.max_error) for r in rows), default=2)
-    head = ["plant", "predictor", "trajectory L2", "final abs(X)"]
+    extra = tracking_keys(rows)
+    head = ["plant", "predictor", "trajectory L2", "final abs(X)", *extra]
     head += [f"max e_{i + 1}" for i in range(m)] + [f"mean e_{i + 1}" for i in range(m)]
     head += ["wall s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         pad = [float("nan")] * m
         cells = [r.plant, r.predictor, f"{r.l2:.6f}", f"{r.final_norm:.3e}"]
+        for k in extra:
+            v = r.tracking.get(k)
+            cells.append("—" if v is None else _fmt(float(v)))
         cells += [_fmt(v) for v in (r.max_error or pad)] + [_fmt(v) for v in (r.mean_error or pad)]
         cells += [f"{r.wall_s:.1f}"]
         lines.append("| " + " | ".join(cells) + " |")
@@ -287,6 +311,12 @@ def write_results(
     return files
 
 
+def _target(sc: dict[str, Any]) -> str:
+    if sc.get("goal") is not None:
+        return f", goal {sc['goal']} ({sc.get('goal_law', 'polar')} law)"
+    return f", reference {sc['reference']}" if sc.get("reference") else ""
+
+
 def readme(
     meta: dict[str, Any],
     loops: Sequence[Loop],
@@ -301,10 +331,10 @@ def readme(
         f"Command: `{meta['command']}` (wall time {meta['wall_s']:.0f} s).",
         "",
         f"Scenario: {sc['system']}, delays {sc['delays']} s, dt {sc['dt']} s, T {sc['T']} s, "
-        f"x0 {sc['x0']}. Physics plant: {meta['physics']}. e_i = |P_i(t - D_i) - X(t)|, the "
-        "realised prediction error; on the kinematic plant it is the predictor's own error, on "
-        "the physics plant it includes the model error. `delay_free`: u = kappa(X(t), t) "
-        "without delays.",
+        f"x0 {sc['x0']}{_target(sc)}. Physics plant: {meta['physics']}. "
+        "e_i = |P_i(t - D_i) - X(t)|, the realised prediction error; on the kinematic plant "
+        "it is the predictor's own error, on the physics plant it includes the model error. "
+        "`delay_free`: u = kappa(X(t), t) without delays.",
         "",
         table_markdown([lp.row for lp in loops]),
     ]
