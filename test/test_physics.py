@@ -157,3 +157,11 @@ def test_bad_input_is_one_line_and_exit_code_2(
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1 and f"error: {name}: " in err[0], err
+
+
+def test_goal_regulation_rows_carry_the_goal_s_figures() -> None:
+    sc = Scenario(dt=DT, T=0.5, goal=(0.5, 0.5, 0.0))
+    loops = physics.comparison(sc, ("exact",), ("husky",), FAST)
+    assert [lp.row.predictor for lp in loops] == ["exact", "delay_free"]
+    assert all(lp.row.tracking["final_position_error"] > 0.0 for lp in loops)
+    assert "final_position_error" in physics.table_markdown([lp.row for lp in loops])
