@@ -124,6 +124,6 @@ def run_physics(args: argparse.Namespace) -> int:
         }
         files = physics.write_results(args.out, loops, speed, supervision, meta, bound)
         readme = args.out / "README.md"
-        readme.write_text(physics.readme(meta, loops, speed, supervision))
+        readme.write_text(physics.readme(meta, [lp.row for lp in loops], speed, supervision))
         print("wrote", ", ".join(str(f) for f in [*files, readme]))
     return 0

@@ -238,7 +238,8 @@ def table_markdown(rows: Sequence[Row]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         pad = [float("nan")] * m
-        cells = [r.plant, r.predictor, f"{r.l2:.6f}", f"{r.final_norm:.3e}"]
+        l2 = f"{r.l2:.6f}" if abs(r.l2) < 1e6 else f"{r.l2:.3e}"  # a diverged loop
+        cells = [r.plant, r.predictor, l2, f"{r.final_norm:.3e}"]
         for k in extra:
             v = r.tracking.get(k)
             cells.append("—" if v is None else _fmt(float(v)))
@@ -319,7 +320,7 @@ def _target(sc: dict[str, Any]) -> str:
 
 def readme(
     meta: dict[str, Any],
-    loops: Sequence[Loop],
+    rows: Sequence[Row],
     speed: dict[str, float] | None,
     supervision: Sequence[dict[str, Any]],
 ) -> str:
@@ -336,7 +337,7 @@ def readme(
         "it is the predictor's own error, on the physics plant it includes the model error. "
         "`delay_free`: u = kappa(X(t), t) without delays.",
         "",
-        table_markdown([lp.row for lp in loops]),
+        table_markdown(rows),
     ]
     if speed:
         lines += [
@@ -364,3 +365,13 @@ def readme(
         lines.append("")
     lines.append("![realised errors](realised_errors.png)")
     return "\n".join(lines) + "\n"
+
+
+def rerender(out_dir: Path) -> None:
+    """table.md and README.md again from results.json (after a change of their layout)."""
+    data = json.loads((out_dir / "results.json").read_text())
+    rows = [Row(**r) for r in data["rows"]]
+    meta = {k: data[k] for k in ("command", "wall_s", "scenario", "physics")}
+    (out_dir / "table.md").write_text(table_markdown(rows))
+    text = readme(meta, rows, data.get("speed"), data.get("supervision") or [])
+    (out_dir / "README.md").write_text(text)
