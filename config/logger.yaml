@@ -21,6 +21,9 @@ logger_node:
       - prediction_2:nav_msgs/msg/Odometry
       - /diagnostics:diagnostic_msgs/msg/DiagnosticArray
       - predictor/status:std_msgs/msg/Float64MultiArray
+      - goal_pose:geometry_msgs/msg/PoseStamped          # goals sent to the predictor
+      - reference_path:nav_msgs/msg/Path                 # paths sent to the predictor
+      - predictor/reference:nav_msgs/msg/Path            # the goal or reference it follows
     flush_period: 1.0         # s between flushes to disk (0.01 .. 60)
     fsync: true               # fsync the bag file at every flush
     min_free_mb: 10.0         # refuse to start with less free space in output_dir

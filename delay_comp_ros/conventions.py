@@ -20,6 +20,9 @@ APPLIED_TOPIC = "applied_cmd"
 STATUS_TOPIC = "predictor/status"
 CLOCK_TOPIC = "/clock"
 DIAGNOSTICS_TOPIC = "/diagnostics"
+GOAL_TOPIC = "goal_pose"  # geometry_msgs/PoseStamped: a goal pose (RViz's "2D Goal Pose")
+REFERENCE_PATH_TOPIC = "reference_path"  # nav_msgs/Path: a timed path to follow
+FOLLOWED_TOPIC = "predictor/reference"  # nav_msgs/Path: the goal (1 pose) or reference followed
 
 # -- frames (REP-105) --------------------------------------------------------------------------
 ODOM_FRAME = "odom"

@@ -87,7 +87,7 @@ def test_logger_default_topics_for_the_unicycle(
         node_cmd("logger_node", "--ros-args", "-p", f"output_dir:={out}", "-p", "bag_name:=run"),
         name="logger",
     )
-    child.wait_for(r"recording 8 topics", 30)
+    child.wait_for(r"recording 11 topics", 30)
     assert child.stop(20) == 0, child.tail()
     meta = (out / "run" / "metadata.yaml").read_text()
     assert "/prediction_2" in meta and "/prediction_3" not in meta

@@ -68,6 +68,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--mode", choices=MODES, help="simulator mode (default: from the file)")
     p.add_argument("--T", type=float, help="episode length in s (default: from the file)")
     p.add_argument("--predictor", help="predictor name (default: from the file)")
+    p.add_argument("--goal", help="the predictor drives to the pose x,y,theta (odometry frame)")
+    p.add_argument(
+        "--reference", help="the predictor tracks figure8[,size[,speed]] or circle[,radius[,speed]]"
+    )
+    p.add_argument("--x0", help="the simulator's initial state, e.g. 0,0,0.785")
     p.add_argument(
         "--bag-dir",
         type=Path,
@@ -209,6 +214,16 @@ def make_plan(args: argparse.Namespace) -> Plan:
         raise ConfigError("--T: the file's simulator_node T is 0 (no end); give --T for a run")
     if args.predictor:
         ov["predictor_node"]["predictor"] = args.predictor
+    if getattr(args, "goal", None):  # goals and references (docs/goals.md)
+        ov["predictor_node"]["goal"] = str(args.goal)
+    if getattr(args, "reference", None):
+        ov["predictor_node"]["reference"] = str(args.reference)
+    if getattr(args, "x0", None):
+        try:
+            x0 = [float(v) for v in str(args.x0).replace(",", " ").split()]
+        except ValueError:
+            raise ConfigError(f"--x0: {args.x0!r} not accepted; give numbers, e.g. 0,0,0") from None
+        ov["simulator_node"]["x0"] = "[" + ",".join(repr(v) for v in x0) + "]"
     plan.logger = (
         not args.no_logger and importlib.util.find_spec(f"{NODES_PKG}.logger_node") is not None
     )

@@ -38,7 +38,10 @@ from delay_comp_ros.conventions import (
     CLOCK_TOPIC,
     CMD_TOPIC,
     DIAGNOSTICS_TOPIC,
+    FOLLOWED_TOPIC,
+    GOAL_TOPIC,
     ODOM_TOPIC,
+    REFERENCE_PATH_TOPIC,
     STATUS_TOPIC,
     prediction_topic,
 )
@@ -67,6 +70,9 @@ def default_topics(m: int) -> list[str]:
         *(f"{prediction_topic(i)}:nav_msgs/msg/Odometry" for i in range(m)),
         f"{DIAGNOSTICS_TOPIC}:diagnostic_msgs/msg/DiagnosticArray",
         f"{STATUS_TOPIC}:std_msgs/msg/Float64MultiArray",
+        f"{GOAL_TOPIC}:geometry_msgs/msg/PoseStamped",
+        f"{REFERENCE_PATH_TOPIC}:nav_msgs/msg/Path",
+        f"{FOLLOWED_TOPIC}:nav_msgs/msg/Path",
     ]
 
 

@@ -97,6 +97,7 @@ from delay_comp_ros.nodes.params import (
     initial_history_param,
     on_change,
 )
+from delay_comp_ros.nodes.references import NodeReferences, reference_params
 from delay_comp_ros.nodes.spin import run_node, spin_waiting
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.supervision import Supervision
@@ -167,6 +168,7 @@ def parameter_table(system: System) -> list[Param]:
             "timer: odometry stamped over dt + this (s) ahead of the node's clock is rejected",
             float_range=(0.0, 3600.0),
         ).live(),
+        *reference_params(),
         DIAGNOSTICS_PERIOD_PARAM,
         SUMMARY_FILE_PARAM,
     ]
@@ -189,6 +191,8 @@ class PredictorNode(Node):
             lookback_steps(self.max_odom_age, self.delays.dt) if self.timer_mode else 0,
         )
         self._init_state()
+        self.counters.update(self.references.counters)
+        self.references.counters = self.counters
         self._make_io()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         watch = min(0.05, self.odom_timeout / 4)
@@ -211,6 +215,8 @@ class PredictorNode(Node):
         self.controller = config_call(
             lambda: make_controller(values["controller"], self.system), "controller"
         )
+        self.references = NodeReferences(self, values, self.system, str(values["controller"]))
+        self.controller = self.references.controller or self.controller  # goals, references
         self.delays = config_call(lambda: Delays(tuple(values["delays"]), values["dt"]), "delays")
         self.initial_history = np.array(values["initial_history"], dtype=np.float64)
         self.dx = float(values["dx"])
@@ -333,6 +339,9 @@ class PredictorNode(Node):
         ]
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self._on_odom, qos, raw=True)
+        self.references.make_io(
+            lambda: self.odom_frame, lambda: (self.last_ns or 0) / 1e9
+        )
         self.clock_sub = None
         if self.timer_mode and self._sim_time:
             self.clock_sub = self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock, qos)
@@ -373,6 +382,8 @@ class PredictorNode(Node):
             self.counters["gaps"] += 1
             flags |= FLAG_GAP
         x = odom.state(self.theta)
+        if self.references.pending:
+            self.references.publish()  # from the first step on, when the logger listens
         step = self.fb.step(x, k)
         if step.resumed:
             flags |= FLAG_RESUMED
@@ -487,6 +498,8 @@ class PredictorNode(Node):
         if self.last_k is not None and k > self.last_k + 1:
             self.counters["gaps"] += 1
             flags |= FLAG_GAP
+        if self.references.pending:
+            self.references.publish()
         step = self.fb.step_measured(sample.x, sample.t, k, new=not sample.used)
         sample.used = True
         flags |= self._step_flags(step)
@@ -635,6 +648,7 @@ def _report(node: PredictorNode) -> None:
             "steps": c["steps"],
             "counters": dict(c),
             "max_prediction_error": node.max_error.tolist(),
+            "reference": node.references.label,
         },
     )
     print(
