@@ -77,7 +77,7 @@ class NeuralPredictor(Predictor):
                     path,
                     kind=kind,
                     system=system.name,
-                    controller=controller.name,
+                    controller=getattr(controller, "learned_with", controller.name),
                     delays=delays.seconds,
                     predictor_index=i + 1,
                     nx=nx,
