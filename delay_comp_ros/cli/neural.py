@@ -10,7 +10,7 @@ from typing import Any
 
 from delay_comp_ros.core import defaults
 
-COMMANDS = ("dataset", "train", "evaluate-models")
+COMMANDS = ("dataset", "train", "evaluate-models", "evaluate-grid")
 
 
 class UsageError(Exception):
@@ -22,6 +22,26 @@ def _floats(text: str) -> tuple[float, ...]:
         return tuple(float(v) for v in text.replace(",", " ").split())
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: give numbers separated by commas") from None
+
+
+def _box(text: str) -> tuple[tuple[float, float], ...]:
+    try:
+        pairs = [part.split(":") for part in text.replace(" ", "").split(",") if part]
+        return tuple((float(lo), float(hi)) for lo, hi in pairs)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give one lo:hi interval of seconds per input, e.g. 0.1:0.4,0.3:0.9"
+        ) from None
+
+
+def add_device(p: argparse.ArgumentParser, what: str) -> None:
+    """The --device option (auto, cpu, cuda)."""
+    p.add_argument(
+        "--device",
+        default="auto",
+        help=f"where {what} runs: auto (CUDA when torch sees a GPU, else the CPU; default), "
+        "cpu or cuda; checkpoints are saved from CPU tensors and load on the CPU",
+    )
 
 
 def _kv(text: str) -> tuple[str, Any]:
@@ -90,6 +110,16 @@ def register(sub: Any) -> None:
         default="",
         help="folder with the rollout's {kind}_p{i}.pt (default: the shipped models)",
     )
+    p.add_argument(
+        "--delay-box",
+        type=_box,
+        default=None,
+        metavar="LO:HI,...",
+        help="one interval of seconds per input, e.g. 0.1:0.4,0.3:0.9: every trajectory draws "
+        "its own delays inside it (D_1 < D_2 ...), the data of a delay-generic model; "
+        "--delays is then ignored (the box's centre is recorded)",
+    )
+    add_device(p, "a neural --rollout")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_dataset)
 
@@ -139,6 +169,14 @@ def register(sub: Any) -> None:
         metavar="KEY=VALUE",
         help="model constructor option, e.g. width=64 (repeatable)",
     )
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=0.0,
+        help="stop after the epoch that ends past this many seconds, keeping the best epoch "
+        "(default 0 = no limit)",
+    )
+    add_device(p, "the training")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_train)
 
@@ -165,20 +203,63 @@ def register(sub: Any) -> None:
         default=25,
         help="run fixed_point (slow: ~4 ms per step) on the first N trajectories only",
     )
+    p.add_argument(
+        "--delays",
+        type=_floats,
+        default=None,
+        help="delays of the loops, e.g. 0.2,0.7 (default: the system's); a delay-generic model "
+        "(fno_generic) serves any inside its box",
+    )
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser(
+        "evaluate-grid",
+        help="a delay-generic predictor on a grid of delay pairs (Table-I loops, vs exact)",
+        description="At every (D_1, D_2) of the grid, the held-out loops of evaluate-models "
+        "under exact and the predictors; writes grid.md, grid.json and a heat map per predictor.",
+    )
+    p.add_argument("--predictors", default="fno_generic")
+    p.add_argument("--d1", type=_floats, default=None, help="D_1 values, s (default 0.1..0.4)")
+    p.add_argument("--d2", type=_floats, default=None, help="D_2 values, s (default 0.5..0.9)")
+    p.add_argument("--trajectories", type=int, default=25, help="loops per pair (default 25)")
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--T", type=float, default=defaults.T)
+    p.add_argument("--models-dir", default=None, help="default: the shipped delay_comp_ros/models")
+    p.add_argument("--workers", type=int, default=2, help="processes, one thread each")
+    p.add_argument(
+        "--compare",
+        default="fno",
+        help="predictors also run at the paper's pair (0.25, 0.6) (default fno; '' for none)",
+    )
+    p.add_argument("--out", default="results/generic", help="folder (default results/generic)")
+    p.set_defaults(func=cmd_grid)
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
-    from delay_comp_ros.core.neural.dataset import DatasetConfig, generate_and_save
+    from delay_comp_ros.core.neural.dataset import (
+        DatasetConfig,
+        box_centre,
+        check_box,
+        generate_and_save,
+    )
+    from delay_comp_ros.core.neural.device import resolve_device
     from delay_comp_ros.core.registry import make_controller, make_system
 
+    resolve_device(args.device)
     system = make_system(args.system)
     controller = args.controller or system.default_controller
     make_controller(controller, system)
+    delays = tuple(args.delays or system.default_delays)
+    box: tuple[tuple[float, float], ...] = ()
+    if args.delay_box:
+        box = check_box(args.delay_box, system.m, args.dt)
+        delays = box_centre(box, args.dt)
     cfg = DatasetConfig(
         system=args.system,
         controller=controller,
-        delays=tuple(args.delays or system.default_delays),
+        delays=delays,
+        delay_box=box,
+        device=args.device,
         dt=args.dt,
         T=args.T,
         trajectories=args.trajectories,
@@ -200,10 +281,14 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from delay_comp_ros.core.neural.device import resolve_device
     from delay_comp_ros.core.neural.fit import fit
     from delay_comp_ros.core.neural.train import TrainConfig
 
+    resolve_device(args.device)
     cfg = TrainConfig(
+        device=args.device,
+        time_limit=args.time_limit,
         kind=args.kind,
         epochs=args.epochs,
         batch=args.batch,
@@ -235,10 +320,41 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         args.models_dir,
         args.threads,
         fixed_point_trajectories=args.fixed_point_trajectories,
+        delays_s=args.delays,
     )
     print(format_table(rows))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+def cmd_grid(args: argparse.Namespace) -> int:
+    import time
+
+    from delay_comp_ros.studies import generic
+
+    cfg = generic.GridConfig(
+        predictors=tuple(s.strip() for s in args.predictors.split(",") if s.strip()),
+        d1=args.d1 or generic.D1_GRID,
+        d2=args.d2 or generic.D2_GRID,
+        trajectories=args.trajectories,
+        seed=args.seed,
+        T=args.T,
+        models_dir=args.models_dir,
+        workers=args.workers,
+        compare=tuple(s.strip() for s in args.compare.split(",") if s.strip()),
+    )
+    start = time.perf_counter()
+
+    def show(res: dict[str, Any]) -> None:
+        cells = ", ".join(
+            f"{r['predictor']} {r['l2_vs_exact_pct']:+.2f} %" for r in res["rows"][1:]
+        )
+        print(f"({res['delays'][0]:g}, {res['delays'][1]:g}) s: {cells} [{res['wall_s']:.0f} s]")
+
+    results = generic.run_grid(cfg, progress=show)
+    for path in generic.write_results(results, cfg, args.out, time.perf_counter() - start):
+        print(f"wrote {path}")
     return 0
 
 

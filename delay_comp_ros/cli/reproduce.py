@@ -89,6 +89,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--seed", type=int, default=0, help="dataset and training seed (default 0)")
     p.add_argument("--test-seed", type=int, default=1000, help="held-out test seed (default 1000)")
     p.add_argument("--threads", type=int, default=2, help="training threads (default 2)")
+    p.add_argument(
+        "--device",
+        default="auto",
+        help="where the trainings run: auto (CUDA when torch sees a GPU, else the CPU; "
+        "default), cpu or cuda; checkpoints are saved from CPU tensors and load on the CPU",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run_reproduce)
 
@@ -115,6 +121,10 @@ def _config(args: argparse.Namespace) -> rp.ReproduceConfig:
     if args.threads < 1:
         raise ConfigError(f"threads: {args.threads} not accepted; give an integer >= 1")
     cfg.seed, cfg.test_seed, cfg.train_threads = args.seed, args.test_seed, args.threads
+    from delay_comp_ros.core.neural.device import resolve_device
+
+    resolve_device(args.device)
+    cfg.device = args.device
     cfg.use_shipped_models = args.use_shipped_models
     cfg.recipe = args.recipe
     cfg.figure_predictors = ("exact", *cfg.kinds)
@@ -200,6 +210,7 @@ def _make_dataset(
         input_resampling=resampling,
         rollout=rollout,
         rollout_models=rollout_models,
+        device=c.device,
     )
     paths, wall = generate_and_save(dcfg, out, progress=run.progress)
     info = []
@@ -247,7 +258,7 @@ def _train_argv(
 
 
 def _train_config(
-    kind: str, st: dict[str, Any], seed: int, init: Path | None, threads: int
+    kind: str, st: dict[str, Any], seed: int, init: Path | None, threads: int, device: str = "cpu"
 ) -> TrainConfig:
     """The training configuration of one stage for one predictor, as ``delay-comp train``
     builds it from :func:`_train_argv` (options typed as its parser types them)."""
@@ -263,6 +274,7 @@ def _train_config(
         threads=threads,
         init=str(init) if init else "",
         model=model,
+        device=device,
         **options,
     )
 
@@ -275,6 +287,7 @@ def _run_trainings(
     seed: int,
     inits: list[Path | None],
     threads: int,
+    device: str = "cpu",
 ) -> list[list[str]]:
     """The trainings of one stage, each in a worker process: side by side when there are
     threads for each (one thread each: small models gain little from a second one), else one
@@ -289,9 +302,11 @@ def _run_trainings(
     jobs = [
         FitJob(
             data=[str(p) for p in d],
-            cfg=_train_config(kind, st, seed, i, each),
+            cfg=_train_config(kind, st, seed, i, each, device),
             out=str(o),
-            command=" ".join(["delay-comp", *argv, "--threads", str(each), "--no-progress"]),
+            command=" ".join(
+                ["delay-comp", *argv, "--threads", str(each), "--device", device, "--no-progress"]
+            ),
         )
         for d, o, i, argv in zip(data, outs, inits, argvs, strict=True)
     ]
@@ -343,7 +358,7 @@ def stage_training(run: Run) -> None:
             for path in outs:
                 path.parent.mkdir(parents=True, exist_ok=True)
             inits = [previous[i] if st.get("init") and previous else None for i in range(len(outs))]
-            argvs = _run_trainings(kind, data, outs, st, c.seed, inits, c.train_threads)
+            argvs = _run_trainings(kind, data, outs, st, c.seed, inits, c.train_threads, c.device)
             trained += [
                 {"path": _shown(o), "stage": n, "command": "delay-comp " + " ".join(a)}
                 for a, o in zip(argvs, outs, strict=True)

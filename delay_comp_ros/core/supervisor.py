@@ -13,6 +13,10 @@ exact predictor) behind the Predictor interface. On every control step k it
    in-flight commands window i uses) or outputs P_i leave the training region widened by
    ``range_margin``; the mean of e_i over the last ``window`` steps exceeds ``error_bound``.
 
+The training region of a delay-generic primary also holds its box of delays: a primary at
+delays outside it is refused when the supervisor is built (ConfigError naming the box), as the
+neural predictor itself refuses them.
+
 A violation while the primary is in charge switches to the fallback at the same step k: the
 commands returned for step k are already the fallback's (switch latency 0 steps). Control goes
 back to the primary only on ``reset()`` or after ``quiet_period`` seconds of control time
@@ -117,10 +121,26 @@ class Box:
 
 @dataclass(frozen=True)
 class TrainingRegion:
-    """Per predictor i: the box of its states (Q and P_i) and of its inputs i..m-1."""
+    """Per predictor i: the box of its states (Q and P_i) and of its inputs i..m-1; for a
+    delay-generic model also the box of delays (one (lo, hi) per input, seconds)."""
 
     states: tuple[Box, ...]
     inputs: tuple[Box, ...]
+    delays: tuple[tuple[float, float], ...] = ()
+
+    def delays_outside(self, seconds: Sequence[float]) -> str | None:
+        """Why these delays are outside the delay box (None inside it, or without a box)."""
+        if not self.delays:
+            return None
+        box = ", ".join(
+            f"D_{i + 1} in [{lo:g}, {hi:g}] s" for i, (lo, hi) in enumerate(self.delays)
+        )
+        inside = len(seconds) == len(self.delays) and all(
+            lo - 1e-9 <= d <= hi + 1e-9 for (lo, hi), d in zip(self.delays, seconds, strict=True)
+        )
+        if inside and all(b > a for a, b in zip(seconds, seconds[1:], strict=False)):
+            return None
+        return f"delays {[round(float(d), 9) for d in seconds]} s outside the model's {box}"
 
     @classmethod
     def from_ranges(cls, ranges: Sequence[Mapping[str, Sequence[float]]], m: int) -> TrainingRegion:
@@ -147,6 +167,7 @@ class TrainingRegion:
         return TrainingRegion(
             tuple(b.widened(margin) for b in self.states),
             tuple(b.widened(margin) for b in self.inputs),
+            self.delays,
         )
 
 
@@ -158,13 +179,18 @@ def training_region(predictor: Predictor) -> TrainingRegion | None:
     """The training region a predictor carries (``training_ranges`` or checkpoints), or None."""
     m = predictor.system.m
     ranges = getattr(predictor, "training_ranges", None)
-    if ranges is None:
-        ckpts = getattr(predictor, "checkpoints", None)
-        if ckpts:
-            ranges = [c["ranges"] for c in ckpts]
+    ckpts = getattr(predictor, "checkpoints", None)
+    if ranges is None and ckpts:
+        ranges = [c["ranges"] for c in ckpts]
     if ranges is None:
         return None
-    return TrainingRegion.from_ranges(list(ranges), m)
+    region = TrainingRegion.from_ranges(list(ranges), m)
+    box = ckpts[0].get("delay_box") if ckpts else None
+    if box:
+        region = TrainingRegion(
+            region.states, region.inputs, tuple((float(lo), float(hi)) for lo, hi in box)
+        )
+    return region
 
 
 @dataclass
@@ -216,6 +242,8 @@ class SupervisedPredictor(Predictor):
         self.name = f"supervised({primary.name}->{fallback.name})"
         base = region if region is not None else training_region(primary)
         self.region = base.widened(self.config.range_margin) if base is not None else None
+        if self.region is not None and (why := self.region.delays_outside(self.delays.seconds)):
+            raise ConfigError(f"supervisor: {primary.name}: {why}; give delays inside it")
         m, n = self.system.m, self.system.n
         self._steps = self.delays.steps
         self.realised = RealisedErrors(self.delays, n)  # of the primary's predictions

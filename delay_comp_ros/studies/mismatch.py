@@ -317,12 +317,19 @@ def neural_at_other_delays(
     controller, predictor index, grid); the predictor is then re-targeted to ``delays``: its
     windows, their lengths phi (a model input), the history rows and the time channels follow
     the new delays. Whether the models still predict well there is what the study measures.
+    A delay-generic cascade (checkpoints with a ``delay_box``) is built at ``delays`` directly,
+    and refuses delays outside its box (ConfigError).
     """
     from delay_comp_ros.core.neural.checkpoint import read_checkpoint
     from delay_comp_ros.core.neural.predictor import NeuralPredictor, default_model_paths
 
     paths = [Path(p) for p in model_paths] if model_paths else default_model_paths(name, delays.m)
-    trained = Delays(tuple(float(d) for d in read_checkpoint(paths[0])["delays"]), delays.dt)
+    first = read_checkpoint(paths[0])
+    if first.get("delay_box"):  # a delay-generic model: at these delays if inside its box
+        return NeuralPredictor(
+            system, controller, delays, kind=name, model_paths=list(paths), nx=nx
+        )
+    trained = Delays(tuple(float(d) for d in first["delays"]), delays.dt)
     pred = NeuralPredictor(system, controller, trained, kind=name, model_paths=list(paths), nx=nx)
     if trained.steps != delays.steps:
         pred.delays = delays

@@ -143,6 +143,8 @@ class ReproduceConfig:
     #: overrides the epochs of every training stage when set
     epochs: int | None = None
     train_threads: int = 2
+    #: torch device of the trainings (auto, cpu, cuda); checkpoints are saved from the CPU
+    device: str = "cpu"
     test_trajectories: int = 25
     test_seed: int = 1000
     T_test: float = 10.0

@@ -8,6 +8,8 @@ A checkpoint is a dict of tensors and plain types (loads with ``torch.load(weigh
     system, controller, delays (seconds), dt (of the data), nx (grid), predictor_index (1-based),
     n_predictors, phi (window length, s), time_features (channels among the fields)
     parameter_count, ranges (training ranges of states and input fields, for supervision),
+    delay_box     (optional) one [lo, hi] per input, seconds: a delay-generic model, accepted for
+                  any delays inside the box with D_1 < ... < D_m (``delays`` is then its centre)
     training      record of the run (recipe, per-epoch losses, wall time, seed, command, sizes,
                   train/val/test errors), data (the dataset's generating configuration)
 """
@@ -70,7 +72,9 @@ def save_checkpoint(path: str | Path, model: OperatorModel, meta: dict[str, Any]
         "format": FORMAT,
         "kind": model.kind,
         "config": model.config(),
-        "state_dict": {k: v.detach().clone().contiguous() for k, v in model.state_dict().items()},
+        "state_dict": {
+            k: v.detach().cpu().clone().contiguous() for k, v in model.state_dict().items()
+        },
         "nx": model.nx,
         "parameter_count": model.parameter_count(),
         **meta,
@@ -128,7 +132,10 @@ def check_compatible(
         raise ConfigError(
             f"{where} was trained for controller {ckpt['controller']!r}, not {controller!r}"
         )
-    if delays is not None:
+    box = ckpt.get("delay_box") or []
+    if delays is not None and box:
+        check_in_box(box, delays, where)
+    elif delays is not None:
         trained = [float(d) for d in ckpt["delays"]]
         if len(trained) != len(delays) or any(
             not math.isclose(a, b, abs_tol=1e-9) for a, b in zip(trained, delays, strict=False)
@@ -145,6 +152,30 @@ def check_compatible(
         raise ConfigError(
             f"{where} has a grid of {ckpt['nx']} points, {nx} was asked "
             f"(the paper's DeepONet is tied to its grid)"
+        )
+
+
+def in_box(box: list[list[float]], delays: tuple[float, ...]) -> bool:
+    """True when the delays lie inside the box (1e-9 s tolerance) and increase strictly."""
+    if len(box) != len(delays):
+        return False
+    inside = all(lo - 1e-9 <= d <= hi + 1e-9 for (lo, hi), d in zip(box, delays, strict=True))
+    return inside and all(b > a for a, b in zip(delays, delays[1:], strict=False))
+
+
+def box_text(box: list[list[float]]) -> str:
+    """D_1 in [0.1, 0.4] s, D_2 in [0.3, 0.9] s."""
+    return ", ".join(f"D_{i + 1} in [{lo:g}, {hi:g}] s" for i, (lo, hi) in enumerate(box))
+
+
+def check_in_box(box: list[list[float]], delays: tuple[float, ...], where: str) -> None:
+    """ConfigError (one line, with the box) when the delays are outside a generic model's box."""
+    if not in_box(box, delays):
+        order = " < ".join(f"D_{i + 1}" for i in range(len(box)))
+        raise ConfigError(
+            f"{where} covers delays {box_text(box)} with {order}; "
+            f"{[round(d, 9) for d in delays]} s is outside; give delays inside the box "
+            "or train a model for these delays"
         )
 
 

@@ -9,15 +9,22 @@ P_i is written: Q, the in-flight inputs U_i..U_m on the model grid (zero-order h
 samples, or cell averages with ``input_resampling = "average"``, see ``grids``), the time
 features along the window (i >= 2), phi, and P_i on the grid (linear between dt points).
 
+With a delay box (``delay_box``: one [lo, hi] interval in seconds per input) every trajectory
+draws its own delays on the dt grid, uniformly inside the box and strictly increasing
+(D_1 < ... < D_m), so the pairs of one file have windows of many lengths phi: the data of a
+delay-generic predictor. ``delays`` is then the box's centre on the dt grid.
+
 File format (``numpy.savez``, one file per predictor, ``p{i}.npz`` with i from 1):
     q (S, n) float64, fields (S, NX, c) float32, phi (S,) float64, t0 (S,) float64 (time of the
     window start), target (S, NX, n) float32, traj (S,) int64, step (S,) int64, split (S,) int8
-    (0 train, 1 val, 2 test, by trajectory), config: JSON string of the generating configuration.
+    (0 train, 1 val, 2 test, by trajectory), config: JSON string of the generating configuration;
+    with a delay box also delays (S, m) float64, the delays of each pair's trajectory.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -76,6 +83,11 @@ class DatasetConfig:
     #: exact operator's on the visited states and histories (on-policy data, DAgger-style).
     rollout: str = "exact"
     rollout_models: str = ""
+    #: one (lo, hi) interval of seconds per input: each trajectory draws its own delays in it
+    #: (empty: every trajectory at ``delays``)
+    delay_box: tuple[tuple[float, float], ...] = ()
+    #: torch device of a neural rollout (auto, cpu, cuda); the exact loops are compiled CPU code
+    device: str = "cpu"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -97,12 +109,63 @@ class DatasetConfig:
             if not ok:
                 raise ConfigError(f"{name}: {getattr(self, name)!r} not accepted; give {accepted}")
         grids.check_resampling(self.input_resampling)
-        from delay_comp_ros.core.neural.models import KINDS
+        if self.delay_box:
+            check_box(self.delay_box, len(self.delays), self.dt)
+        from delay_comp_ros.core.neural.predictor import NAMES
 
-        if self.rollout != "exact" and self.rollout not in KINDS:
+        if self.rollout != "exact" and self.rollout not in NAMES:
             raise ConfigError(
-                f"rollout: {self.rollout!r} not accepted; give exact or one of {', '.join(KINDS)}"
+                f"rollout: {self.rollout!r} not accepted; give exact or one of {', '.join(NAMES)}"
             )
+
+
+def check_box(box: Any, m: int, dt: float) -> tuple[tuple[float, float], ...]:
+    """The delay box as m (lo, hi) pairs, or ConfigError naming it: 0 < lo <= hi, and room for
+    D_1 < ... < D_m on the dt grid."""
+    try:
+        pairs = tuple((float(lo), float(hi)) for lo, hi in box)
+    except (TypeError, ValueError):
+        pairs = ()
+    ok = len(pairs) == m and all(0 < lo <= hi for lo, hi in pairs)
+    if ok:
+        ok = all(
+            pairs[i + 1][1] - pairs[i][0] >= dt - 1e-12 and pairs[i + 1][1] > pairs[i][0]
+            for i in range(m - 1)
+        ) and all(math.floor(hi / dt + 1e-9) >= math.ceil(lo / dt - 1e-9) for lo, hi in pairs)
+    if not ok:
+        raise ConfigError(
+            f"delay_box: {list(box)!r} not accepted; give {m} intervals lo:hi of seconds with "
+            "0 < lo <= hi, one per input, that leave room for D_1 < ... < D_m"
+        )
+    return pairs
+
+
+def box_centre(box: tuple[tuple[float, float], ...], dt: float) -> tuple[float, ...]:
+    """The centre of the box on the dt grid (strictly increasing where the box allows)."""
+    steps: list[int] = []
+    for lo, hi in box:
+        k = round(0.5 * (lo + hi) / dt)
+        if steps and k <= steps[-1]:
+            k = steps[-1] + 1
+        steps.append(k)
+    return tuple(k * dt for k in steps)
+
+
+def draw_delays(
+    box: tuple[tuple[float, float], ...], dt: float, n: int, rng: np.random.Generator
+) -> NDArray[np.int64]:
+    """(n, m) delay steps drawn uniformly on the dt grid inside the box with d_1 < ... < d_m
+    (rejection sampling)."""
+    lo = np.array([math.ceil(a / dt - 1e-9) for a, _ in box], dtype=np.int64)
+    hi = np.array([math.floor(b / dt + 1e-9) for _, b in box], dtype=np.int64)
+    out = np.empty((n, len(box)), dtype=np.int64)
+    filled = 0
+    while filled < n:
+        cand = rng.integers(lo, hi + 1, size=(2 * (n - filled) + 8, len(box)))
+        cand = cand[(np.diff(cand, axis=1) > 0).all(axis=1)][: n - filled]
+        out[filled : filled + cand.shape[0]] = cand
+        filled += cand.shape[0]
+    return out
 
 
 @numba.njit(parallel=True)
@@ -123,13 +186,15 @@ def _pairs(
     average: bool,
     avg_w: Any,
     avg_span: Any,
+    params: Any,
 ) -> None:
     """Operator samples for every (traj[r], step[r]) and every window i (see module doc).
 
     q_out (m, S, n); f_out (m, S, nx, m) (channels i..m-1 used); p_out (m, S, nx, n);
     cascade: the compiled exact cascade of the system/controller pair (``kernels.build``);
     average: inputs by cell average with weights avg_w (m, nx, W) over the window's steps
-    avg_span[i, g, 0] .. avg_span[i, g, 1] - 1 (relative to lo), else by point sampling.
+    avg_span[i, g, 0] .. avg_span[i, g, 1] - 1 (relative to lo), else by point sampling;
+    params: what the controller's kappa kernel reads (``kernels.params_of``).
     """
     m, length, n = steps.size, hist0.shape[0], xs.shape[2]
     for r in prange(traj.size):
@@ -141,7 +206,7 @@ def _pairs(
                 hist[row, ll] = us[b, src, ll] if src >= 0 else hist0[row + k, ll]
         path = np.empty((length + 1, n))
         p = np.empty((m, n))
-        cascade(xs[b, k].copy(), k * dt, hist, steps, dt, mode, p, path, True)
+        cascade(xs[b, k].copy(), k * dt, hist, steps, dt, mode, p, path, True, params)
         lo = 0
         for i in range(m):
             hi = steps[i]
@@ -188,6 +253,13 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
     step = np.concatenate([np.sort(rng.choice(n_steps, per, replace=False)) for _ in range(n_traj)])
     traj = np.repeat(np.arange(n_traj), per)
     split_of_traj = _split_trajectories(n_traj, cfg.split, rng)
+    if cfg.delay_box:
+        if cfg.rollout != "exact":
+            raise ConfigError("rollout: a delay box is generated under the exact predictor only")
+        each = draw_delays(tuple(cfg.delay_box), cfg.dt, n_traj, rng)
+        return _generate_box(
+            cfg, system, controller, x0, seeds, traj, step, split_of_traj, each, progress
+        )
     xs_all, us_all = _closed_loops(cfg, system, controller, delays, x0, seeds, progress)
     finite = np.isfinite(xs_all).all(axis=(1, 2))
     if cfg.rollout == "exact" and not finite.all():
@@ -205,6 +277,61 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
         traj, step = traj[keep], step[keep]
         xs_all[bad], us_all[bad] = 0.0, 0.0
     return _assemble(cfg, system, controller, delays, xs_all, us_all, traj, step, split_of_traj)
+
+
+def _generate_box(
+    cfg: DatasetConfig,
+    system: System,
+    controller: Controller,
+    x0: FloatArray,
+    seeds: NDArray[np.int64],
+    traj: NDArray[np.int64],
+    step: NDArray[np.int64],
+    split_of_traj: NDArray[np.int8],
+    each: NDArray[np.int64],
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """One closed loop per trajectory at its own delays (exact predictor), its pairs sampled as
+    in the fixed-delay case; the files' arrays concatenated in trajectory order."""
+    n_steps = round(cfg.T / cfg.dt)
+    parts: list[list[dict[str, Any]]] = []
+    bar = _bar(progress, x0.shape[0])
+    for b in range(x0.shape[0]):
+        delays = Delays(tuple(float(d) * cfg.dt for d in each[b]), cfg.dt)
+        res = simulate_batch(
+            system, controller, delays, x0[b : b + 1], n_steps, cfg.noise, seeds[b : b + 1]
+        )
+        if not np.isfinite(res.x).all():
+            raise ConfigError(
+                "dataset: a simulated trajectory is not finite; lower noise or check delays"
+            )
+        mine = traj == b
+        parts.append(
+            _assemble(
+                cfg,
+                system,
+                controller,
+                delays,
+                res.x,
+                res.u,
+                np.zeros(int(mine.sum()), dtype=np.int64),
+                step[mine],
+                split_of_traj[b : b + 1],
+            )
+        )
+        bar.update(1)
+    bar.close()
+    out = []
+    for i in range(system.m):
+        pieces = [p[i] for p in parts]
+        merged = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0] if k != "config"}
+        merged["traj"] = traj
+        merged["delays"] = np.repeat(each * cfg.dt, [len(p["q"]) for p in pieces], axis=0)
+        config = json.loads(pieces[0]["config"])
+        config.update(window_steps=None, delay_box=[list(p) for p in cfg.delay_box])
+        merged["config"] = json.dumps(config)
+        out.append(merged)
+    return out
 
 
 def _diverged(xs: FloatArray) -> NDArray[np.bool_]:
@@ -350,6 +477,7 @@ def _assemble(
         cfg.input_resampling == "average",
         avg_w,
         avg_span,
+        kernels.params_of(controller),
     )
     s = np.linspace(0.0, 1.0, nx)
     out = []
@@ -495,6 +623,7 @@ COMPATIBLE_KEYS = (
     "predictor_index",
     "window_steps",
     "input_resampling",
+    "delay_box",
 )
 
 

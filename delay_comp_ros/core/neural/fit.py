@@ -69,6 +69,8 @@ def checkpoint_meta(
         "predictor_index": dc["predictor_index"],
         "n_predictors": len(dc["delays"]),
         "phi": float(data.phi[0]),
+        "phi_range": [float(data.phi.min()), float(data.phi.max())],
+        **({"delay_box": [list(b) for b in dc["delay_box"]]} if dc.get("delay_box") else {}),
         "time_features": int(
             data.fields.shape[2] - (len(dc["delays"]) - dc["predictor_index"] + 1)
         ),

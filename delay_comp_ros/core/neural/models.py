@@ -181,8 +181,16 @@ class FNOBlock(nn.Module):
         return y if last else F.gelu(y)
 
 
-#: FNO output heads: "direct" P = Q + s g(s); "integral" P = Q + int_0^s g (no extra parameters)
+#: output heads: "direct" P = Q + s g(s); "integral" P = Q + int_0^s g (no extra parameters)
 HEADS = ("direct", "integral")
+
+
+def phi_factor(phi: Tensor, phi_mean: Tensor, on: bool) -> Tensor:
+    """(B, 1, 1) window length over the training mean (``phi_scale``), or 1: with it the
+    integral head's g is the rate of change per unit time, whatever the window's length."""
+    if not on:
+        return torch.ones(1, 1, 1, dtype=phi.dtype, device=phi.device)
+    return (phi.reshape(-1, 1, 1) / phi_mean).to(phi.dtype)
 
 
 class FNO1d(OperatorModel):
@@ -199,11 +207,15 @@ class FNO1d(OperatorModel):
         width: int = 32,
         layers: int = 4,
         head: str = "direct",
+        phi_scale: bool = False,
     ) -> None:
         super().__init__(n, c, nx)
         if head not in HEADS:
             raise ValueError(f"head {head!r} is not one of {', '.join(HEADS)}")
+        if phi_scale and head != "integral":
+            raise ValueError("phi_scale needs the integral head")
         self.modes, self.width, self.layers, self.head = modes, width, layers, head
+        self.phi_scale = bool(phi_scale)
         kept = modes // 2 + 1  # neuraloperator's n_modes counts +/- frequencies of the rfft
         in_ch = n + c + 1 + 1  # Q, fields, phi, grid coordinate
         self.lift1 = nn.Linear(in_ch, 2 * width)
@@ -222,14 +234,17 @@ class FNO1d(OperatorModel):
             "width": self.width,
             "layers": self.layers,
             **({"head": self.head} if self.head != "direct" else {}),
+            **({"phi_scale": True} if self.phi_scale else {}),
         }
 
     def forward(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
         """P_i on the grid with P_i(0) = q: direct head Q + s g(s), integral head
-        Q + int_0^s g (the network gives the derivative field, so kinks of P cost no modes)."""
+        Q + int_0^s g (the network gives the derivative field, so kinks of P cost no modes),
+        times phi / mean phi with ``phi_scale`` (windows of any length)."""
         if self.head == "direct":
             return super().forward(q, fields, phi)
-        return q.unsqueeze(1) + self.out_scale * cumulative_trapezoid(self.raw(q, fields, phi))
+        scale = self.out_scale * phi_factor(phi, self.phi_mean, self.phi_scale)
+        return q.unsqueeze(1) + scale * cumulative_trapezoid(self.raw(q, fields, phi))
 
     def features(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
         """Channels-last input (B, NX, n + c + 2): Q, fields, phi broadcast, grid."""
@@ -263,9 +278,13 @@ class DeepONetPaper(OperatorModel):
     kind = "deeponet"
     points: Tensor
 
-    def __init__(self, n: int, c: int, nx: int = 101, width: int = 32, layers: int = 3) -> None:
+    def __init__(
+        self, n: int, c: int, nx: int = 101, width: int = 32, layers: int = 3, head: str = "direct"
+    ) -> None:
         super().__init__(n, c, nx)
-        self.width, self.layers = width, layers
+        if head not in HEADS:
+            raise ValueError(f"head {head!r} is not one of {', '.join(HEADS)}")
+        self.width, self.layers, self.head = width, layers, head
         self.cin = n + c + 1
         size = self.cin * nx
         self.branch = _mlp([size] + [width] * (layers - 1), nn.ReLU, last_act=False)
@@ -276,7 +295,20 @@ class DeepONetPaper(OperatorModel):
         self.register_buffer("points", grid(nx).repeat(self.cin).reshape(-1, 1), persistent=False)
 
     def config(self) -> dict[str, Any]:
-        return {"n": self.n, "c": self.c, "nx": self.nx, "width": self.width, "layers": self.layers}
+        return {
+            "n": self.n,
+            "c": self.c,
+            "nx": self.nx,
+            "width": self.width,
+            "layers": self.layers,
+            **({"head": self.head} if self.head != "direct" else {}),
+        }
+
+    def forward(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
+        """P_i on the grid with P_i(0) = q (direct head Q + s g(s), integral head Q + int g)."""
+        if self.head == "direct":
+            return super().forward(q, fields, phi)
+        return q.unsqueeze(1) + self.out_scale * cumulative_trapezoid(self.raw(q, fields, phi))
 
     def flat_input(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
         """(B, cin * NX): channel-major flattening of [Q broadcast, fields, phi]."""
@@ -446,6 +478,7 @@ class FNOInference(FastInference):
             self.proj2 = (model.proj2.weight.T.contiguous(), model.proj2.bias.clone())
             self.width, self.k = model.width, k
             self.integral = model.head == "integral"
+            self.phi_scale, self.phi_mean = model.phi_scale, model.phi_mean.detach().clone()
             w = torch.full((1, nx), 1.0 / (nx - 1))
             w[0, 0] = w[0, -1] = 0.5 / (nx - 1)
             self.trapezoid_weights = w
@@ -474,9 +507,10 @@ class FNOInference(FastInference):
         out = torch.matmul(F.gelu(torch.matmul(x, self.proj1[0]) + self.proj1[1]), self.proj2[0])
         out = out + self.proj2[1]
         if self.integral:
+            scale = self.out_scale * phi_factor(phi, self.phi_mean, self.phi_scale)
             if endpoint:
-                return q + self.out_scale * trapezoid(out)
-            return q.unsqueeze(1) + self.out_scale * cumulative_trapezoid(out)
+                return q + scale[:, 0] * trapezoid(out)
+            return q.unsqueeze(1) + scale * cumulative_trapezoid(out)
         if endpoint:
             return q + self.out_scale * out[:, 0]
         s = grid(x.shape[1]).reshape(1, -1, 1)
@@ -503,6 +537,8 @@ class FNOInference(FastInference):
         if self.integral:  # int_0^1 g = (trapezoid weights . h) proj2 + bias (weights sum to 1)
             h = torch.mm(self.trapezoid_weights, h)
         out = torch.addmm(self.proj2[1], h, self.proj2[0])
+        if self.phi_scale:
+            return q + self.out_scale * (phi.reshape(1, 1) / self.phi_mean) * out
         return q + self.out_scale * out
 
 
@@ -551,11 +587,21 @@ class DeepONetPaperInference(FastInference):
                 hb = hb + lins[-1].bias.to(d) @ g
             self.head1 = ((w_last @ g).float().contiguous(), hb.float())
             self.head2 = (model.head2.weight.T.contiguous(), model.head2.bias.clone())
+            self.integral = model.head == "integral"
             rows = torch.arange(n) * nx + nx - 1
             self.head2_end = (
                 model.head2.weight[rows].T.contiguous(),
                 model.head2.bias[rows].clone(),
             )
+            if self.integral:  # int_0^1 g by the trapezoid rule, folded into the last layer
+                w = torch.full((nx,), 1.0 / (nx - 1), dtype=d)
+                w[0] = w[-1] = 0.5 / (nx - 1)
+                w2 = model.head2.weight.to(d).reshape(n, nx, -1)
+                b2 = model.head2.bias.to(d).reshape(n, nx)
+                self.head2_end = (
+                    torch.einsum("l,jlh->hj", w, w2).float().contiguous(),
+                    (b2 @ w).float(),
+                )
 
     def __call__(self, q: Tensor, fields: Tensor, phi: Tensor, endpoint: bool) -> Tensor:
         w_f, a_q, a_phi, b1 = self.first
@@ -569,6 +615,8 @@ class DeepONetPaperInference(FastInference):
         if endpoint:
             return q + self.out_scale * torch.addmm(self.head2_end[1], h, self.head2_end[0])
         out = torch.addmm(self.head2[1], h, self.head2[0]).reshape(-1, self.n, self.nx)
+        if self.integral:
+            return q.unsqueeze(1) + self.out_scale * cumulative_trapezoid(out.transpose(1, 2))
         s = grid(self.nx).reshape(1, -1, 1)
         return q.unsqueeze(1) + s * self.out_scale * out.transpose(1, 2)
 

@@ -6,6 +6,10 @@ sampled from the command history onto the model grid by zero-order hold, or by c
 for checkpoints whose ``input_resampling`` is "average" (see ``grids``; checkpoints without the
 field keep point sampling), the time channels along the window for i >= 2. Only P_i(1) is
 computed unless windows are asked.
+
+A delay-generic cascade (``fno_generic``: checkpoints with a ``delay_box``) serves any delays
+inside its box: the windows, their lengths phi (a model input) and the history rows follow the
+delays asked; delays outside the box are refused with the box in the message.
 """
 
 from __future__ import annotations
@@ -28,6 +32,14 @@ from delay_comp_ros.core.systems import System
 
 FloatArray = NDArray[np.float64]
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+#: delay-generic predictors: name -> model kind (checkpoints ``{name}_p{i}.pt``)
+GENERIC = {"fno_generic": "fno"}
+NAMES = (*KINDS, *GENERIC)
+
+
+def model_kind(name: str) -> str:
+    """The model kind behind a neural predictor's name (fno_generic -> fno)."""
+    return GENERIC.get(name, name)
 
 
 def default_model_paths(kind: str, m: int) -> list[Path]:
@@ -58,9 +70,9 @@ class NeuralPredictor(Predictor):
             if not (isinstance(threads, int) and threads >= 1):
                 raise ConfigError(f"threads: {threads!r} not accepted; give an integer >= 1")
             torch.set_num_threads(threads)
-        if kind not in KINDS:
+        if kind not in NAMES:
             raise ConfigError(
-                f"predictor: {kind!r} is not a neural predictor; accepted: {', '.join(KINDS)}"
+                f"predictor: {kind!r} is not a neural predictor; accepted: {', '.join(NAMES)}"
             )
         self.name = kind
         paths = (
@@ -75,7 +87,7 @@ class NeuralPredictor(Predictor):
             models = [
                 load_checkpoint(
                     path,
-                    kind=kind,
+                    kind=model_kind(kind),
                     system=system.name,
                     controller=getattr(controller, "learned_with", controller.name),
                     delays=delays.seconds,
@@ -116,6 +128,12 @@ class NeuralPredictor(Predictor):
                     f"model: {str(self.paths[i])!r} reads {mdl.c} input channels, "
                     f"P_{i + 1} of this system gives {want}"
                 )
+
+    @property
+    def delay_box(self) -> list[list[float]] | None:
+        """The box of delays the models cover (delay-generic checkpoints), else None."""
+        box = self.checkpoints[0].get("delay_box") if self.checkpoints else None
+        return [list(b) for b in box] if box else None
 
     @property
     def ranges(self) -> list[dict[str, list[float]]]:

@@ -20,6 +20,7 @@ from torch import Tensor
 
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural.dataset import OperatorData, command_line
+from delay_comp_ros.core.neural.device import resolve_device
 from delay_comp_ros.core.neural.models import KINDS, OperatorModel, build_model
 
 
@@ -44,6 +45,11 @@ class TrainConfig:
     #: start from this checkpoint's weights and normalisation (fine-tuning); "" = fresh
     init: str = ""
     model: dict[str, Any] = field(default_factory=dict)
+    #: torch device of the training (auto, cpu, cuda); the checkpoint is saved from the CPU
+    device: str = "cpu"
+    #: stop after the epoch that ends past this many seconds of training (0 = no limit); the
+    #: best validation epoch so far is kept, as at the end
+    time_limit: float = 0.0
 
     def validate(self) -> None:
         """Raise ConfigError naming the first bad field."""
@@ -58,6 +64,8 @@ class TrainConfig:
             ("epoch_fraction", 0 < self.epoch_fraction <= 1, "a number in (0, 1]"),
             ("early_weight", self.early_weight > 0, "a positive number"),
             ("early_steps", self.early_steps >= 0, "an integer >= 0"),
+            ("device", self.device in ("auto", "cpu", "cuda"), "auto, cpu or cuda"),
+            ("time_limit", self.time_limit >= 0, "a number of seconds >= 0 (0 = no limit)"),
         ]
         for name, ok, accepted in checks:
             if not ok:
@@ -86,6 +94,16 @@ class Tensors:
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
+
+    def to(self, device: torch.device) -> Tensors:
+        """The same split on ``device``."""
+        return Tensors(
+            self.q.to(device),
+            self.fields.to(device),
+            self.phi.to(device),
+            self.target.to(device),
+            None if self.step is None else self.step.to(device),
+        )
 
 
 def normalisation(data: Tensors) -> dict[str, Tensor]:
@@ -165,7 +183,8 @@ def train(
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     say = log or (lambda s: print(s, file=sys.stderr, flush=True))
-    tr, va, te = (Tensors.of(data.subset(s)) for s in ("train", "val", "test"))
+    device = resolve_device(cfg.device)
+    tr, va, te = (Tensors.of(data.subset(s)).to(device) for s in ("train", "val", "test"))
     if len(tr) == 0 or len(va) == 0:
         raise ConfigError(
             "data: the train or validation split is empty; generate more trajectories"
@@ -180,6 +199,9 @@ def train(
                 f"init: {cfg.init!r} reads (n, c, NX) = {(model.n, model.c, model.nx)}, "
                 f"the data gives {(n, c, nx)}"
             )
+        if cfg.model:
+            model = _with_options(model, cfg.model, cfg.init)
+        model.set_normalisation(_phi_stats(model, tr))
     else:
         try:
             model = build_model(cfg.kind, {"n": n, "c": c, "nx": nx, **cfg.model})
@@ -189,9 +211,10 @@ def train(
                 f"model-opt: {cfg.model} not accepted for {cfg.kind!r} ({msg})"
             ) from None
         model.set_normalisation(normalisation(tr))
+    model.to(device)
     weights = None
     if cfg.early_steps > 0 and cfg.early_weight != 1.0 and tr.step is not None:
-        weights = torch.where(tr.step < cfg.early_steps, cfg.early_weight, 1.0).double()
+        weights = torch.where(tr.step < cfg.early_steps, cfg.early_weight, 1.0).double().cpu()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.gamma)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -221,8 +244,12 @@ def train(
             f"epoch {epoch}/{cfg.epochs}  train mse {train_mse:.3e}  val mse {val['mse']:.3e}  "
             f"lr {epochs[-1]['lr']:.2e}  {epochs[-1]['seconds']:.1f} s"
         )
+        if cfg.time_limit and time.perf_counter() - start > cfg.time_limit and epoch < cfg.epochs:
+            say(f"time limit {cfg.time_limit:g} s reached after epoch {epoch}; best epoch kept")
+            break
     model.load_state_dict(best_state)
     wall = time.perf_counter() - start
+    record_device = str(device)
     errors = {
         f"{name}_{k}": v
         for name, part in (("train", tr), ("val", va), ("test", te))
@@ -238,8 +265,31 @@ def train(
         "samples": {"train": len(tr), "val": len(va), "test": len(te)},
         "command": command_line(),
         "torch": str(torch.__version__),
+        "device": record_device,
     }
-    return model, record
+    return model.cpu(), record
+
+
+def _with_options(model: OperatorModel, options: dict[str, Any], init: str) -> OperatorModel:
+    """The init model rebuilt with its configuration updated by ``options`` (e.g.
+    phi_scale=true), its weights and normalisation copied (the options add no parameters)."""
+    try:
+        rebuilt = build_model(model.kind, {**model.config(), **options})
+        rebuilt.load_state_dict(model.state_dict(), strict=True)
+    except (TypeError, ValueError, RuntimeError) as exc:
+        msg = str(exc).splitlines()[0][:120]
+        raise ConfigError(f"model-opt: {options} not accepted with init {init!r} ({msg})") from None
+    return rebuilt
+
+
+def _phi_stats(model: OperatorModel, data: Tensors) -> dict[str, Tensor]:
+    """phi's spread from the data when the init model saw a single window length (phi_std 1,
+    so its phi weights never mattered) and the data has many: the model at its own phi is
+    unchanged, and phi becomes a usable input (its mean stays, so phi_scale is 1 there)."""
+    spread = data.phi.std()
+    if float(model.phi_std) == 1.0 and float(spread) > 1e-6:
+        return {"phi_std": spread.reshape(1)}
+    return {}
 
 
 def _epoch(
