@@ -1,0 +1,160 @@
+"""Goals and references over ROS: lockstep equals the offline loop; bad goals and paths."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import Child
+
+from delay_comp_ros.cli.run import odom_states, read_bag_topics
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import simulate
+
+pytestmark = pytest.mark.ros
+DELAY_COMP = [sys.executable, "-m", "delay_comp_ros.cli"]
+DT = 0.01  # 10 ms steps keep the episodes short; the point is the reference, not dt
+
+
+def lockstep(spawn: Callable[..., Child], tmp_path: Path, *args: str) -> tuple[dict, Path]:
+    out = tmp_path / "summary.json"
+    child = spawn(
+        [
+            *DELAY_COMP,
+            "run",
+            "--json",
+            str(out),
+            "--T",
+            "2",
+            "--bag-dir",
+            str(tmp_path / "bags"),
+            "--param",
+            f"predictor_node:dt:={DT}",
+            "--param",
+            f"simulator_node:dt:={DT}",
+            "--param",
+            "predictor_node:odom_timeout:=5.0",
+            *args,
+        ],
+        name="run",
+    )
+    assert child.wait(180) == 0, child.tail(60)
+    summary = json.loads(out.read_text())
+    return summary, Path(summary["bag"])
+
+
+@pytest.mark.parametrize(
+    ("args", "scenario"),
+    [
+        (("--goal", "1.5,-0.5,2.0", "--x0", "0,0,0"), {"goal": (1.5, -0.5, 2.0), "x0": (0, 0, 0)}),
+        (
+            ("--reference", "figure8,1,0.5", "--x0", f"0,0,{math.pi / 4!r}"),
+            {"reference": "figure8,1,0.5", "x0": (0.0, 0.0, math.pi / 4)},
+        ),
+    ],
+    ids=["goal", "figure8"],
+)
+def test_lockstep_goal_and_figure_eight_equal_the_offline_loop(
+    spawn: Callable[..., Child], tmp_path: Path, args: tuple[str, ...], scenario: dict
+) -> None:
+    summary, bag = lockstep(spawn, tmp_path, *args)
+    offline = simulate(Scenario(T=2.0, dt=DT, **scenario))
+    data = read_bag_topics(bag, ["odom", "predictor/status", "predictor/reference"])
+    xs = odom_states(data["odom"])
+    assert summary["steps"] == offline.u.shape[0] == 200
+    assert xs.shape == offline.x.shape
+    assert np.abs(xs - offline.x).max() <= 1e-9  # every step
+    assert max(summary["max_prediction_error"]) <= 1e-9
+    followed = data["predictor/reference"]
+    assert len(followed) == 1
+    first = followed[0].poses[0].pose.position
+    if "goal" in scenario:
+        assert len(followed[0].poses) == 1 and (first.x, first.y) == (1.5, -0.5)
+    else:
+        assert len(followed[0].poses) > 100 and abs(first.x) < 1e-12
+
+
+def test_bad_goals_and_paths_are_rejected_naming_the_reason(
+    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], ros_probe
+) -> None:
+    from geometry_msgs.msg import PoseStamped, Twist
+    from nav_msgs.msg import Odometry
+    from nav_msgs.msg import Path as PathMsg
+
+    child = spawn(
+        node_cmd(
+            "predictor_node",
+            "--ros-args",
+            "-p",
+            "goal:=1.0,0.0,0.0",
+            "-p",
+            "dt:=0.01",
+            "-p",
+            "odom_timeout:=600.0",
+        ),
+        name="predictor",
+    )
+    child.wait_for(r"predictor_node ready", 90)
+    node = ros_probe.node
+    goal_pub = node.create_publisher(PoseStamped, "goal_pose", 10)
+    path_pub = node.create_publisher(PathMsg, "reference_path", 10)
+    odom_pub = node.create_publisher(Odometry, "odom", 10)
+    cmds = ros_probe.collect(Twist, "cmd_vel")
+    assert ros_probe.spin_until(
+        lambda: goal_pub.get_subscription_count() and odom_pub.get_subscription_count(), 30
+    )
+
+    def odom(k: int) -> None:
+        msg = Odometry()
+        msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 10_000_000, 10**9)
+        msg.pose.pose.orientation.w = 1.0
+        odom_pub.publish(msg)
+
+    for k in range(500, 503):  # the node's time is now 5 s
+        odom(k)
+        ros_probe.spin(0.2)
+    assert ros_probe.spin_until(lambda: len(cmds) >= 3, 30)
+
+    def goal(frame: str, x: float, y: float) -> PoseStamped:
+        msg = PoseStamped()
+        msg.header.frame_id = frame
+        msg.pose.position.x, msg.pose.position.y = x, y
+        msg.pose.orientation.w = 1.0
+        return msg
+
+    def path(stamps: list[float]) -> PathMsg:
+        msg = PathMsg()
+        msg.header.frame_id = "odom"
+        for j, t in enumerate(stamps):
+            p = goal("odom", float(j), 0.0)
+            p.header.stamp.sec, p.header.stamp.nanosec = divmod(int(t * 1e9), 10**9)
+            msg.poses.append(p)
+        return msg
+
+    cases = [
+        (lambda: goal_pub.publish(goal("map", 1.0, 1.0)), r"goal_pose: frame 'map' not accepted"),
+        (lambda: goal_pub.publish(goal("odom", math.nan, 1.0)), r"goal_pose: .*give finite"),
+        (lambda: goal_pub.publish(goal("odom", math.inf, 1.0)), r"goal_pose: \(inf.*give finite"),
+        (lambda: path_pub.publish(path([])), r"reference_path: empty"),
+        (lambda: path_pub.publish(path([6.0, 8.0, 7.0])), r"reference_path: stamps go backwards"),
+        (lambda: path_pub.publish(path([1.0, 2.0])), r"reference_path: ends at 2 s, before now"),
+    ]
+    for send, pattern in cases:
+        send()
+        child.wait_for(pattern + r".*; keeping goal \(1, 0, 0\)", 30)
+    for k in range(503, 506):  # still driving to the first goal, commands finite
+        odom(k)
+        ros_probe.spin(0.2)
+    assert ros_probe.spin_until(lambda: len(cmds) >= 6, 30)
+    assert all(math.isfinite(c.angular.z) and math.isfinite(c.linear.x) for c in cmds)
+    assert all(c.linear.x > 0.0 for c in cmds)  # towards (1, 0, 0) from the origin, heading 0
+    goal_pub.publish(goal("odom", -2.0, 0.0))
+    child.wait_for(r"goal accepted: following goal \(-2, 0, 0\)", 30)
+    assert child.stop(20) == 0, child.tail()
+    assert "Traceback" not in child.output()
