@@ -37,6 +37,8 @@ MAX_SAMPLES = 4000
 MIN_FIT = 0.5
 #: bootstrap: contiguous segments and draws
 SEGMENTS, DRAWS = 20, 200
+#: at most this many candidate dead times are evaluated directly, more by FFT
+_FEW = 8
 #: candidate dead times evaluated at once (memory)
 _CHUNK = 256
 
@@ -270,13 +272,16 @@ class _Model:
         c = np.concatenate([[0.0], np.cumsum(z) * sig.h])
         self.t = np.concatenate([[sig.t0 - far], t, [t[-1] + far]])
         self.c = np.concatenate([[-far * self.initial], c, [c[-1] + far * z[-1]]])
-        if not self.on_grid:
-            return
+        self.spectra: dict[int, tuple[Any, Any]] = {}
+        self.z = z
+
+    def _spectra(self) -> None:
+        """FFTs of the windowed means of the held commands (their squares too), per width."""
+        sig, n = self.sig, self.z.size
         q = np.arange(-self.pad, max(n, int(self.e_idx.max()) - self.pad) + 2)
         c_grid = np.interp(sig.t0 + sig.h * q, self.t, self.c)
         size = c_grid.size
         self.nfft = 1 << int(math.ceil(math.log2(2 * size)))
-        self.spectra = {}
         for w in self.widths:
             mean = np.full(size, self.initial)
             mean[w:] = (c_grid[w:] - c_grid[:-w]) / (w * sig.h)
@@ -300,7 +305,9 @@ class _Model:
         """(S, K) residual sums of squares per part of the samples (one part: all of them)."""
         parts = list(parts) or [np.arange(self.y.size)]
         d = delays / self.sig.h
-        if self.on_grid and np.all(np.abs(d - np.rint(d)) < 1e-6):
+        if self.on_grid and delays.size > _FEW and np.all(np.abs(d - np.rint(d)) < 1e-6):
+            if not self.spectra:
+                self._spectra()
             return np.stack([self._sse_fft(np.rint(d).astype(np.int64), p) for p in parts])
         out = np.zeros((len(parts), delays.size))
         for s in range(0, delays.size, _CHUNK):
@@ -456,8 +463,32 @@ def _fit_lag(
     if tau <= h / 2 or best(tau) >= best(0.0):
         model.prepare(0.0)
         return 0.0, cost0
+    tau = _refine_lag(model, grid, near, tau)
     model.prepare(tau)
     return tau, model.cost(grid)
+
+
+def _refine_lag(model: _Model, grid: FloatArray, near: FloatArray, tau: float) -> float:
+    """The lag at each dead time near the best (fixed, so the cost is smooth in the lag)."""
+    model.prepare(tau)
+    k = int(np.argmin(model.cost(near)))
+    one = np.zeros(1)
+
+    def at(log_tau: float, d: float) -> float:
+        model.prepare(math.exp(log_tau))
+        one[0] = d
+        return float(model.cost(one)[0])
+
+    found = []
+    for j in range(max(0, k - 2), min(grid.size, k + 3)):
+        d = float(grid[j])
+
+        def at_d(v: float, d: float = d) -> float:
+            return at(v, d)
+
+        s = _golden(at_d, math.log(tau / 2), math.log(tau * 2), 1e-4)
+        found.append((at(s, d), math.exp(s)))
+    return min(found)[1]
 
 
 def _bootstrap(model: _Model, grid: FloatArray, seed: int) -> tuple[float, tuple[float, float]]:
