@@ -70,3 +70,102 @@ def plan_view(
     ax.set_ylabel("y [m]")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=7)
+
+
+def followed_reference(path: Any, topic: str) -> tuple[FloatArray, FloatArray] | None:
+    """The last goal or reference a recording's predictor/reference topic holds: stamps (K,)
+    and poses (K, 3); None if the bag has none."""
+    from delay_comp_ros.conventions import NS, quaternion_yaw
+    from delay_comp_ros.recording.run import iter_messages
+
+    last = None
+    for _, _, msg in iter_messages(path, [topic]):
+        last = msg
+    if last is None or not last.poses:
+        return None
+    t = np.array([p.header.stamp.sec + p.header.stamp.nanosec / NS for p in last.poses])
+    o = [p.pose.orientation for p in last.poses]
+    poses = np.array(
+        [
+            (p.pose.position.x, p.pose.position.y, quaternion_yaw(q.x, q.y, q.z, q.w))
+            for p, q in zip(last.poses, o, strict=True)
+        ]
+    )
+    return t, poses
+
+
+def reference_at(stamps: FloatArray, poses: FloatArray, t: FloatArray) -> FloatArray:
+    """(N, 2) reference positions at times t: a goal (one pose) everywhere; a path interpolated
+    on its stamps, wrapped modulo its span when it is one closed lap (periodic)."""
+    if poses.shape[0] == 1:
+        return np.broadcast_to(poses[0, :2], (t.size, 2)).copy()
+    closed = bool(np.allclose(poses[0, :2], poses[-1, :2], atol=1e-9))
+    tt = np.asarray(t, dtype=np.float64)
+    if closed:
+        span = stamps[-1] - stamps[0]
+        tt = np.where(tt >= stamps[0], stamps[0] + (tt - stamps[0]) % span, tt)
+    return np.column_stack([np.interp(tt, stamps, poses[:, j]) for j in (0, 1)])
+
+
+def plan_report(run: Any, out_dir: Any) -> tuple[dict[str, Any], list[Any]]:
+    """Plan view (plan.png) of a recorded planar run and, when a goal or reference was
+    recorded on predictor/reference, the tracking error over time (tracking_error.png)."""
+    from delay_comp_ros.conventions import FOLLOWED_TOPIC
+    from delay_comp_ros.recording.figures import pyplot
+    from delay_comp_ros.recording.run import bag_topic
+
+    x, t = run.odom.values, run.odom.t
+    if x.shape[0] < 2 or x.shape[1] < 3:
+        return {}, []
+    plt = pyplot()
+    followed = (
+        followed_reference(run.path, bag_topic(FOLLOWED_TOPIC))
+        if bag_topic(FOLLOWED_TOPIC) in run.topics
+        else None
+    )
+    predicted = None
+    if run.predictions and all(p.values.shape[0] for p in run.predictions):
+        count = min(p.values.shape[0] for p in run.predictions)
+        predicted = np.stack([p.values[:count] for p in run.predictions], axis=1)
+    fig, ax = plt.subplots(figsize=(8, 8))
+    goal = ref_xy = None
+    if followed is not None:
+        stamps, poses = followed
+        if poses.shape[0] == 1:
+            goal = poses
+        else:
+            ref_xy = reference_at(stamps, poses, t)
+    plan_view(ax, t, x, predicted, ref_xy, goal)
+    fig.tight_layout()
+    plots = [out_dir / "plan.png"]
+    fig.savefig(plots[0], dpi=90)
+    plt.close(fig)
+    figures: dict[str, Any] = {}
+    if followed is not None:
+        stamps, poses = followed
+        r = reference_at(stamps, poses, t)
+        err = np.hypot(x[:, 0] - r[:, 0], x[:, 1] - r[:, 1])
+        figures["reference_poses"] = int(poses.shape[0])
+        figures["tracking_error_final"] = float(err[-1])
+        figures["tracking_error_rms"] = float(np.sqrt(np.mean(err**2)))
+        figures["tracking_error_max"] = float(np.max(err))
+        if poses.shape[0] == 1:
+            head = np.abs((x[:, 2] - poses[0, 2] + np.pi) % (2 * np.pi) - np.pi)
+            figures["heading_error_final_deg"] = float(np.degrees(head[-1]))
+        else:
+            after = t >= stamps[-1]
+            if after.any() and np.allclose(poses[0, :2], poses[-1, :2], atol=1e-9):
+                figures["tracking_error_rms_after_first_lap"] = float(
+                    np.sqrt(np.mean(err[after] ** 2))
+                )
+        fig, ax = plt.subplots(figsize=(9, 3.5))
+        ax.semilogy(t, np.maximum(err, 1e-12))
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("|p - p_r| [m]")
+        ax.set_title("tracking error" if poses.shape[0] > 1 else "distance to the goal")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        plots.append(out_dir / "tracking_error.png")
+        fig.savefig(plots[-1], dpi=90)
+        plt.close(fig)
+    return figures, plots

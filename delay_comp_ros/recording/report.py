@@ -381,6 +381,12 @@ def write_report(
         plots.append(plot_predictions(run, out_dir / "predictions.png", fig["delays_s"], system))
         plots.append(plot_errors(realised_errors(run), out_dir / "prediction_errors.png"))
     plots.append(plot_timing(run, out_dir / "timing.png"))
+    if tuple(fig["state_names"][:3]) == ("x", "y", "theta"):  # plan view, tracking error
+        from delay_comp_ros.recording.plan import plan_report
+
+        tracking, more = plan_report(run, out_dir)
+        fig.update(tracking)
+        plots += more
     fig["plots"] = [p.name for p in plots]
     (out_dir / "report.json").write_text(json.dumps(json_safe(fig), indent=2) + "\n")
     (out_dir / "report.md").write_text(_markdown(fig, plots))
