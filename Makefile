@@ -1,5 +1,6 @@
 # delay_comp_ros: two commands on a fresh clone with Python 3.11 and make:
 #   make demo   the paper scenario through the ROS stack (lockstep), then its summary
+#   make demo-track   a figure-eight through the ROS stack with the shipped FNO, bag and report
 #   make test   ruff (check, format) + mypy (strict, the whole package) + pytest with the ROS environment set
 # Everything runs from .venv, created or updated from requirements/*.txt (idempotent: a stamp file
 # depends on the requirements files, so an unchanged venv costs nothing).
@@ -28,7 +29,7 @@ env $(ROS_ENV) ROS_DOMAIN_ID=$$domain ROS_LOG_DIR=$$logdir $(1); rc=$$?; \
 rm -rf "$$logdir"; exit $$rc
 endef
 
-.PHONY: venv test lint demo demo-physics bench clean distclean
+.PHONY: venv test lint demo demo-track demo-physics bench clean distclean
 
 venv: $(STAMP_PKG)
 
@@ -67,6 +68,17 @@ test: lint
 demo: venv
 	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
 	  --mode lockstep --T 10 --bag-dir runs/bags $(DEMO_ARGS))
+
+# A figure-eight (size 1 m, mean speed 0.5 m/s, one lap 12.2 s) through the ROS stack with the
+# shipped FNO, supervised by the exact predictor (docs/goals.md); bag and report with plan view.
+TRACK_BAG ?= track_fno
+demo-track: venv
+	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
+	  --mode lockstep --T 16 --bag-dir runs/bags --bag-name $(TRACK_BAG) --predictor fno \
+	  --reference figure8,1,0.5 --x0 0,0,0.7853981633974483 --timeout 1800 \
+	  --param predictor_node:supervise:=true --param predictor_node:odom_timeout:=5.0 \
+	  $(DEMO_ARGS))
+	@$(VENV)/bin/delay-comp report runs/bags/$(TRACK_BAG)
 
 # The same on the physics plant (the Clearpath Husky in PyBullet behind the delay queues,
 # docs/physics.md): exact, then fno; one bag each under runs/bags.
