@@ -205,11 +205,12 @@ def finite_l2(row: dict[str, Any], exact: dict[str, Any] | None) -> tuple[str, s
     """Mean L2 over the trajectories whose L2 is finite, and its change against exact's on the
     same trajectories, when some trajectory of the row is not finite (else the row's own)."""
     each = row.get("l2_each") or []
-    keep = [i for i, v in enumerate(each) if v is not None and math.isfinite(v)]
+    ok = row.get("ok_each") or [True] * len(each)  # False: diverged (|X| > DIVERGED_NORM)
+    keep = [i for i, v in enumerate(each) if v is not None and math.isfinite(v) and ok[i]]
     if not each or len(keep) == len(each):
         return _f(row["l2_mean"], 4), _pct(row.get("l2_vs_exact_pct"))
     if not keep:
-        return "— (none finite)", "—"
+        return "— (none finite, all diverged)", "—"
     mean = float(np.mean([each[i] for i in keep]))
     vs = "—"
     if exact is not None and exact.get("l2_each"):
@@ -256,7 +257,9 @@ def table1_markdown(rows: list[dict[str, Any]]) -> str:
             _f(r.get("val_mse"), 3, 1e6),
             _f(p.get("val"), 2),
             l2,
-            _f(r["l2_published_mean"], 3),
+            "— (all diverged)"
+            if r.get("diverged") == len(r.get("l2_each") or [0])
+            else _f(r["l2_published_mean"], 3),
             _f(p.get("l2_pub"), 3),
             vs,
             f"{_e(r['e1_max'])} / {_e(r.get('e2_max'))}",
