@@ -21,7 +21,7 @@ import pytest
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "your-robot.md"
 MARK = re.compile(r"<!-- walkthrough(: (\w+))? -->\s*\n```\w*\n(.*?)```", re.S)
-#: expected-output lines compared exactly: the identified figures and the parameter file
+#: expected-output lines compared: the identified dead times and the parameter file
 CHECKED = ("  input ", "yaml:", "    delays:")
 
 
@@ -37,6 +37,11 @@ def blocks() -> list[tuple[str, list[tuple[str, list[str]]]]]:
                 steps[-1][1].append(line)
         out.append((match.group(2) or "", steps))
     return out
+
+
+def _figures(line: str) -> str:
+    """The line up to its fit: the dead time and its steps (the fit depends on lockstep misses)."""
+    return line.split(", fit R^2")[0]
 
 
 def _argv(command: str) -> list[str]:
@@ -70,10 +75,11 @@ def _walk(tmp_path: Path, train: bool) -> None:
                 check=False,
             )
             assert done.returncode == 0, f"{command}\n{done.stdout}\n{done.stderr}"
-            lines = done.stdout.splitlines()
+            lines = [_figures(line) for line in done.stdout.splitlines()]
             for line in expected:
                 if line.startswith(CHECKED):
-                    assert line in lines, f"{command}: {line!r} not in\n{done.stdout}"
+                    want = _figures(line)
+                    assert want in lines, f"{command}: {want!r} not in\n{done.stdout}"
 
 
 def test_walkthrough(tmp_path: Path) -> None:

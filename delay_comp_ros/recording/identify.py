@@ -152,11 +152,17 @@ def input_names(run: Run) -> list[str]:
 def command_times(run: Run) -> tuple[FloatArray, str]:
     """Times of the commands on the odometry's clock, and where they came from.
 
-    Their stamps (TwistStamped) or the predictor's status rows where the bag has them; else the
+    Their stamps (TwistStamped) or the predictor's status rows where the bag has them (one row
+    per command, both topics in order, so the k-th row times the k-th command); else the
     bag's receive times moved onto the odometry's clock by the median of stamp - receive time
     of the odometry (a robot's bag: the estimate then includes the odometry's latency).
     """
     t = run.cmd.t
+    rows = run.status.t
+    extra = t.size - rows.size
+    if run.cmd_alignment == "status rows" and 0 <= extra <= 2 and np.all(np.isfinite(rows)):
+        # one status row per command, each topic in order (a watchdog's zero may follow)
+        return np.concatenate([rows, np.full(extra, np.nan)]), "status rows"
     if run.cmd_alignment in ("stamp", "status rows") and np.isfinite(t).mean() > 0.5:
         return t, "stamps" if run.cmd_alignment == "stamp" else "status rows"
     if not run.odom.t.size or not run.cmd.log_ns.size:
