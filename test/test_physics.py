@@ -165,3 +165,9 @@ def test_goal_regulation_rows_carry_the_goal_s_figures() -> None:
     assert [lp.row.predictor for lp in loops] == ["exact", "delay_free"]
     assert all(lp.row.tracking["final_position_error"] > 0.0 for lp in loops)
     assert "final_position_error" in physics.table_markdown([lp.row for lp in loops])
+
+
+def test_speed_figures() -> None:
+    speed = physics.plant_speed(1e-3, 0.05)
+    assert speed["simulated_s"] == 0.05
+    assert speed["plant_sim_s_per_cpu_s"] > 0.0 and speed["closed_loop_sim_s_per_wall_s"] > 0.0

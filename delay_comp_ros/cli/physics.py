@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
@@ -61,6 +62,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="primary predictor of the supervision rows ('' = skip; default fno)",
     )
     p.add_argument(
+        "--speed-only", action="store_true", help="only the speed figure (speed.json in --out)"
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -68,6 +72,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "realised_errors.png and README.md (default: print only)",
     )
     p.set_defaults(func=run_physics)
+
+
+def print_speed(speed: dict[str, float]) -> None:
+    """The speed figures, one line."""
+    print(
+        f"physics plant at dt = 1 ms: {speed['plant_sim_s_per_wall_s']:.2f} simulated s per "
+        f"wall s, {speed['plant_sim_s_per_cpu_s']:.2f} per CPU s (plant alone); "
+        f"{speed['closed_loop_sim_s_per_wall_s']:.2f} and "
+        f"{speed['closed_loop_sim_s_per_cpu_s']:.2f} (closed loop, exact predictor)"
+    )
 
 
 def run_physics(args: argparse.Namespace) -> int:
@@ -83,17 +97,20 @@ def run_physics(args: argparse.Namespace) -> int:
     if args.out is not None and not args.out.parent.exists():
         raise ConfigError(f"out: folder {args.out.parent} does not exist; create it first")
     start = time.perf_counter()
+    speed = None
+    if args.speed_only:
+        speed = physics.plant_speed(1e-3, args.speed_T or 5.0, options)
+        print_speed(speed)
+        if args.out is not None:
+            args.out.mkdir(exist_ok=True)
+            (args.out / "speed.json").write_text(json.dumps(speed, indent=2) + "\n")
+        return 0
     print("closed loops:", flush=True)
     loops = physics.comparison(scenario, args.predictors, args.plants, options, progress=True)
     print(physics.table_markdown([lp.row for lp in loops]))
-    speed = None
     if args.speed_T > 0 and "husky" in args.plants:
         speed = physics.plant_speed(1e-3, args.speed_T, options)
-        print(
-            f"physics plant at dt = 1 ms: {speed['plant_sim_s_per_wall_s']:.2f} simulated s per "
-            f"wall s (plant alone), {speed['closed_loop_sim_s_per_wall_s']:.2f} (closed loop, "
-            "exact predictor)"
-        )
+        print_speed(speed)
     supervision = []
     bound = None
     exact = [lp for lp in loops if lp.row.predictor == "exact" and lp.row.plant != "kinematic"]

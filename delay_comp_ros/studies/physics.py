@@ -139,27 +139,32 @@ def comparison(
 def plant_speed(
     dt: float = 1e-3, seconds: float = 5.0, options: PhysicsOptions | None = None
 ) -> dict[str, float]:
-    """Simulated s per wall s of the physics plant alone (a constant command through the
-    queues) and of the closed loop with the exact predictor, at step dt."""
+    """Simulated s per wall s (and per CPU s of this process, which a loaded machine does not
+    change) of the physics plant alone (a constant command through the queues) and of the
+    closed loop with the exact predictor, at step dt."""
     scenario = Scenario(dt=dt, T=seconds)
     options = replace(options or PhysicsOptions(), physics_dt=dt)
     system, _, delays, _ = build(scenario)
     robot = make_plant("husky", system, delays, scenario.x0 or (), options=options)
     u = np.array([0.5, 0.5])
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(scenario.n_steps):
         robot.step(u)
-    plant_wall = time.perf_counter() - start
+    plant_wall, plant_cpu = time.perf_counter() - start, time.process_time() - cpu
     assert isinstance(robot, PhysicsPlant)
     robot.close()
+    cpu = time.process_time()
     loop = closed_loop(scenario, "husky", options)
+    loop_cpu = time.process_time() - cpu
     return {
         "dt": dt,
         "simulated_s": seconds,
         "plant_wall_s": plant_wall,
         "plant_sim_s_per_wall_s": seconds / plant_wall,
+        "plant_sim_s_per_cpu_s": seconds / plant_cpu,
         "closed_loop_wall_s": loop.row.wall_s,
         "closed_loop_sim_s_per_wall_s": seconds / loop.row.wall_s,
+        "closed_loop_sim_s_per_cpu_s": seconds / loop_cpu,
     }
 
 
@@ -344,7 +349,13 @@ def readme(
             f"Speed at dt = {speed['dt']:g} s over {speed['simulated_s']:g} simulated s: "
             f"{speed['plant_sim_s_per_wall_s']:.2f} simulated s per wall s (physics plant alone, "
             f"a constant command), {speed['closed_loop_sim_s_per_wall_s']:.2f} (closed loop with "
-            "the exact predictor).",
+            "the exact predictor)"
+            + (
+                f"; per CPU second of the process: {speed['plant_sim_s_per_cpu_s']:.2f} and "
+                f"{speed['closed_loop_sim_s_per_cpu_s']:.2f}."
+                if "plant_sim_s_per_cpu_s" in speed
+                else "."
+            ),
             "",
         ]
     if supervision:
