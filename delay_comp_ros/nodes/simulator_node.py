@@ -516,6 +516,12 @@ def _realtime(node: SimulatorNode, executor: Any) -> None:
                         release = node._link[0][0]
                 waiter.service()
                 continue
+            # Running behind, the loop ticks without waiting: take what has arrived first, so
+            # that no command waits in (or overflows) the subscription's queue.
+            while (msg := waiter.take(0.0)) is not None:
+                node._on_cmd(msg)
+            if node._link:
+                release = node.release_link(now)
             node.realtime_tick(now - due)
             due += period
             if now - due > 1.0:
