@@ -39,8 +39,8 @@ def add_device(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
         "--device",
         default="auto",
-        help=f"where {what} runs: auto (CUDA when torch sees a GPU, else the CPU; default), "
-        "cpu or cuda; checkpoints are saved from CPU tensors and load on the CPU",
+        help=f"{what}: auto (CUDA when torch sees a GPU, else the CPU; default), cpu or cuda; "
+        "checkpoints are saved from CPU tensors and load on the CPU",
     )
 
 
@@ -119,7 +119,7 @@ def register(sub: Any) -> None:
         "its own delays inside it (D_1 < D_2 ...), the data of a delay-generic model; "
         "--delays is then ignored (the box's centre is recorded)",
     )
-    add_device(p, "a neural --rollout")
+    add_device(p, "checked and recorded (the loops run on the CPU whatever it says)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_dataset)
 
@@ -176,7 +176,7 @@ def register(sub: Any) -> None:
         help="stop after the epoch that ends past this many seconds, keeping the best epoch "
         "(default 0 = no limit)",
     )
-    add_device(p, "the training")
+    add_device(p, "where the training runs")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_train)
 

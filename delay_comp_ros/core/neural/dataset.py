@@ -86,7 +86,8 @@ class DatasetConfig:
     #: one (lo, hi) interval of seconds per input: each trajectory draws its own delays in it
     #: (empty: every trajectory at ``delays``)
     delay_box: tuple[tuple[float, float], ...] = ()
-    #: torch device of a neural rollout (auto, cpu, cuda); the exact loops are compiled CPU code
+    #: the --device asked (auto, cpu, cuda), recorded; the loops run on the CPU (the exact ones
+    #: are compiled CPU code, a neural rollout uses the CPU inference path)
     device: str = "cpu"
     extra: dict[str, Any] = field(default_factory=dict)
 

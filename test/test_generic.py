@@ -1,0 +1,213 @@
+"""A delay-generic neural predictor: datasets over a box of delays, checkpoints that store the
+box, and every front end accepting any delays inside it and refusing the others in one line."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import Child
+
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.neural import dataset as ds
+from delay_comp_ros.core.neural.fit import fit
+from delay_comp_ros.core.neural.models import build_model, fast_inference
+from delay_comp_ros.core.neural.train import TrainConfig
+from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
+from delay_comp_ros.core.supervisor import SupervisedPredictor, TrainingRegion
+
+BOX = ((0.1, 0.4), (0.3, 0.9))
+DT = 0.01  # coarse steps keep the loops short; the point is the box, not dt
+SYSTEM = make_system("unicycle")
+CONTROLLER = make_controller("pomet", SYSTEM)
+
+
+def box_config(**kw: object) -> ds.DatasetConfig:
+    base: dict[str, object] = {
+        "trajectories": 6,
+        "T": 1.0,
+        "dt": DT,
+        "sample_fraction": 0.2,
+        "nx": 17,
+        "seed": 3,
+        "split": (0.5, 0.25, 0.25),
+        "input_resampling": "average",
+        "delay_box": BOX,
+        "delays": ds.box_centre(BOX, DT),
+    }
+    base.update(kw)
+    return ds.DatasetConfig(**base)  # type: ignore[arg-type]
+
+
+_MODELS: list[Path] = []
+
+
+@pytest.fixture(scope="module")
+def generic(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """A tiny delay-generic FNO (P_1, P_2) trained for two epochs on a box dataset."""
+    if not _MODELS:
+        out = tmp_path_factory.mktemp("generic")
+        files = ds.save(ds.generate(box_config(), progress=False), out / "data")
+        cfg = TrainConfig(
+            epochs=2,
+            lr=3e-3,
+            threads=1,
+            model={"width": 8, "layers": 2, "modes": 4, "head": "integral", "phi_scale": True},
+        )
+        for i, f in enumerate(files, start=1):
+            _MODELS.append(fit([f], cfg, out / f"fno_generic_p{i}.pt", progress=False).path)
+    return list(_MODELS)
+
+
+def test_degenerate_box_is_the_fixed_delay_dataset() -> None:
+    fixed = ds.generate(box_config(delay_box=(), delays=(0.25, 0.6), trajectories=3), False)
+    boxed = ds.generate(
+        box_config(delay_box=((0.25, 0.25), (0.6, 0.6)), delays=(0.25, 0.6), trajectories=3),
+        False,
+    )
+    for a, b in zip(fixed, boxed, strict=True):
+        for key in ("q", "fields", "phi", "t0", "target", "traj", "step", "split"):
+            assert np.array_equal(a[key], b[key]), key
+        assert np.allclose(b["delays"], [0.25, 0.6])
+
+
+def test_box_dataset_draws_a_pair_per_trajectory() -> None:
+    parts = ds.generate(box_config(), progress=False)
+    p1, p2 = parts
+    pairs = {tuple(d) for d in np.round(p1["delays"], 9)}
+    assert len(pairs) == 6  # each trajectory its own pair
+    for d1, d2 in pairs:
+        assert 0.1 - 1e-9 <= d1 <= 0.4 + 1e-9 and 0.3 - 1e-9 <= d2 <= 0.9 + 1e-9 and d2 > d1
+    assert np.allclose(p1["phi"], p1["delays"][:, 0])
+    assert np.allclose(p2["phi"], p2["delays"][:, 1] - p2["delays"][:, 0])
+    assert p1["fields"].shape[1:] == (17, 2) and p2["fields"].shape[1:] == (17, 3)
+    assert np.isfinite(p1["target"]).all() and np.isfinite(p2["target"]).all()
+    assert "delay_box" in ds.COMPATIBLE_KEYS
+    with pytest.raises(ConfigError, match="delay_box: .* not accepted; give 2 intervals"):
+        box_config(delay_box=((0.4, 0.1), (0.3, 0.9))).validate()
+
+
+def test_phi_scaled_head_and_its_fast_path_agree() -> None:
+    torch.manual_seed(0)
+    model = build_model(
+        "fno", {"n": 3, "c": 3, "nx": 17, "width": 8, "modes": 4, "head": "integral",
+                "phi_scale": True},
+    )  # fmt: skip
+    model.set_normalisation({"phi_mean": torch.tensor([0.3]), "phi_std": torch.tensor([0.2])})
+    model.eval()
+    q, f = torch.randn(4, 3), torch.randn(4, 17, 3)
+    phi = torch.tensor([0.05, 0.3, 0.6, 0.8])
+    with torch.no_grad():
+        full = model(q, f, phi)
+    fast = fast_inference(model, 17)
+    assert torch.allclose(fast(q, f, phi, endpoint=True), full[:, -1], atol=1e-5)
+    assert torch.allclose(fast(q[2:3], f[2:3], phi[2:3], endpoint=True), full[2:3, -1], atol=1e-5)
+    # the increment scales with phi: the same g over twice the window moves twice as far
+    with torch.no_grad():
+        double = model(q, f, 2 * phi) - q.unsqueeze(1)
+    assert not torch.allclose(double, full - q.unsqueeze(1))
+
+
+def test_generic_model_serves_any_pair_in_its_box(generic: list[Path]) -> None:
+    paths = [str(p) for p in generic]
+    ckpt = torch.load(generic[0], weights_only=True)
+    assert ckpt["delay_box"] == [list(b) for b in BOX] and ckpt["phi_range"][0] < 0.4
+    for pair in ((0.1, 0.3), (0.25, 0.6), (0.4, 0.9), (0.2, 0.75)):
+        delays = Delays(pair, DT)
+        pred = make_predictor("fno", SYSTEM, CONTROLLER, delays, model_paths=paths)
+        hist = CommandHistory(delays, np.zeros(2))
+        p = pred.predict(np.array([1.0, 1.0, 1.0]), 0, hist).P
+        assert p.shape == (2, 3) and np.isfinite(p).all()
+        assert pred.delay_box == [list(b) for b in BOX]  # type: ignore[attr-defined]
+    for pair, why in (((0.05, 0.6), "0.05"), ((0.3, 0.95), "0.95"), ((0.35, 0.35), "0.35")):
+        with pytest.raises(ConfigError) as err:
+            make_predictor("fno", SYSTEM, CONTROLLER, Delays(pair, DT), model_paths=paths)
+        text = str(err.value)
+        assert "\n" not in text and why in text
+        assert "covers delays D_1 in [0.1, 0.4] s, D_2 in [0.3, 0.9] s with D_1 < D_2" in text
+
+
+def test_supervisor_region_holds_the_delay_box(generic: list[Path]) -> None:
+    paths = [str(p) for p in generic]
+    delays = Delays((0.2, 0.5), DT)
+    primary = make_predictor("fno", SYSTEM, CONTROLLER, delays, model_paths=paths)
+    fallback = make_predictor("exact", SYSTEM, CONTROLLER, delays)
+    sp = SupervisedPredictor(primary, fallback)
+    assert sp.region is not None and sp.region.delays == BOX
+    assert sp.region.delays_outside((0.2, 0.5)) is None
+    assert "outside the model's D_1 in [0.1, 0.4] s" in str(sp.region.delays_outside((0.5, 0.6)))
+    other = Delays((0.5, 0.6), DT)  # a primary at delays outside the box is refused
+    region = TrainingRegion(sp.region.states, sp.region.inputs, BOX)
+    with pytest.raises(ConfigError, match=r"supervisor: exact: delays \[0.5, 0.6\] s outside"):
+        SupervisedPredictor(
+            make_predictor("exact", SYSTEM, CONTROLLER, other),
+            make_predictor("exact", SYSTEM, CONTROLLER, other),
+            region=region,
+        )
+
+
+def test_evaluation_at_a_pair_inside_the_box(generic: list[Path]) -> None:
+    from delay_comp_ros.studies.evaluate import evaluate_models
+    from delay_comp_ros.studies.mismatch import neural_at_other_delays
+
+    rows = evaluate_models(
+        ["exact", "fno"], 2, 1000, 0.3, models_dir=str(generic[0].parent), delays_s=(0.2, 0.5)
+    )  # models_dir names fno_p{i}.pt: the generic files are linked under that name
+    assert rows[0]["predictor"] == "exact" and np.isfinite(rows[1]["l2_mean"])
+    pred = neural_at_other_delays(
+        "fno", SYSTEM, CONTROLLER, Delays((0.3, 0.45), 1e-3), model_paths=generic
+    )
+    assert pred.delays.steps == (300, 450)  # built at the asked delays, not re-targeted
+    with pytest.raises(ConfigError, match="covers delays"):
+        neural_at_other_delays("fno", SYSTEM, CONTROLLER, Delays((0.5, 0.6), 1e-3), generic)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fno_names(generic: list[Path]) -> None:
+    """The generic checkpoints also under the names evaluate-models looks for."""
+    for i, path in enumerate(generic, start=1):
+        link = path.parent / f"fno_p{i}.pt"
+        if not link.exists():
+            link.symlink_to(path.name)
+
+
+def test_grid_command_writes_table_and_heat_map(generic: list[Path], tmp_path: Path) -> None:
+    out = tmp_path / "grid"
+    proc = subprocess.run(
+        [
+            sys.executable, "-m", "delay_comp_ros.cli", "evaluate-grid", "--predictors", "fno",
+            "--d1", "0.1,0.2", "--d2", "0.5", "--trajectories", "2", "--T", "0.2",
+            "--models-dir", str(generic[0].parent), "--workers", "1", "--compare", "",
+            "--out", str(out),
+        ],
+        capture_output=True, text=True, timeout=240,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "(0.1, 0.5) s: fno" in proc.stdout
+    table = (out / "grid.md").read_text()
+    assert "| 0.5 |" in table and (out / "fno_grid.png").stat().st_size > 1000
+
+
+def test_predictor_node_refuses_a_pair_outside_the_box_at_start(
+    generic: list[Path], spawn: Callable[..., Child]
+) -> None:
+    paths = ",".join(str(p) for p in generic)
+    child = spawn(
+        [
+            sys.executable, "-m", "delay_comp_ros.nodes.predictor_node", "--ros-args",
+            "-p", "predictor:=fno", "-p", f"model_paths:=[{paths}]", "-p", "dt:=0.01",
+            "-p", "delays:=[0.5,0.6]",
+        ]
+    )  # fmt: skip
+    assert child.proc.wait(120) == 2
+    text = child.output()
+    errors = [line for line in text.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "Traceback" not in text, text[-1500:]
+    assert re.search(r"covers delays D_1 in \[0.1, 0.4\] s, D_2 in \[0.3, 0.9\] s", errors[0])
