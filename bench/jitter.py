@@ -134,11 +134,18 @@ def main() -> int:
     from delay_comp_ros.core.simulate import simulate
 
     offline = trajectory_l2(simulate(Scenario(dt=DT, T=args.T)).x, DT)
+    buffered = []
+    if "c" in args.variants:  # (c) closes the loop with the delays raised by B
+        for jitter in args.jitter:
+            _, b = variant_args("c", jitter, args.margin)
+            sc = Scenario(dt=DT, T=args.T, delays=(round(0.25 + b, 9), round(0.6 + b, 9)))
+            buffered.append(f"B = {b * 1e3:.0f} ms: {trajectory_l2(simulate(sc).x, DT):.6f}")
     load = os.getloadavg()
     tail = (
         f"\nLoad average at the end: {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1 / 5 / 15 "
         f"min) on {os.cpu_count()} cores. The offline loop of the same scenario: L2 "
-        f"{offline:.6f}."
+        f"{offline:.6f}"
+        + (f"; with the delays raised by B as in (c): {', '.join(buffered)}." if buffered else ".")
     )
     lines.append(tail)
     print(tail)
