@@ -132,7 +132,7 @@ def comparison(
             loops.append(loop)
             if progress:
                 r = loop.row
-                print(f"  {plant:9s} {name:10s} L2 {r.l2:.4f}  ({r.wall_s:.1f} s)", flush=True)
+                print(f"  {plant:9s} {name:10s} L2 {r.l2:.6g}  ({r.wall_s:.1f} s)", flush=True)
     return loops
 
 
