@@ -71,11 +71,14 @@ demo: venv
 
 # A figure-eight (size 1 m, mean speed 0.5 m/s, one lap 12.2 s) through the ROS stack with the
 # shipped FNO, supervised by the exact predictor (docs/goals.md); bag and report with plan view.
+# (Values with commas are variables: $(call) splits its arguments at literal commas.)
 TRACK_BAG ?= track_fno
+TRACK_REFERENCE ?= figure8,1,0.5
+TRACK_X0 ?= 0,0,0.7853981633974483
 demo-track: venv
 	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
 	  --mode lockstep --T 16 --bag-dir runs/bags --bag-name $(TRACK_BAG) --predictor fno \
-	  --reference figure8,1,0.5 --x0 0,0,0.7853981633974483 --timeout 1800 \
+	  --reference $(TRACK_REFERENCE) --x0 $(TRACK_X0) --timeout 1800 \
 	  --param predictor_node:supervise:=true --param predictor_node:odom_timeout:=5.0 \
 	  $(DEMO_ARGS))
 	@$(VENV)/bin/delay-comp report runs/bags/$(TRACK_BAG)
