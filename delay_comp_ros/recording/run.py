@@ -423,7 +423,9 @@ def _align_cmd(
 ) -> tuple[Series, str]:
     """Step times of the commands: their stamps, else the status rows, else the odometry.
 
-    The predictor publishes a step's command, then its status row, from one process, so they
+    With as many status rows as commands (no command outside a step), the i-th row is the i-th
+    command's: the logger may take the two topics in either order under load. Otherwise the
+    predictor publishes a step's command, then its status row, from one process, so they
     reach the logger in that order: a status row belongs to the last command received before it
     (and after the previous row). Without status rows, each command belongs to the latest
     odometry received before it, moved on to the next step when that one is taken and the next
@@ -433,6 +435,8 @@ def _align_cmd(
     if c.shape[0] and np.all(np.isfinite(c[:, 0])):
         return Series(c[:, 0], c[:, 1:], log_ns), "stamp"
     n = c.shape[0]
+    if n and status.t.shape[0] == n:  # one row per command: paired in order, whatever the
+        return Series(status.t.copy(), c[:, 1:], log_ns), "status rows"  # interleaving
     if n and status.t.shape[0]:
         t = np.full(n, np.nan)
         row = np.searchsorted(status.log_ns, log_ns, side="left")
