@@ -79,6 +79,18 @@ def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
     )
 
 
+def make_plant(
+    scenario: Scenario,
+    system: System,
+    delays: Delays,
+    plant_factory: Callable[..., Any] | None = None,
+) -> Any:
+    """The scenario's plant (DelayedPlant, or what ``plant_factory`` builds) behind ``delays``."""
+    return (plant_factory or DelayedPlant)(
+        system, delays, scenario.x0 or (), scenario.initial_history, scenario.noise, scenario.seed
+    )
+
+
 def simulate(
     scenario: Scenario,
     predictor: Predictor | None = None,
@@ -100,14 +112,7 @@ def simulate(
     if scenario.trigger != "odom" or not schedule.every_step:
         return simulate_timed(scenario, predictor, schedule, progress, plant_delays, plant_factory)
     fb = PredictorFeedback(system, controller, delays, predictor, scenario.initial_history)
-    plant = (plant_factory or DelayedPlant)(
-        system,
-        plant_delays or delays,
-        scenario.x0 or (),
-        scenario.initial_history,
-        scenario.noise,
-        scenario.seed,
-    )
+    plant = make_plant(scenario, system, plant_delays or delays, plant_factory)
     n_steps = scenario.n_steps
     xs = np.empty((n_steps + 1, system.n))
     us, applied = np.empty((n_steps, system.m)), np.empty((n_steps, system.m))
@@ -151,14 +156,7 @@ def simulate_timed(
     fb = PredictorFeedback(
         system, controller, delays, predictor, scenario.initial_history, lookback=lookback
     )
-    plant = (plant_factory or DelayedPlant)(
-        system,
-        plant_delays or delays,
-        scenario.x0 or (),
-        scenario.initial_history,
-        scenario.noise,
-        scenario.seed,
-    )
+    plant = make_plant(scenario, system, plant_delays or delays, plant_factory)
     n_steps = scenario.n_steps
     xs = np.empty((n_steps + 1, system.n))
     us, applied = np.empty((n_steps, system.m)), np.empty((n_steps, system.m))

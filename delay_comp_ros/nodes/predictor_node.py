@@ -339,9 +339,7 @@ class PredictorNode(Node):
         ]
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self._on_odom, qos, raw=True)
-        self.references.make_io(
-            lambda: self.odom_frame, lambda: (self.last_ns or 0) / 1e9
-        )
+        self.references.make_io(lambda: self.odom_frame, lambda: (self.last_ns or 0) / 1e9)
         self.clock_sub = None
         if self.timer_mode and self._sim_time:
             self.clock_sub = self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock, qos)
@@ -385,17 +383,7 @@ class PredictorNode(Node):
         if self.references.pending:
             self.references.publish()  # from the first step on, when the logger listens
         step = self.fb.step(x, k)
-        if step.resumed:
-            flags |= FLAG_RESUMED
-        if step.nonfinite:
-            self.counters["nonfinite_cmd"] += 1
-            self.get_logger().error(
-                "predictor gave a non-finite command; sending zero", throttle_duration_sec=1.0
-            )
-            flags |= FLAG_NONFINITE_CMD
-        if step.limited:
-            self.counters["limited"] += 1
-            flags |= FLAG_LIMITED
+        flags |= self._step_flags(step)
         self._publish_step(ns, step.u, step.prediction.P)
         flags |= self.supervision.step_flags(self.fb.predictor)
         self.errors = step.errors
@@ -514,6 +502,7 @@ class PredictorNode(Node):
         self._status_row(ns, flags, start, step.errors)
 
     def _step_flags(self, step: Any) -> int:
+        """The step's fault flags (resumed, non-finite, limited), counted and logged."""
         flags = FLAG_RESUMED if step.resumed else 0
         if step.nonfinite:
             self.counters["nonfinite_cmd"] += 1
