@@ -106,6 +106,8 @@ from delay_comp_ros.nodes.validation import warn_unknown_parameters
 
 QOS_DEPTH = 1000
 #: rejected odometry, counted (no status row is published for a rejected message)
+#: what the odom trigger does with odometry messages that wait behind the one taken
+ODOM_BACKLOG = ("all", "latest")
 ODOM_FAULTS = ("nonfinite", "stamp_not_advancing", "wrong_frame")
 #: further odometry faults under trigger ``timer`` (its own clock): too old, from the future
 TIMER_FAULTS = ("too_old", "future")
@@ -155,6 +157,14 @@ def parameter_table(system: System) -> list[Param]:
             "odom",
             "control step per odometry message (odom) or every dt on the node's clock (timer)",
             choices=TRIGGERS,
+        ),
+        Param(
+            "odom_backlog",
+            "all",
+            "odom trigger: every odometry message is a step (all), or when several wait only "
+            "the newest, the older dropped and counted (latest: realtime at a rate the node "
+            "cannot sustain)",
+            choices=ODOM_BACKLOG,
         ),
         Param(
             "max_odom_age",
@@ -235,6 +245,7 @@ class PredictorNode(Node):
         self.publish_predictions = bool(values["publish_predictions"])
         self.trigger = str(values["trigger"])
         self.timer_mode = self.trigger == "timer"
+        self.odom_backlog = str(values["odom_backlog"])
         self.max_odom_age = float(values["max_odom_age"])
         self.future_tolerance = float(values["future_tolerance"])
         self.diagnostics_period = float(values["diagnostics_period"])
@@ -315,6 +326,8 @@ class PredictorNode(Node):
         }
         self.buffer = MeasurementBuffer()
         self.clock = ControlClock(self.dt_ns)
+        if self.odom_backlog == "latest":
+            self.counters["odom_dropped"] = 0
         if self.timer_mode:
             self.counters.update({f"odom_{f}": 0 for f in TIMER_FAULTS})
             self.counters.update(clock_jumps=0, skipped_steps=0)
@@ -501,6 +514,10 @@ class PredictorNode(Node):
         self.counters["steps"] += 1
         self._status_row(ns, flags, start, step.errors)
 
+    def _dropped_odom(self, n: int) -> None:
+        """Odometry passed over for a newer message (``odom_backlog: latest``)."""
+        self.counters["odom_dropped"] += n
+
     def _step_flags(self, step: Any) -> int:
         """The step's fault flags (resumed, non-finite, limited), counted and logged."""
         flags = FLAG_RESUMED if step.resumed else 0
@@ -663,7 +680,13 @@ def spin(node: Node) -> None:
                 node.wall_due_s,
             )
         else:
-            spin_waiting(node, node.odom_sub, node._on_odom)
+            spin_waiting(
+                node,
+                node.odom_sub,
+                node._on_odom,
+                latest=lambda: node.odom_backlog == "latest",
+                dropped=node._dropped_odom,
+            )
     finally:
         _report(node)
 

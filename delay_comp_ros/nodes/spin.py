@@ -82,14 +82,26 @@ def spin_waiting(
     sub: Subscription,
     handle: Callable[[Any], None],
     until: Callable[[], bool] = lambda: False,
+    latest: Callable[[], bool] = lambda: False,
+    dropped: Callable[[int], None] = lambda n: None,
 ) -> None:
-    """Spin a node whose hot path is one subscription: messages go to ``handle``."""
+    """Spin a node whose hot path is one subscription: messages go to ``handle``.
+
+    While ``latest()`` holds, the messages waiting behind the one taken are taken too and only
+    the newest is handled; ``dropped(n)`` is told how many were passed over.
+    """
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     waiter = SubscriptionWaiter(node, sub, executor)
     try:
         while node.context.ok() and not until():
             msg = waiter.take(0.01)
+            if msg is not None and latest():
+                skipped = 0
+                while (newer := waiter.take(0.0)) is not None:
+                    msg, skipped = newer, skipped + 1
+                if skipped:
+                    dropped(skipped)
             if msg is not None:
                 handle(msg)
             waiter.service()
