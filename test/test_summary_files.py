@@ -66,7 +66,7 @@ def test_logger_records_every_prediction_of_the_system_and_summarises(
         ),
         name="logger",
     )
-    child.wait_for(r"recording 9 topics", 30)
+    child.wait_for(r"recording 12 topics", 30)  # 9, plus goal and reference topics
     data = _read(summary)
     assert data["state"] == "recording"
     expected = ["/prediction_1", "/prediction_2", "/prediction_3", "/predictor/status"]
