@@ -626,7 +626,7 @@ def summarise(plan: Plan, result: dict[str, Any]) -> dict[str, Any]:
     out.update(
         odom_messages=len(xs),
         final_norm=float(np.linalg.norm(xs[-1])) if len(xs) else None,
-        l2=trajectory_l2(xs, dt) if len(xs) > 1 else None,
+        l2=trajectory_l2(xs, dt, run.odom.t) if len(xs) > 1 else None,  # at any odometry rate
     )
     table = run.status.values
     if len(table):

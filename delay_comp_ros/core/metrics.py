@@ -11,9 +11,12 @@ FloatArray = NDArray[np.float64]
 PUBLISHED_DX = 0.01
 
 
-def trajectory_l2(x: FloatArray, dt: float) -> float:
-    """||X||_L2(0,T) = sqrt(int |X(t)|^2 dt), trapezoidal rule over the samples x (N+1, n)."""
+def trajectory_l2(x: FloatArray, dt: float, t: FloatArray | None = None) -> float:
+    """||X||_L2(0,T) = sqrt(int |X(t)|^2 dt), trapezoidal rule over the samples x (N+1, n),
+    spaced dt, or taken at the times t (samples at any rate)."""
     sq = np.sum(np.asarray(x) ** 2, axis=-1)
+    if t is not None:
+        return float(np.sqrt(np.trapezoid(sq, x=np.asarray(t, dtype=np.float64), axis=-1)))
     return float(np.sqrt(np.trapezoid(sq, dx=dt, axis=-1)))
 
 
