@@ -142,7 +142,19 @@ def register(sub: Any) -> None:
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--weight-decay", type=float, default=1e-4)
-    p.add_argument("--gamma", type=float, default=0.93)
+    p.add_argument("--gamma", type=float, default=0.93, help="per-epoch lr factor (exponential)")
+    p.add_argument(
+        "--schedule",
+        default="exponential",
+        help="learning-rate schedule: exponential (--gamma per epoch, default) or cosine "
+        "(per batch from --lr down to --lr * --lr-floor over all epochs, after --warmup)",
+    )
+    p.add_argument(
+        "--warmup", type=float, default=0.0, help="cosine: fraction of the batches warming up"
+    )
+    p.add_argument(
+        "--lr-floor", type=float, default=0.0, help="cosine: final lr as a fraction of --lr"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument(
@@ -295,6 +307,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         lr=args.lr,
         weight_decay=args.weight_decay,
         gamma=args.gamma,
+        schedule=args.schedule,
+        warmup=args.warmup,
+        lr_floor=args.lr_floor,
         seed=args.seed,
         threads=args.threads,
         epoch_fraction=args.epoch_fraction,

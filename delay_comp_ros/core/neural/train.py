@@ -8,6 +8,7 @@ is the dataset's (70/15/15 by trajectory); the weights with the best validation 
 from __future__ import annotations
 
 import copy
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -22,6 +23,9 @@ from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural.dataset import OperatorData, command_line
 from delay_comp_ros.core.neural.device import resolve_device
 from delay_comp_ros.core.neural.models import KINDS, OperatorModel, build_model
+
+#: learning-rate schedules of :class:`TrainConfig`
+SCHEDULES = ("exponential", "cosine")
 
 
 @dataclass
@@ -50,6 +54,11 @@ class TrainConfig:
     #: stop after the epoch that ends past this many seconds of training (0 = no limit); the
     #: best validation epoch so far is kept, as at the end
     time_limit: float = 0.0
+    #: learning-rate schedule: "exponential" (gamma per epoch) or "cosine" (per batch, from lr
+    #: to lr * lr_floor over the run after a linear warm-up over ``warmup`` of its batches)
+    schedule: str = "exponential"
+    warmup: float = 0.0
+    lr_floor: float = 0.0
 
     def validate(self) -> None:
         """Raise ConfigError naming the first bad field."""
@@ -66,6 +75,9 @@ class TrainConfig:
             ("early_steps", self.early_steps >= 0, "an integer >= 0"),
             ("device", self.device in ("auto", "cpu", "cuda"), "auto, cpu or cuda"),
             ("time_limit", self.time_limit >= 0, "a number of seconds >= 0 (0 = no limit)"),
+            ("schedule", self.schedule in SCHEDULES, f"one of {', '.join(SCHEDULES)}"),
+            ("warmup", 0 <= self.warmup < 1, "a fraction of the batches in [0, 1)"),
+            ("lr_floor", 0 <= self.lr_floor <= 1, "a fraction of lr in [0, 1]"),
         ]
         for name, ok, accepted in checks:
             if not ok:
@@ -216,7 +228,8 @@ def train(
     if cfg.early_steps > 0 and cfg.early_weight != 1.0 and tr.step is not None:
         weights = torch.where(tr.step < cfg.early_steps, cfg.early_weight, 1.0).double().cpu()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.gamma)
+    count = max(1, round(cfg.epoch_fraction * len(tr)))
+    sched, per_batch = _scheduler(opt, cfg, cfg.epochs * -(-count // cfg.batch))
     gen = torch.Generator().manual_seed(cfg.seed)
     best, best_state, best_epoch = float("inf"), copy.deepcopy(model.state_dict()), 0
     epochs: list[dict[str, float]] = []
@@ -224,7 +237,17 @@ def train(
     for epoch in range(1, cfg.epochs + 1):
         t_ep = time.perf_counter()
         train_mse = _epoch(
-            model, tr, opt, cfg.batch, gen, progress, epoch, cfg.epochs, cfg.epoch_fraction, weights
+            model,
+            tr,
+            opt,
+            cfg.batch,
+            gen,
+            progress,
+            epoch,
+            cfg.epochs,
+            cfg.epoch_fraction,
+            weights,
+            sched if per_batch else None,
         )
         val = evaluate(model, va, early=(cfg.early_steps, cfg.early_weight))
         epochs.append(
@@ -236,7 +259,8 @@ def train(
                 "seconds": time.perf_counter() - t_ep,
             }
         )
-        sched.step()
+        if not per_batch:
+            sched.step()
         if val["select"] < best:
             best, best_epoch = val["select"], epoch
             best_state = copy.deepcopy(model.state_dict())
@@ -268,6 +292,23 @@ def train(
         "device": record_device,
     }
     return model.cpu(), record
+
+
+def _scheduler(
+    opt: torch.optim.Optimizer, cfg: TrainConfig, batches: int
+) -> tuple[torch.optim.lr_scheduler.LRScheduler, bool]:
+    """The schedule of cfg and whether it steps per batch (cosine) or per epoch (exponential)."""
+    if cfg.schedule == "exponential":
+        return torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.gamma), False
+    warm = int(cfg.warmup * batches)
+
+    def factor(k: int) -> float:
+        if k < warm:
+            return (k + 1) / warm
+        u = min(1.0, (k - warm) / max(1, batches - warm))
+        return cfg.lr_floor + (1.0 - cfg.lr_floor) * 0.5 * (1.0 + math.cos(math.pi * u))
+
+    return torch.optim.lr_scheduler.LambdaLR(opt, factor), True
 
 
 def _with_options(model: OperatorModel, options: dict[str, Any], init: str) -> OperatorModel:
@@ -303,9 +344,11 @@ def _epoch(
     total: int,
     fraction: float = 1.0,
     weights: Tensor | None = None,
+    sched: torch.optim.lr_scheduler.LRScheduler | None = None,
 ) -> float:
     """One pass in shuffled mini-batches over a random fraction (drawn without replacement,
-    with probabilities proportional to ``weights`` if given); returns the mean training MSE."""
+    with probabilities proportional to ``weights`` if given), stepping ``sched`` after every
+    batch if given; returns the mean training MSE."""
     from tqdm import tqdm
 
     model.train()
@@ -332,6 +375,8 @@ def _epoch(
         opt.zero_grad(set_to_none=True)
         loss.backward()  # type: ignore[no-untyped-call]
         opt.step()
+        if sched is not None:
+            sched.step()
         acc += float(loss.detach()) * idx.numel()
         seen += idx.numel()
     return acc / max(seen, 1)
