@@ -211,3 +211,38 @@ def test_predictor_node_refuses_a_pair_outside_the_box_at_start(
     errors = [line for line in text.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and "Traceback" not in text, text[-1500:]
     assert re.search(r"covers delays D_1 in \[0.1, 0.4\] s, D_2 in \[0.3, 0.9\] s", errors[0])
+
+
+def test_runtime_feeds_the_model_what_the_box_dataset_stored(generic: list[Path]) -> None:
+    """At a pair inside the box, the predictor's Q, fields (resampled history and time channels,
+    zero history at t < D included), phi and exact targets are the box dataset's for the same
+    loop and steps."""
+    from delay_comp_ros.core.simulate import simulate_batch
+
+    delays = Delays((0.17, 0.62), DT)
+    res = simulate_batch(SYSTEM, CONTROLLER, delays, np.array([[1.1, 0.9, 1.05]]), 90, 0.2, [3])
+    steps = np.array([0, 5, 17, 40, 62, 89])
+    cfg = box_config(delays=delays.seconds)
+    parts = ds._assemble(
+        cfg, SYSTEM, CONTROLLER, delays, res.x, res.u, np.zeros(steps.size, dtype=np.int64),
+        steps, np.zeros(1, dtype=np.int8),
+    )  # fmt: skip
+    paths = [str(p) for p in generic]
+    pred = make_predictor("fno", SYSTEM, CONTROLLER, delays, model_paths=paths)
+    exact = make_predictor("exact", SYSTEM, CONTROLLER, delays)
+    hist, done = CommandHistory(delays), 0
+    for r, k in enumerate(steps):
+        for j in range(done, int(k)):
+            hist.record(j, res.u[0, j])
+        done = int(k)
+        window = hist.window(int(k))[None].copy()
+        p = exact.predict(res.x[0, k], int(k), hist).P
+        for i in range(2):
+            stored = parts[i]
+            q = res.x[0, k] if i == 0 else p[0]
+            assert np.allclose(stored["q"][r], q, atol=1e-12), (k, i)
+            fields = pred.fields(i, k * DT, window)[0]  # type: ignore[attr-defined]
+            assert fields.shape == stored["fields"][r].shape
+            assert np.allclose(fields, stored["fields"][r], atol=1e-5), (k, i)
+            assert pred.phi[i] == pytest.approx(stored["phi"][r])  # type: ignore[attr-defined]
+            assert np.allclose(stored["target"][r][-1], p[i], atol=1e-5), (k, i)
