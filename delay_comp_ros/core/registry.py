@@ -14,6 +14,7 @@ from delay_comp_ros.core.controllers import (
 )
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.invariance import SUFFIX, FramedController, FramePredictor, base_name
 from delay_comp_ros.core.predictors import (
     EqualizedPredictor,
     ExactPredictor,
@@ -33,7 +34,10 @@ CONTROLLERS: dict[str, Callable[[], Controller]] = {
 }
 NUMERICAL_PREDICTORS = ("exact", "fixed_point", "published", "none", "equalized")
 NEURAL_PREDICTORS = ("fno", "deeponet", "deeponet_compact", "fno_generic")
-PREDICTORS = NUMERICAL_PREDICTORS + NEURAL_PREDICTORS
+#: ``<predictor>_frame``: that predictor in the measured state's frame (core/invariance.py;
+#: systems with a group action only)
+FRAME_PREDICTORS = tuple(f"{n}{SUFFIX}" for n in ("exact", "fixed_point", *NEURAL_PREDICTORS))
+PREDICTORS = NUMERICAL_PREDICTORS + NEURAL_PREDICTORS + FRAME_PREDICTORS
 
 
 def _unknown(kind: str, name: str, accepted: tuple[str, ...] | list[str]) -> ConfigError:
@@ -104,7 +108,12 @@ def make_predictor(
     """A predictor by name.
 
     Options: ``dx``, ``tol``, ``max_iter`` (fixed_point); the neural predictors take theirs.
+    ``<name>_frame`` (FRAME_PREDICTORS) is ``<name>`` run in the measured state's frame.
     """
+    if name in FRAME_PREDICTORS and (inner := base_name(name)) is not None:
+        return FramePredictor(
+            system, controller, delays, lambda framed: _framed(name, inner, framed, delays, options)
+        )
     if name == "exact":
         return ExactPredictor(system, controller, delays)
     if name == "published":
@@ -123,6 +132,26 @@ def make_predictor(
 
         return make_neural_predictor(name, system, controller, delays, **options)
     raise _unknown("predictor", name, PREDICTORS)
+
+
+def _framed(
+    name: str, inner: str, framed: FramedController, delays: Delays, options: dict[str, Any]
+) -> Predictor:
+    """The inner predictor of ``name`` (``<inner>_frame``) with the controller in the frame; a
+    neural one loads the models trained in the frame (``<inner>_frame_p{i}.pt``, trained with
+    this controller) where they are shipped and no ``model_paths`` are given; else its own."""
+    if inner in NEURAL_PREDICTORS and not options.get("model_paths"):
+        from delay_comp_ros.core.neural.checkpoint import read_checkpoint
+        from delay_comp_ros.core.neural.predictor import default_model_paths
+
+        paths = default_model_paths(name, framed.m)
+        mine = all(p.is_file() for p in paths) and all(
+            read_checkpoint(p)["controller"] == framed.inner.name for p in paths
+        )
+        if mine:
+            options = {**options, "model_paths": paths}
+            framed.learned_with = framed.inner.name
+    return make_predictor(inner, framed.system, framed, delays, **options)
 
 
 def make_guided(

@@ -363,6 +363,9 @@ class SupervisedPredictor(Predictor):
         region = self.region
         if region is None:
             return None
+        frame = getattr(self.primary, "frame_states", None)
+        if frame is not None:  # a primary in the measured state's frame: check what it sees
+            x, p = frame(x, p)
         names = self.system.state_names
         inputs = self.system.input_names
         d_m = self.delays.max_steps

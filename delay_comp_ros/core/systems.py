@@ -103,6 +103,18 @@ class System(ABC):
         """A numba kernel of ``step`` (same arithmetic), or None to use numpy."""
         return None
 
+    #: True when a group acts on the states and leaves the dynamics invariant, with the inputs
+    #: unchanged: f(g x, u) = dg f(x, u) (``to_frame`` / ``from_frame``; core/invariance.py)
+    has_frame: bool = False
+
+    def to_frame(self, x_ref: FloatArray, x: FloatArray) -> FloatArray:
+        """States x (..., n) in the frame of x_ref (..., n), where x_ref is the identity."""
+        raise NotImplementedError(f"system {self.name!r} offers no group action")
+
+    def from_frame(self, x_ref: FloatArray, z: FloatArray) -> FloatArray:
+        """States z (..., n) in the frame of x_ref mapped back (the inverse of ``to_frame``)."""
+        raise NotImplementedError(f"system {self.name!r} offers no group action")
+
 
 # --------------------------------------------------------------------------------------------
 # Unicycle (SPEC §1): x' = v cos(theta), y' = v sin(theta), theta' = omega; U_1 = omega, U_2 = v.
@@ -160,6 +172,24 @@ class Unicycle(System):
     @property
     def step_kernel(self) -> StepKernel:
         return unicycle_step_kernel
+
+    has_frame = True
+
+    def to_frame(self, x_ref: FloatArray, x: FloatArray) -> FloatArray:
+        """SE(2): (R(-theta_ref)(p - p_ref), theta - theta_ref); the heading is not wrapped."""
+        r, x = np.asarray(x_ref, dtype=np.float64), np.asarray(x, dtype=np.float64)
+        c, s = np.cos(r[..., 2]), np.sin(r[..., 2])
+        dx, dy = x[..., 0] - r[..., 0], x[..., 1] - r[..., 1]
+        zx, zy, zth = c * dx + s * dy, c * dy - s * dx, x[..., 2] - r[..., 2]
+        return np.stack(np.broadcast_arrays(zx, zy, zth), axis=-1)
+
+    def from_frame(self, x_ref: FloatArray, z: FloatArray) -> FloatArray:
+        """SE(2): (p_ref + R(theta_ref) p_z, theta_z + theta_ref)."""
+        r, z = np.asarray(x_ref, dtype=np.float64), np.asarray(z, dtype=np.float64)
+        c, s = np.cos(r[..., 2]), np.sin(r[..., 2])
+        px = r[..., 0] + c * z[..., 0] - s * z[..., 1]
+        py = r[..., 1] + s * z[..., 0] + c * z[..., 1]
+        return np.stack(np.broadcast_arrays(px, py, z[..., 2] + r[..., 2]), axis=-1)
 
 
 # --------------------------------------------------------------------------------------------

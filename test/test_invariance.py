@@ -1,0 +1,89 @@
+"""Predictors in the measured state's frame (core/invariance.py): the group action and exactness."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from delay_comp_ros.core import references as refs
+from delay_comp_ros.core.controllers import GuidedController
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.registry import make_controller, make_predictor
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import simulate
+from delay_comp_ros.core.systems import Chain3, Unicycle
+
+DT = 0.01  # 10 ms: the point is the frame, not dt
+DELAYS = (0.25, 0.6)
+
+
+def test_se2_round_trip_and_identity():
+    """from_frame(r, to_frame(r, x)) = x, to_frame(x, x) = 0, and the action is SE(2)'s."""
+    rng = np.random.default_rng(0)
+    system = Unicycle()
+    r = rng.uniform(-3, 3, (50, 3))
+    x = rng.uniform(-3, 3, (50, 7, 3))
+    z = system.to_frame(r[:, None], x)
+    assert np.max(np.abs(system.from_frame(r[:, None], z) - x)) <= 1e-12
+    assert np.array_equal(system.to_frame(r, r), np.zeros_like(r))
+    # distances and heading differences are invariant
+    d_world = np.hypot(*(x[:, 1, :2] - x[:, 0, :2]).T)
+    d_frame = np.hypot(*(z[:, 1, :2] - z[:, 0, :2]).T)
+    assert np.max(np.abs(d_world - d_frame)) <= 1e-12
+    # the plant commutes with the action: step in the frame, then back = step in the world
+    u = rng.uniform(-1, 1, (50, 2))
+    world = system.step(x[:, 0], u, 0.05)
+    framed = system.from_frame(r, system.step(system.to_frame(r, x[:, 0]), u, 0.05))
+    assert np.max(np.abs(world - framed)) <= 1e-12
+
+
+def test_a_system_without_a_group_action_refuses_the_frame():
+    system = Chain3()
+    with pytest.raises(ConfigError, match="no group action"):
+        make_predictor(
+            "exact_frame", system, make_controller(None, system), Delays((0.1, 0.2, 0.3), DT)
+        )
+
+
+def _history(delays: Delays, rng: np.random.Generator, k: int) -> CommandHistory:
+    hist = CommandHistory(delays)
+    for j in range(k):
+        hist.record(j, rng.uniform([-1.5, -0.2], [1.5, 1.0]))
+    return hist
+
+
+@pytest.mark.parametrize(
+    "reference",
+    [refs.figure_eight(1.0, 0.5), refs.goal(1.5, -0.5, 2.0), None],
+    ids=["figure8", "goal", "pomet"],
+)
+def test_wrapped_exact_predicts_as_exact(reference):
+    """exact_frame = exact to 1e-12 on random states and commands in flight, with any law."""
+    rng = np.random.default_rng(1)
+    system, delays = Unicycle(), Delays(DELAYS, DT)
+    controller = GuidedController()
+    controller.set_reference(reference)
+    exact = make_predictor("exact", system, controller, delays)
+    framed = make_predictor("exact_frame", system, controller, delays)
+    assert framed.name == "exact_frame"
+    k = delays.max_steps + 5
+    for _ in range(5):
+        hist, x = _history(delays, rng, k), rng.uniform(-2, 2, 3)
+        ue, pe = exact.control(x, k, hist)
+        uf, pf = framed.control(x, k, hist)
+        assert np.max(np.abs(pf.P - pe.P)) <= 1e-12
+        assert np.max(np.abs(uf - ue)) <= 1e-12
+        we = exact.predict(x, k, hist, windows=True).windows
+        wf = framed.predict(x, k, hist, windows=True).windows
+        assert we is not None and wf is not None
+        assert max(float(np.max(np.abs(a - b))) for a, b in zip(we, wf, strict=True)) <= 1e-12
+
+
+def test_wrapped_exact_closed_loop_equals_exact():
+    """A goal loop under exact_frame is the exact loop to 1e-12 (and predicts to round-off)."""
+    kw = {"goal": (1.5, -0.5, 2.0), "x0": (0.3, 0.2, -1.0), "T": 1.0, "dt": DT}
+    exact = simulate(Scenario(predictor="exact", **kw))
+    framed = simulate(Scenario(predictor="exact_frame", **kw))
+    assert np.max(np.abs(framed.x - exact.x)) <= 1e-12
+    assert max(float(e.max()) for e in framed.prediction_errors()) <= 1e-12
