@@ -323,9 +323,13 @@ class DeepONetPaper(OperatorModel):
         return x.transpose(1, 2).reshape(b, -1)
 
     def hidden(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
-        """ReLU activations of the head's first layer, (B, 4 n NX)."""
-        y = self.branch(self.flat_input(q, fields, phi)) @ self.trunk(self.points).T + self.b0
-        return F.relu(self.head1(y))
+        """ReLU activations of the head's first layer, (B, 4 n NX). The DeepONet product
+        branch @ trunk^T + b0 feeds head1 linearly, so head1 is applied to the trunk once per
+        call (a (W, 4 n NX) matrix) instead of to every sample's cin NX outputs: the same
+        function and gradients, a fraction of the work at any batch above a few samples."""
+        w = self.trunk(self.points).T @ self.head1.weight.T  # (W, 4 n NX)
+        bias = self.b0 * self.head1.weight.sum(1) + self.head1.bias
+        return F.relu(torch.addmm(bias, self.branch(self.flat_input(q, fields, phi)), w))
 
     def raw(self, q: Tensor, fields: Tensor, phi: Tensor) -> Tensor:
         out = self.head2(self.hidden(q, fields, phi))
