@@ -35,7 +35,8 @@ class RealisedErrors:
         slot = k % self._ring
         for i in range(len(self.steps)):
             if self._pred_k[i, slot] == k:
-                e = float(np.linalg.norm(self._pred[i, slot] - x))
+                d = self._pred[i, slot] - x
+                e = math.sqrt(d.dot(d))  # np.linalg.norm's own arithmetic, without its checks
                 self.errors[i] = e if math.isfinite(e) else math.inf
                 self.max[i] = max(self.max[i], self.errors[i])
             else:

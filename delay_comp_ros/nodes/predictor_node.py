@@ -72,6 +72,7 @@ from delay_comp_ros.core.registry import (
 from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.timing import TRIGGERS, MeasurementBuffer, lookback_steps
+from delay_comp_ros.nodes.cdr import ArrayWriter, TwistWriter
 from delay_comp_ros.nodes.convert import (
     OdometryWriter,
     OdomSample,
@@ -152,6 +153,12 @@ def parameter_table(system: System) -> list[Param]:
         ).live(),
         *limits,
         Param("publish_predictions", True, "publish prediction_i").live(),
+        Param(
+            "prediction_period",
+            1,
+            "publish prediction_i on the steps k that are multiples of this (1: every step)",
+            int_range=(1, 1_000_000),
+        ).live(),
         Param(
             "trigger",
             "odom",
@@ -243,6 +250,7 @@ class PredictorNode(Node):
             name: float(values[name]) for pair in limit_names(self.system) for name in pair
         }
         self.publish_predictions = bool(values["publish_predictions"])
+        self.prediction_period = int(values["prediction_period"])
         self.trigger = str(values["trigger"])
         self.timer_mode = self.trigger == "timer"
         self.odom_backlog = str(values["odom_backlog"])
@@ -298,6 +306,7 @@ class PredictorNode(Node):
         self.base_frame = str(values.get("base_frame", self.base_frame))
         self.odom_timeout = float(values.get("odom_timeout", self.odom_timeout))
         self.publish_predictions = bool(values.get("publish_predictions", self.publish_predictions))
+        self.prediction_period = int(values.get("prediction_period", self.prediction_period))
         self.future_tolerance = float(values.get("future_tolerance", self.future_tolerance))
         self.model_paths = list(values.get("model_paths", self.model_paths))
         self.fb.predictor = self.supervision.update(values, self.fb.predictor)
@@ -340,6 +349,7 @@ class PredictorNode(Node):
         self.cmd_pub = self.create_publisher(cmd_type, CMD_TOPIC, qos)
         self._cmd = cmd_type()
         self._cmd_twist = self._cmd.twist if self.use_stamped else self._cmd
+        self._cmd_cdr = TwistWriter(m, self.use_stamped)  # the per-step command, as CDR
         self.pred_pubs = [
             self.create_publisher(Odometry, prediction_topic(i), qos) for i in range(m)
         ]
@@ -350,6 +360,7 @@ class PredictorNode(Node):
         self._status.layout.dim = [
             MultiArrayDimension(label=",".join(labels), size=len(labels), stride=len(labels))
         ]
+        self._status_cdr = ArrayWriter(self._status, len(labels))
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self._on_odom, qos, raw=True)
         self.references.make_io(lambda: self.odom_frame, lambda: (self.last_ns or 0) / 1e9)
@@ -533,11 +544,9 @@ class PredictorNode(Node):
         return flags
 
     def _publish_step(self, ns: int, u: np.ndarray, p: np.ndarray) -> None:
-        if self.use_stamped:
-            set_stamp(self._cmd.header.stamp, ns)
-        fill_twist(self._cmd_twist, u)
-        self.cmd_pub.publish(self._cmd)
-        if self.publish_predictions:
+        self.cmd_pub.publish(self._cmd_cdr.write(u.tolist(), ns))
+        k = (ns + self.dt_ns // 2) // self.dt_ns
+        if self.publish_predictions and k % self.prediction_period == 0:
             for i in range(self.system.m):
                 self.pred_pubs[i].publish(self._pred_msgs[i].write(ns + self.delay_ns[i], p[i]))
 
@@ -550,8 +559,9 @@ class PredictorNode(Node):
         stats["compute_n"] += 1
         stats["compute_max"] = max(stats["compute_max"], compute_ms)
         errors = self.errors if errors is None else errors
-        self._status.data = [ns * 1e-9, compute_ms, *errors.tolist(), float(flags)]
-        self.status_pub.publish(self._status)
+        self.status_pub.publish(
+            self._status_cdr.write([ns * 1e-9, compute_ms, *errors.tolist(), float(flags)])
+        )
 
     @property
     def limits(self) -> np.ndarray:

@@ -39,6 +39,7 @@ subscribers receive the last messages.
 from __future__ import annotations
 
 import heapq
+import math
 import time
 from collections import deque
 from typing import Any
@@ -65,13 +66,8 @@ from delay_comp_ros.core import defaults
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.stamp_queue import StampQueue
 from delay_comp_ros.core.systems import System
-from delay_comp_ros.nodes.convert import (
-    OdometryWriter,
-    fill_twist,
-    set_stamp,
-    step_of,
-    twist_vector,
-)
+from delay_comp_ros.nodes.cdr import ClockWriter, TwistWriter, parse_twist_cdr
+from delay_comp_ros.nodes.convert import OdometryWriter
 from delay_comp_ros.nodes.params import (
     BASE_FRAME_PARAM,
     DIAGNOSTICS_PERIOD_PARAM,
@@ -208,7 +204,8 @@ class SimulatorNode(Node):
         self._odom_period = 1.0 / (self.odom_rate * self.delays.dt) if self.odom_rate else 1.0
         self._odom_samples = 0
         self._odom_queue: deque[tuple[int, bytes]] = deque()
-        self._link: list[tuple[float, int, Any]] = []  # (release wall time, seq, message)
+        # (release wall time, seq, (stamp ns, command)): commands held back by the link
+        self._link: list[tuple[float, int, tuple[int, tuple[float, ...]]]] = []
         self._link_seq = 0
         self._link_rng = np.random.default_rng(self.seed)
         self._applied_prev = np.zeros(m)
@@ -271,44 +268,46 @@ class SimulatorNode(Node):
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         cmd_type = TwistStamped if self.use_stamped else Twist
-        self.cmd_sub = self.create_subscription(cmd_type, CMD_TOPIC, self._on_cmd, qos)
+        self.cmd_sub = self.create_subscription(cmd_type, CMD_TOPIC, self._on_cmd, qos, raw=True)
         self._odom = OdometryWriter(self.odom_frame, self.base_frame)
-        self._applied = TwistStamped()
-        self._applied.header.frame_id = self.base_frame
-        self._clock_msg = ClockMsg()
+        self._applied_cdr = TwistWriter(self.system.m, True, self.base_frame)  # CDR, per step
+        self._clock_cdr = ClockWriter()
 
     @property
     def link_active(self) -> bool:
         """Whether received commands are held back by the link (realtime only)."""
         return self.mode == "realtime" and (self.link_delay > 0.0 or self.link_jitter > 0.0)
 
-    def _on_cmd(self, msg: Twist | TwistStamped) -> None:
+    def _on_cmd(self, msg: bytes) -> None:
+        """A cmd_vel message (CDR bytes): to the plant, or held back by the link."""
+        cmd = parse_twist_cdr(msg, self.system.m, self.use_stamped)
         if self.link_active:
             hold = self.link_delay + abs(self._link_rng.uniform(-1.0, 1.0)) * self.link_jitter
             self._link_seq += 1
-            heapq.heappush(self._link, (time.monotonic() + hold, self._link_seq, msg))
+            heapq.heappush(self._link, (time.monotonic() + hold, self._link_seq, cmd))
             return
-        self._take_cmd(msg)
+        self._take_cmd(*cmd)
 
     def release_link(self, now: float) -> float | None:
         """Hand the commands whose link hold-back has passed to the plant; the next release."""
         while self._link and self._link[0][0] <= now:
-            self._take_cmd(heapq.heappop(self._link)[2])
+            self._take_cmd(*heapq.heappop(self._link)[2])
         return self._link[0][0] if self._link else None
 
-    def _take_cmd(self, msg: Twist | TwistStamped) -> None:
-        twist = msg.twist if self.use_stamped else msg
-        u = twist_vector(twist, self.system.m, self._incoming)
-        if not np.isfinite(u).all():
+    def _take_cmd(self, ns: int, cmd: tuple[float, ...]) -> None:
+        """A command u stamped ns (TwistStamped; 0 for Twist) reaches the plant."""
+        if not all(map(math.isfinite, cmd)):
             self.counters["rejected"] += 1
             self.get_logger().warn(
                 "cmd_vel: non-finite command rejected", throttle_duration_sec=1.0
             )
             return
+        u = self._incoming
+        u[:] = cmd
         if self.stamp_queue is not None:
-            if self.stamp_queue.receive(step_of(msg.header.stamp, self.dt_ns), u):
+            if self.stamp_queue.receive((ns + self.dt_ns // 2) // self.dt_ns, u):
                 self.counters["too_late"] += 1
-        elif self.use_stamped and step_of(msg.header.stamp, self.dt_ns) < self.plant.k:
+        elif self.use_stamped and (ns + self.dt_ns // 2) // self.dt_ns < self.plant.k:
             self.counters["stale"] += 1
             return
         self.counters["commands"] += 1
@@ -339,8 +338,7 @@ class SimulatorNode(Node):
             while self._odom_queue and self._odom_queue[0][0] <= k:
                 self.odom_pub.publish(self._odom_queue.popleft()[1])
         if self.publish_clock:
-            set_stamp(self._clock_msg.clock, ns)
-            self.clock_pub.publish(self._clock_msg)
+            self.clock_pub.publish(self._clock_cdr.write(ns))
 
     def advance(self, got_command: bool) -> None:
         """Step the plant with the command of this step (or the hold policy), publish X_{k+1}."""
@@ -352,9 +350,7 @@ class SimulatorNode(Node):
         if self.n_steps and self.plant.k >= self.n_steps:
             self.done = True
         self.publish_state()
-        set_stamp(self._applied.header.stamp, k * self.dt_ns)
-        fill_twist(self._applied.twist, applied)
-        self.applied_pub.publish(self._applied)
+        self.applied_pub.publish(self._applied_cdr.write(applied.tolist(), k * self.dt_ns))
 
     # -- realtime ----------------------------------------------------------------------------
     def realtime_tick(self, lateness: float) -> None:
