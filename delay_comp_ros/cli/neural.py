@@ -119,6 +119,15 @@ def register(sub: Any) -> None:
         "its own delays inside it (D_1 < D_2 ...), the data of a delay-generic model; "
         "--delays is then ignored (the box's centre is recorded)",
     )
+    p.add_argument(
+        "--frame",
+        default=None,
+        metavar="F8,CIRCLE,GOAL",
+        help="loops per reference kind: the unicycle's guided controller on seeded figure-eights, "
+        "circles and goals, every sample in its X_k's frame (the data of fno_frame; "
+        "core/neural/frame_dataset.py); uses --delays --dt --T --noise --fraction --nx --seed "
+        "--input-resampling",
+    )
     add_device(p, "checked and recorded (the loops run on the CPU whatever it says)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_dataset)
@@ -258,6 +267,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from delay_comp_ros.core.registry import make_controller, make_system
 
     resolve_device(args.device)
+    if args.frame:
+        return _frame_dataset(args)
     system = make_system(args.system)
     controller = args.controller or system.default_controller
     make_controller(controller, system)
@@ -289,6 +300,37 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     for path in paths:
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     print(f"dataset: {cfg.trajectories} trajectories, wall time {wall:.1f} s")
+    return 0
+
+
+def _frame_dataset(args: argparse.Namespace) -> int:
+    from delay_comp_ros.core.errors import ConfigError
+    from delay_comp_ros.core.neural.frame_dataset import FrameDatasetConfig, generate_and_save
+
+    try:
+        loops = _floats(args.frame)
+    except argparse.ArgumentTypeError:
+        loops = ()
+    if len(loops) != 3 or any(v != int(v) for v in loops):
+        raise ConfigError(
+            f"frame: {args.frame!r} not accepted; give three loop counts F8,CIRCLE,GOAL"
+        )
+    cfg = FrameDatasetConfig(
+        delays=tuple(args.delays or (0.25, 0.6)),
+        dt=args.dt,
+        T=args.T,
+        loops=(int(loops[0]), int(loops[1]), int(loops[2])),
+        noise=args.noise,
+        sample_fraction=args.fraction,
+        nx=args.nx,
+        seed=args.seed,
+        input_resampling=args.input_resampling,
+    )
+    say = None if args.no_progress else (lambda s: print(s, file=sys.stderr, flush=True))
+    paths, wall = generate_and_save(cfg, args.out, say)
+    for path in paths:
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    print(f"dataset: {sum(cfg.loops)} loops in the frame, wall time {wall:.1f} s")
     return 0
 
 

@@ -13,6 +13,9 @@ exact predictor) behind the Predictor interface. On every control step k it
    in-flight commands window i uses) or outputs P_i leave the training region widened by
    ``range_margin``; the mean of e_i over the last ``window`` steps exceeds ``error_bound``.
 
+A primary run in the measured state's frame (``frame_states``: ``<name>_frame``,
+core/invariance.py) is checked on the states it sees, X_k and P_i in X_k's frame.
+
 The training region of a delay-generic primary also holds its box of delays: a primary at
 delays outside it is refused when the supervisor is built (ConfigError naming the box), as the
 neural predictor itself refuses them.
