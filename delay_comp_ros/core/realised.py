@@ -33,12 +33,15 @@ class RealisedErrors:
     def measure(self, x: FloatArray, k: int) -> FloatArray:
         """e_i,k at state x, step k: NaN where no prediction for k exists, inf if not finite."""
         slot = k % self._ring
-        for i in range(len(self.steps)):
-            if self._pred_k[i, slot] == k:
+        errors, largest = self.errors, self.max
+        for i, found in enumerate((self._pred_k[:, slot] == k).tolist()):
+            if found:
                 d = self._pred[i, slot] - x
                 e = math.sqrt(d.dot(d))  # np.linalg.norm's own arithmetic, without its checks
-                self.errors[i] = e if math.isfinite(e) else math.inf
-                self.max[i] = max(self.max[i], self.errors[i])
+                e = e if math.isfinite(e) else math.inf
+                errors[i] = e
+                if e > largest[i]:
+                    largest[i] = e
             else:
-                self.errors[i] = math.nan
-        return self.errors
+                errors[i] = math.nan
+        return errors

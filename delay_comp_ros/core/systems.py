@@ -65,6 +65,10 @@ def on_arrays(
 ) -> FloatArray:
     """fn(x.T, u.T, *args, out.T) for states (..., n) and inputs (..., m): out (..., n)."""
     x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
+    if x.ndim == 1 and u.ndim == 1:  # one state: the same call, without the broadcasting
+        out1 = np.empty(n)
+        fn(x, u, *args, out1)
+        return out1
     batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
     out = np.empty((*batch, n))
     x, u = np.broadcast_to(x, (*batch, x.shape[-1])), np.broadcast_to(u, (*batch, u.shape[-1]))

@@ -160,6 +160,13 @@ def parameter_table(system: System) -> list[Param]:
             int_range=(1, 1_000_000),
         ).live(),
         Param(
+            "status_period",
+            1,
+            "publish predictor/status on the steps k that are multiples of this; its e_i is then "
+            "the largest since the previous row, its fault_flags their union (1: every step)",
+            int_range=(1, 1_000_000),
+        ),
+        Param(
             "trigger",
             "odom",
             "control step per odometry message (odom) or every dt on the node's clock (timer)",
@@ -251,6 +258,7 @@ class PredictorNode(Node):
         }
         self.publish_predictions = bool(values["publish_predictions"])
         self.prediction_period = int(values["prediction_period"])
+        self.status_period = int(values["status_period"])
         self.trigger = str(values["trigger"])
         self.timer_mode = self.trigger == "timer"
         self.odom_backlog = str(values["odom_backlog"])
@@ -361,6 +369,8 @@ class PredictorNode(Node):
             MultiArrayDimension(label=",".join(labels), size=len(labels), stride=len(labels))
         ]
         self._status_cdr = ArrayWriter(self._status, len(labels))
+        self._row_errors = np.full(m, np.nan)  # status_period > 1: largest e_i since the last row
+        self._row_flags = 0
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self._on_odom, qos, raw=True)
         self.references.make_io(lambda: self.odom_frame, lambda: (self.last_ns or 0) / 1e9)
@@ -559,9 +569,18 @@ class PredictorNode(Node):
         stats["compute_n"] += 1
         stats["compute_max"] = max(stats["compute_max"], compute_ms)
         errors = self.errors if errors is None else errors
+        if self.status_period > 1:
+            np.fmax(self._row_errors, errors, out=self._row_errors)
+            self._row_flags |= flags
+            if ((ns + self.dt_ns // 2) // self.dt_ns) % self.status_period:
+                return
+            errors, flags = self._row_errors, self._row_flags
+            self._row_flags = 0
         self.status_pub.publish(
             self._status_cdr.write([ns * 1e-9, compute_ms, *errors.tolist(), float(flags)])
         )
+        if self.status_period > 1:
+            self._row_errors.fill(np.nan)
 
     @property
     def limits(self) -> np.ndarray:

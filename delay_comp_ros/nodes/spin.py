@@ -56,8 +56,8 @@ class SubscriptionWaiter:
             self.executor.spin_once(timeout_sec=max(timeout_s, 0.0))
             return None
         info = self.sub.handle.take_message(self.sub.msg_type, self.sub.raw)
-        if info is not None:  # one queued already: no wait set to build
-            return info[0]
+        if info is not None or timeout_s <= 0.0:  # one queued already, or not to wait for one
+            return None if info is None else info[0]
         ws.clear_entities()
         ws.add_subscription(self.sub.handle)
         ws.add_guard_condition(self._gc.handle)
