@@ -23,6 +23,9 @@ except (ImportError, AttributeError):  # another rclpy: nothing extra to catch
 from delay_comp_ros.nodes.validation import check_ros_args
 
 EXIT_OK, EXIT_RUNTIME, EXIT_CONFIG = 0, 1, 2
+#: s between the executor's runs for a node's timers and services beside its hot loop: one run
+#: builds the wait set of every entity in Python (about 0.3-0.7 ms of CPU here)
+SERVICE_PERIOD_S = 0.05
 
 
 class SubscriptionWaiter:
@@ -68,7 +71,7 @@ class SubscriptionWaiter:
                 return info[0]
         return None
 
-    def service(self, period_s: float = 0.01) -> None:
+    def service(self, period_s: float = SERVICE_PERIOD_S) -> None:
         """Run the executor once (timers, parameters) if period_s has passed since the last."""
         now = time.monotonic()
         if now >= self._next_service:

@@ -19,6 +19,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
+from delay_comp_ros.nodes.spin import SERVICE_PERIOD_S
+
 
 @dataclass
 class ControlClock:
@@ -120,7 +122,7 @@ def spin_timer(
                 on_wall()
             now = time.monotonic()
             if waiter is not None and now >= next_service:
-                next_service = now + 0.01
+                next_service = now + SERVICE_PERIOD_S
                 executor.spin_once(timeout_sec=0.0)
     finally:
         if waiter is not None:
