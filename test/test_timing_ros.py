@@ -220,3 +220,34 @@ def test_timer_trigger_bad_timing_is_counted_and_recovered(
         "clock jumped back to 0.000000 s: command history restarted",
     ):
         assert text in output, output[-3000:]
+
+
+def test_odom_trigger_clock_back_restarts_the_history(
+    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], ros_probe: RosProbe
+) -> None:
+    settings = {"use_sim_time": "true", "dt": "0.01", "odom_timeout": "30.0"}
+    args = [a for key, value in settings.items() for a in ("-p", f"{key}:={value}")]
+    child = spawn(node_cmd("predictor_node", "--ros-args", *args), name="predictor")
+    child.wait_for(r"predictor_node ready", timeout=60)
+    robot = ClockAndOdometry(ros_probe)
+    assert ros_probe.spin_until(lambda: robot.clock_pub.get_subscription_count() > 0, 30)
+    ros_probe.spin(0.3)
+    x = np.array([1.0, 1.0, 1.0])
+
+    def episode(steps: int) -> list[tuple[float, float]]:
+        start = len(robot.cmds)
+        for k in range(steps):
+            robot.publish_clock(k)
+            robot.publish_odom(k * DT, x)
+        assert ros_probe.spin_until(lambda: len(robot.cmds) == start + steps, 10)
+        return [(c.angular.z, c.linear.x) for c in robot.cmds[start:]]
+
+    first = episode(8)
+    robot.publish_clock(0)  # a simulation reset: the same odometry stamps again
+    ros_probe.spin(0.3)  # the node's executor sees the clock go back
+    assert episode(8) == first  # from a new history: the very same commands
+    assert child.stop(10) == 0, child.tail()
+    output = child.output()
+    assert "clock jumped back to 0.000000 s: command history restarted" in output
+    counters = ast.literal_eval(output.rsplit("counters ", 1)[1].splitlines()[0])
+    assert counters["clock_jumps"] == 1 and counters["odom_stamp_not_advancing"] == 0, counters

@@ -38,7 +38,8 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, JumpThreshold, TimeJump
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -218,6 +219,12 @@ class PredictorNode(Node):
         self.counters.update(self.references.counters)
         self.references.counters = self.counters
         self._make_io()
+        self._jump_handle = None
+        if not self.timer_mode and self._sim_time:  # a /clock that goes back: a new episode
+            self._jump_handle = self.get_clock().create_jump_callback(
+                JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1)),
+                post_callback=self._on_time_jump,
+            )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         watch = min(0.05, self.odom_timeout / 4)
         self._watch_timer = self.create_timer(watch, self._watchdog, clock=steady)
@@ -348,6 +355,8 @@ class PredictorNode(Node):
         if self.timer_mode:
             self.counters.update({f"odom_{f}": 0 for f in TIMER_FAULTS})
             self.counters.update(clock_jumps=0, skipped_steps=0)
+        elif self._sim_time:
+            self.counters["clock_jumps"] = 0
         self._stats = {"compute_sum": 0.0, "compute_max": 0.0, "compute_n": 0}
 
     def _make_io(self) -> None:
@@ -488,6 +497,13 @@ class PredictorNode(Node):
             self._clock_jump(now_ns)
         if k is not None:
             self._tick(k)
+
+    def _on_time_jump(self, jump: TimeJump) -> None:
+        """Trigger odom with sim time: /clock went back before the last odometry (a simulation
+        reset), so the history restarts and odometry on the new clock is taken again."""
+        now_ns = int(self.get_clock().now().nanoseconds)
+        if jump.delta.nanoseconds < 0 and self.last_ns is not None and now_ns < self.last_ns:
+            self._clock_jump(now_ns)
 
     def _clock_jump(self, now_ns: int) -> None:
         """The clock went back (sim time reset): a new episode, from a new history."""
