@@ -6,8 +6,9 @@ Fixtures (all function scoped unless noted):
 * ``ros_env``: a ``dict`` environment for a child rclpy process: the current environment plus
   ``AMENT_PREFIX_PATH`` (the venv prefix, where ``make venv`` put the ament index marker, unless
   already set), ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a ``ROS_DOMAIN_ID`` of its own
-  (1..100, distinct for each test of this run, random base per run so that concurrent runs
-  rarely meet), ``ROS_LOG_DIR`` under the test's ``tmp_path``, ``PYTHONUNBUFFERED=1``.
+  (1..100, distinct for each test of this run and between pytest-xdist workers, random
+  base per run so that concurrent runs rarely meet; see ``next_domain_id``), ``ROS_LOG_DIR``
+  under the test's ``tmp_path``, ``PYTHONUNBUFFERED=1``.
   Use ``ros_env["ROS_DOMAIN_ID"]`` to join the same domain from another process.
 * ``spawn``: a factory ``spawn(cmd, *, name=None, env=None, cwd=None) -> Child`` that starts
   a child process with stdout and stderr merged into ``tmp_path/<name>.log`` (no pipes to fill),
@@ -48,13 +49,24 @@ import pytest
 from delay_comp_ros.cli.processes import cleanup_shm, shm_files
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-_DOMAIN_BASE = random.Random(os.getpid() ^ time.time_ns()).randrange(100)
+#: domains some tests name themselves (test_robot_side, test_robots, test_netns) and the one the
+#: caller set (make test's, which test_timing_ros joins): never handed out by next_domain_id
+_RESERVED_DOMAINS = {31, 32, 40, int(os.environ.get("ROS_DOMAIN_ID") or 0)}
+#: under pytest-xdist each worker draws from its own share (every n-th id), so that two workers
+#: never meet in one domain; the base is common to the run (its testrunuid) or random per run
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+_DOMAINS = [d for d in range(1, 101) if d not in _RESERVED_DOMAINS][_WORKER::_WORKERS]
+_DOMAIN_BASE = random.Random(
+    os.environ.get("PYTEST_XDIST_TESTRUNUID") or os.getpid() ^ time.time_ns()
+).randrange(len(_DOMAINS))
 _DOMAIN_COUNTER = itertools.count()
 
 
 def next_domain_id() -> int:
-    """A ROS_DOMAIN_ID in 1..100 distinct from the previous 99 of this test run."""
-    return 1 + (_DOMAIN_BASE + next(_DOMAIN_COUNTER)) % 100
+    """A ROS_DOMAIN_ID in 1..100, distinct from this worker's previous ones (at least 45 of
+    them) and from every other worker's; never a reserved one."""
+    return _DOMAINS[(_DOMAIN_BASE + next(_DOMAIN_COUNTER)) % len(_DOMAINS)]
 
 
 def ros_environment(log_dir: Path, domain_id: int | None = None) -> dict[str, str]:

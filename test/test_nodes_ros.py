@@ -103,28 +103,28 @@ def test_parameter_file_is_honoured(
     assert abs(np.linalg.norm(default.x[-1]) - summary["final_norm"]) > 1e-3
 
 
-@pytest.mark.parametrize(
-    ("exe", "override", "name"),
-    [
-        ("predictor_node", "odom_timeout:=-1.0", "odom_timeout"),
-        ("predictor_node", "predictor:=magic", "predictor"),
-        ("simulator_node", "dt:=5.0", "dt"),
-        ("simulator_node", "delays:=[0.25,0.6005]", "delays"),
-        ("simulator_node", "x0:=[1.0,2.0]", "x0"),
-    ],
-)
+BAD_PARAMETERS = [
+    ("predictor_node", "odom_timeout:=-1.0", "odom_timeout"),
+    ("predictor_node", "predictor:=magic", "predictor"),
+    ("simulator_node", "dt:=5.0", "dt"),
+    ("simulator_node", "delays:=[0.25,0.6005]", "delays"),
+    ("simulator_node", "x0:=[1.0,2.0]", "x0"),
+]
+
+
 def test_bad_parameter_is_rejected_naming_it(
-    spawn: Callable[..., Child],
-    node_cmd: Callable[..., list[str]],
-    exe: str,
-    override: str,
-    name: str,
+    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]]
 ) -> None:
-    child = spawn(node_cmd(exe, "--ros-args", "-p", override), name=exe)
-    assert child.wait(60) == 2, child.tail()
-    lines = [line for line in child.output().splitlines() if line.startswith("error:")]
-    assert len(lines) == 1 and f"parameter '{name}'" in lines[0], child.output()
-    assert "Traceback" not in child.output()
+    # every case at once (one process each, started together): each must exit on its own
+    children = [
+        (spawn(node_cmd(exe, "--ros-args", "-p", override), name=f"{exe}-{i}"), name)
+        for i, (exe, override, name) in enumerate(BAD_PARAMETERS)
+    ]
+    for child, name in children:
+        assert child.wait(120) == 2, child.tail()
+        lines = [line for line in child.output().splitlines() if line.startswith("error:")]
+        assert len(lines) == 1 and f"parameter '{name}'" in lines[0], child.output()
+        assert "Traceback" not in child.output()
 
 
 def test_live_parameters_are_validated(

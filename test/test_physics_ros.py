@@ -52,19 +52,22 @@ def test_lockstep_on_the_physics_plant_equals_the_offline_loop(
     assert summary["final_norm"] < 0.6 * np.sqrt(3.0)
 
 
-@pytest.mark.parametrize(
-    ("override", "name"),
-    [
-        ("max_wheel_torque:=-1.0", "parameter 'max_wheel_torque'"),
-        ("model:=/nonexistent/robot.urdf", "model: '/nonexistent/robot.urdf' not accepted"),
-    ],
-)
+BAD_PLANT_PARAMETERS = [
+    ("max_wheel_torque:=-1.0", "parameter 'max_wheel_torque'"),
+    ("model:=/nonexistent/robot.urdf", "model: '/nonexistent/robot.urdf' not accepted"),
+]
+
+
 def test_bad_plant_parameter_is_one_line_and_exit_code_2(
-    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], override: str, name: str
+    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]]
 ) -> None:
-    cmd = node_cmd("simulator_node", "--ros-args", "-p", override, "-p", "plant:=husky")
-    child = spawn(cmd, name="sim")
-    assert child.wait(60) == 2, child.tail()
-    lines = [line for line in child.output().splitlines() if line.startswith("error:")]
-    assert len(lines) == 1 and name in lines[0], child.output()
-    assert "Traceback" not in child.output()
+    # both cases at once (one process each, started together): each must exit on its own
+    children = [
+        (spawn(node_cmd("simulator_node", "--ros-args", "-p", o, "-p", "plant:=husky")), name)
+        for o, name in BAD_PLANT_PARAMETERS
+    ]
+    for child, name in children:
+        assert child.wait(120) == 2, child.tail()
+        lines = [line for line in child.output().splitlines() if line.startswith("error:")]
+        assert len(lines) == 1 and name in lines[0], child.output()
+        assert "Traceback" not in child.output()

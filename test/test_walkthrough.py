@@ -59,8 +59,7 @@ def test_the_doc_has_every_step() -> None:
     assert any(c.startswith("delay-comp run --config") for c in commands)
 
 
-def _walk(tmp_path: Path, train: bool) -> None:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+def _walk(tmp_path: Path, train: bool, env: dict[str, str]) -> None:
     for kind, steps in blocks():
         if kind == "train" and not train:
             continue
@@ -82,8 +81,8 @@ def _walk(tmp_path: Path, train: bool) -> None:
                     assert want in lines, f"{command}: {want!r} not in\n{done.stdout}"
 
 
-def test_walkthrough(tmp_path: Path) -> None:
-    _walk(tmp_path, train=False)
+def test_walkthrough(tmp_path: Path, ros_env: dict[str, str]) -> None:
+    _walk(tmp_path, train=False, env=ros_env)
 
 
 @pytest.mark.skipif(
@@ -91,5 +90,5 @@ def test_walkthrough(tmp_path: Path) -> None:
     reason="the training step costs more than 20 s even at its smallest size; "
     "DELAY_COMP_WALKTHROUGH_TRAIN=1 runs it",
 )
-def test_walkthrough_with_training(tmp_path: Path) -> None:
-    _walk(tmp_path, train=True)
+def test_walkthrough_with_training(tmp_path: Path, ros_env: dict[str, str]) -> None:
+    _walk(tmp_path, train=True, env=ros_env)
