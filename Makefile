@@ -72,14 +72,16 @@ demo: venv
 	  --mode lockstep --T 10 --bag-dir runs/bags $(DEMO_ARGS))
 
 # A figure-eight (size 1 m, mean speed 0.5 m/s, one lap 12.2 s) through the ROS stack with the
-# shipped FNO, supervised by the exact predictor (docs/goals.md); bag and report with plan view.
+# shipped FNO in the measured state's frame (fno_frame, docs/goals.md), supervised by the exact
+# predictor; bag and report with plan view. TRACK_PREDICTOR=fno: the FNO in the odometry frame.
 # (Values with commas are variables: $(call) splits its arguments at literal commas.)
-TRACK_BAG ?= track_fno
+TRACK_PREDICTOR ?= fno_frame
+TRACK_BAG ?= track_$(TRACK_PREDICTOR)
 TRACK_REFERENCE ?= figure8,1,0.5
 TRACK_X0 ?= 0,0,0.7853981633974483
 demo-track: venv
 	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
-	  --mode lockstep --T 16 --bag-dir runs/bags --bag-name $(TRACK_BAG) --predictor fno \
+	  --mode lockstep --T 16 --bag-dir runs/bags --bag-name $(TRACK_BAG) --predictor $(TRACK_PREDICTOR) \
 	  --reference $(TRACK_REFERENCE) --x0 $(TRACK_X0) --timeout 1800 \
 	  --param predictor_node:supervise:=true --param predictor_node:odom_timeout:=5.0 \
 	  $(DEMO_ARGS))

@@ -87,3 +87,26 @@ def test_wrapped_exact_closed_loop_equals_exact():
     framed = simulate(Scenario(predictor="exact_frame", **kw))
     assert np.max(np.abs(framed.x - exact.x)) <= 1e-12
     assert max(float(e.max()) for e in framed.prediction_errors()) <= 1e-12
+
+
+def test_fno_in_the_frame_tracks_the_figure_eight_and_stays_in_its_ranges():
+    """fno_frame (the FNO fine-tuned in the frame): on a 3 s figure-eight P_1 is accurate and the
+    loop tracks; supervised, the range check (on the states in the frame) never fires."""
+    from delay_comp_ros.core.simulate import build
+    from delay_comp_ros.core.supervisor import SupervisedPredictor
+
+    scenario = Scenario(
+        predictor="fno_frame", reference="figure8,1,0.5", x0=(0.0, 0.0, np.pi / 4), T=3.0, dt=DT
+    )
+    result = simulate(scenario)
+    errors = result.prediction_errors()
+    r = refs.figure_eight(1.0, 0.5).at(result.t)
+    tracking = np.hypot(result.x[:, 0] - r[:, 0], result.x[:, 1] - r[:, 1])
+    assert float(errors[0].max()) < 0.01 and tracking[-1] < 0.01, (errors[0].max(), tracking[-1])
+    system, controller, delays, primary = build(scenario)
+    assert all("fno_frame_p" in str(p) for p in primary.inner.paths)  # type: ignore[attr-defined]
+    supervised = SupervisedPredictor(primary, make_predictor("exact", system, controller, delays))
+    simulate(scenario, predictor=supervised)
+    assert all(e.reason != "out_of_range" for e in supervised.events), [
+        e.text() for e in supervised.events
+    ]
