@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -77,3 +78,13 @@ def test_cosine_training_records_a_falling_lr() -> None:
     assert lrs[0] > lrs[1] > lrs[2] == pytest.approx(1e-4, rel=1e-6)
     assert record["config"]["schedule"] == "cosine"
     assert all(math.isfinite(e["val_mse"]) for e in record["epochs"])
+
+
+def test_a_reproduce_stage_passes_the_schedule_to_train() -> None:
+    from delay_comp_ros.cli import reproduce as cli_rp
+
+    st = {"epochs": 3, "lr": 6e-4, "schedule": "cosine", "warmup": 0.03, "lr_floor": 0.1}
+    cfg = cli_rp._train_config("deeponet", st, 0, None, 1)
+    assert (cfg.schedule, cfg.warmup, cfg.lr_floor) == ("cosine", 0.03, 0.1)
+    argv = cli_rp._train_argv("deeponet", [Path("p1.npz")], Path("m.pt"), st, 0, None)
+    assert argv[argv.index("--schedule") + 1] == "cosine" and "--lr-floor" in argv

@@ -230,11 +230,14 @@ def _make_dataset(
 
 
 #: train options of a recipe stage and their types (those of ``delay-comp train``)
-STAGE_OPTIONS: dict[str, type[int] | type[float]] = {
+STAGE_OPTIONS: dict[str, type[int] | type[float] | type[str]] = {
     "epochs": int,
     "batch": int,
     "lr": float,
     "gamma": float,
+    "schedule": str,
+    "warmup": float,
+    "lr_floor": float,
     "epoch_fraction": float,
     "early_weight": float,
     "early_steps": int,
