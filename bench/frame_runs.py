@@ -67,10 +67,17 @@ def handovers(sup: Counted | None, steps: int) -> dict[str, Any]:
     return {"handovers": to_fb, "fallback_share": sup.fallback_steps / steps, "events": events}
 
 
+def _opts(args: argparse.Namespace) -> dict[str, Any]:
+    """model_paths: the given checkpoints (comma list), else the predictor's own."""
+    return {"model_paths": args.model_paths.split(",")} if args.model_paths else {}
+
+
 def goals(args: argparse.Namespace) -> list[dict[str, Any]]:
     rows = []
     for j, (x0, g) in enumerate(goal_pairs()):
-        sc = Scenario(goal=g, x0=tuple(x0), T=15.0, dt=args.dt, predictor=args.predictor)
+        sc = Scenario(
+            goal=g, x0=tuple(x0), T=15.0, dt=args.dt, predictor=args.predictor, options=_opts(args)
+        )
         res, sup, wall = run(sc)
         pos = np.hypot(res.x[:, 0] - g[0], res.x[:, 1] - g[1])
         head = np.degrees(np.abs((res.x[:, 2] - g[2] + np.pi) % (2 * np.pi) - np.pi))
@@ -110,6 +117,7 @@ def figure8(args: argparse.Namespace) -> list[dict[str, Any]]:
         T=round((lap + 4.0) / args.dt) * args.dt,
         dt=args.dt,
         predictor=args.predictor,
+        options=_opts(args),
     )
     res, sup, wall = run(sc)
     r = ref.at(res.t)
@@ -134,6 +142,11 @@ def main() -> None:
     p.add_argument("--predictor", default="fno_frame")
     p.add_argument("--dt", type=float, default=0.001)
     p.add_argument("--json", default=None, help="also write the rows here")
+    p.add_argument(
+        "--model-paths",
+        default="",
+        help="checkpoints, one per P_i, comma list (e.g. the shipped fno_p1.pt,fno_p2.pt)",
+    )
     args = p.parse_args()
     rows = goals(args) if args.what == "goals" else figure8(args)
     if args.json:
