@@ -15,8 +15,9 @@ STAMP_PKG   := $(VENV)/.stamp-package
 PKG         := delay_comp_ros
 EXES        := simulator_node predictor_node logger_node bag_player_node command_buffer_node
 # two pytest-xdist workers (CI has 2 cores), a test file per worker at a time (module- and
-# class-scoped ROS stacks stay shared); the 15 slowest tests listed at the end
-PYTEST_ARGS ?= -n 2 --dist loadfile --durations=15
+# class-scoped ROS stacks stay shared), files in collection order (the conftest puts the longest
+# first); the 15 slowest tests listed at the end
+PYTEST_ARGS ?= -n 2 --dist loadfile --no-loadscope-reorder --durations=15
 DEMO_ARGS   ?=
 
 # The environment every rclpy process needs (see README, "Installing"). ROS_DOMAIN_ID and

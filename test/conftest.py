@@ -147,6 +147,26 @@ class Child:
         return int(self.proc.returncode)
 
 
+#: the longest test files (minutes on 2 cores), run first: under pytest-xdist --dist loadfile a
+#: long file that starts last keeps one worker busy while the other has nothing left to do
+SLOW_FIRST = (
+    "test_reproduce.py",
+    "test_neural_pipeline.py",
+    "test_mismatch.py",
+    "test_replay_ros.py",
+    "test_nodes_ros.py",
+    "test_core_exactness.py",
+    "test_report.py",
+    "test_faults.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The files of SLOW_FIRST first (in that order), then the others as collected."""
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO_ROOT

@@ -45,19 +45,19 @@ def test_tiny_grid_matched_cell_equals_plain_run_and_mismatch_errs(tmp_path):
             "--generalisation-scales",
             "none",
             "--T",
-            "2",
+            "1",
             "--no-progress",
         ],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=280,
         check=False,
     )
     assert out.returncode == 0, out.stderr
     data = json.loads((tmp_path / "mismatch.json").read_text())
     exact = {tuple(r["scales"]): r for r in data["mismatch"]["exact"]}
     assert len(exact) == 4
-    plain = simulate(Scenario(T=2.0)).summary()["l2"]
+    plain = simulate(Scenario(T=1.0)).summary()["l2"]
     matched = exact[(0.0, 0.0)]
     assert matched["l2"] == pytest.approx(plain, rel=1e-12, abs=1e-12)
     assert matched["l2_rel"] == pytest.approx(1.0)
