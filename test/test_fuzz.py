@@ -48,7 +48,13 @@ class Recorder:
         self.pub, self.sent = pub, []
 
     def publish(self, msg: Any) -> None:
-        twist = getattr(msg, "twist", msg)
+        if isinstance(msg, bytes):  # the node publishes its per-step command as CDR bytes
+            from rclpy.serialization import deserialize_message
+
+            msg_read = deserialize_message(msg, self.pub.msg_type)
+        else:
+            msg_read = msg
+        twist = getattr(msg_read, "twist", msg_read)
         self.sent.append((twist.angular.z, twist.linear.x))
         self.pub.publish(msg)
 
