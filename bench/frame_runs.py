@@ -26,17 +26,6 @@ from delay_comp_ros.core.simulate import build, simulate
 from delay_comp_ros.core.supervisor import SupervisedPredictor
 
 
-def goal_pairs(n: int = 10, seed: int = 0) -> list[tuple[np.ndarray, tuple[float, float, float]]]:
-    """The pairs of test/test_goals.py: goal_pairs (same seed, same draws)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        x0 = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi)])
-        r, a = rng.uniform(0.2, 3.0), rng.uniform(-np.pi, np.pi)
-        out.append((x0, (x0[0] + r * np.cos(a), x0[1] + r * np.sin(a), rng.uniform(-np.pi, np.pi))))
-    return out
-
-
 class Counted(SupervisedPredictor):
     """A supervised predictor that counts the steps its fallback was in charge."""
 
@@ -74,7 +63,7 @@ def _opts(args: argparse.Namespace) -> dict[str, Any]:
 
 def goals(args: argparse.Namespace) -> list[dict[str, Any]]:
     rows = []
-    for j, (x0, g) in enumerate(goal_pairs()):
+    for j, (x0, g) in enumerate(refs.goal_pairs()):
         sc = Scenario(
             goal=g, x0=tuple(x0), T=15.0, dt=args.dt, predictor=args.predictor, options=_opts(args)
         )

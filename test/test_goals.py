@@ -21,17 +21,6 @@ DELAYS = (0.25, 0.6)
 DT = 0.01  # 10 ms: the point is the law, not dt
 
 
-def goal_pairs(n: int = 10, seed: int = 0) -> list[tuple[np.ndarray, tuple[float, float, float]]]:
-    """Seeded start poses and goals up to 3 m away, any heading (as the acceptance states)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        x0 = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi)])
-        r, a = rng.uniform(0.2, 3.0), rng.uniform(-np.pi, np.pi)
-        out.append((x0, (x0[0] + r * np.cos(a), x0[1] + r * np.sin(a), rng.uniform(-np.pi, np.pi))))
-    return out
-
-
 def goal_errors(x: np.ndarray, g: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
     """Position error (m) and heading error (deg) along a trajectory."""
     pos = np.hypot(x[:, 0] - g[0], x[:, 1] - g[1])
@@ -42,7 +31,7 @@ def goal_errors(x: np.ndarray, g: tuple[float, float, float]) -> tuple[np.ndarra
 def test_ten_goals_reached_within_15_s_exact_paper_delays():
     """< 1 cm and < 1 degree at 15 s from 10 seeded start/goal pairs, exact predictor."""
     system, delays = Unicycle(), Delays(DELAYS, DT)
-    for x0, g in goal_pairs():
+    for x0, g in refs.goal_pairs():
         controller = GuidedController()
         controller.set_reference(refs.goal(*g))
         res = simulate_batch(system, controller, delays, x0[None], round(15.0 / DT))

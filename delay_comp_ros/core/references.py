@@ -314,3 +314,14 @@ def tracking_summary(
     bad = np.flatnonzero(~np.isfinite(pos) | (np.linalg.norm(x, axis=1) > 1e6))
     out["diverged_at_s"] = float(t[bad[0]]) if bad.size else None
     return out
+
+
+def goal_pairs(n: int = 10, seed: int = 0) -> list[tuple[FloatArray, tuple[float, float, float]]]:
+    """Seeded start poses in [-1, 1]^2 x [-pi, pi) and goals 0.2-3 m away, any heading."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        x0 = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi)])
+        r, a = rng.uniform(0.2, 3.0), rng.uniform(-np.pi, np.pi)
+        out.append((x0, (x0[0] + r * np.cos(a), x0[1] + r * np.sin(a), rng.uniform(-np.pi, np.pi))))
+    return out
