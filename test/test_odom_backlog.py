@@ -65,5 +65,12 @@ def test_latest_backlog_drops_the_older_and_counts_them(
     assert 0 < counters["steps"] < BURST and counters["steps"] == len(status) == len(cmds)
     steps = [round(s.data[0] / 1e-3) for s in status]
     assert steps == sorted(set(steps))  # increasing: each the newest waiting
-    assert any(int(s.data[-1]) & FLAG_GAP for s in status)
+    # a step after dropped odometry is flagged a gap (drops before the first step are not gaps)
+    jumps = [
+        b
+        for a, b in zip(status[:-1], status[1:], strict=True)
+        if round((b.data[0] - a.data[0]) / 1e-3) > 1
+    ]
+    assert jumps or steps[0] > 0, steps
+    assert all(int(s.data[-1]) & FLAG_GAP for s in jumps)
     assert all(math.isfinite(c.angular.z) and math.isfinite(c.linear.x) for c in cmds)

@@ -49,6 +49,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -95,6 +96,8 @@ MODES = ("lockstep", "realtime")
 HOLD_POLICIES = ("hold_last", "zero")
 QOS_DEPTH = 1000
 LINGER_S = 0.3
+#: at the end, the longest wait for the readers' acknowledgements (s)
+ACKED_TIMEOUT_S = 10.0
 
 
 def simulator_params(system: System) -> tuple[Param, ...]:
@@ -418,6 +421,17 @@ class SimulatorNode(Node):
         )
 
 
+def _wait_acked(node: SimulatorNode, seconds: float) -> None:
+    """Wait (bounded) until every reliable reader, a lagging logger too, has acknowledged
+    every odometry, applied-command and /clock sample: exiting earlier loses them."""
+    timeout = Duration(seconds=seconds)
+    for pub in (node.odom_pub, node.applied_pub, node.clock_pub):
+        if not pub.wait_for_all_acked(timeout):
+            node.get_logger().warning(
+                f"{pub.topic_name}: not all samples acknowledged in {seconds:g} s"
+            )
+
+
 def _linger(executor: Any, seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -483,6 +497,7 @@ def spin(node: Node) -> None:
         )
         node._publish_diagnostics()
         _linger(executor, LINGER_S)
+        _wait_acked(node, ACKED_TIMEOUT_S)
     finally:
         executor.remove_node(node)
         executor.shutdown()
