@@ -96,8 +96,8 @@ MODES = ("lockstep", "realtime")
 HOLD_POLICIES = ("hold_last", "zero")
 QOS_DEPTH = 1000
 LINGER_S = 0.3
-#: at the end, the longest wait for the readers' acknowledgements (s)
-ACKED_TIMEOUT_S = 10.0
+#: at the end, the longest wait for the readers' acknowledgements, all publishers together (s)
+ACKED_TIMEOUT_S = 3.0
 
 
 def simulator_params(system: System) -> tuple[Param, ...]:
@@ -422,14 +422,17 @@ class SimulatorNode(Node):
 
 
 def _wait_acked(node: SimulatorNode, seconds: float) -> None:
-    """Wait (bounded) until every reliable reader, a lagging logger too, has acknowledged
-    every odometry, applied-command and /clock sample: exiting earlier loses them."""
-    timeout = Duration(seconds=seconds)
+    """Wait, at most ``seconds`` in all, until every reliable reader (a lagging logger too) has
+    acknowledged every odometry, applied-command and /clock sample: exiting earlier loses them.
+    A reader that died without leaving (SIGKILL) never answers: hence the bound."""
+    end = time.monotonic() + seconds
     for pub in (node.odom_pub, node.applied_pub, node.clock_pub):
-        if not pub.wait_for_all_acked(timeout):
+        left = max(0.0, end - time.monotonic())
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
             node.get_logger().warning(
-                f"{pub.topic_name}: not all samples acknowledged in {seconds:g} s"
+                f"{pub.topic_name}: not every sample acknowledged within {seconds:g} s at the end"
             )
+            return
 
 
 def _linger(executor: Any, seconds: float) -> None:
