@@ -51,7 +51,9 @@ def test_periods_thin_predictions_and_status_rows_not_commands(
         fill_odometry(msg, k * DT_NS, offline.x[k] + (kick if k == KICK else 0.0))
         pub.publish(msg)
         ros_probe.spin(0.002)
-    assert ros_probe.spin_until(lambda: len(cmds) == STEPS and len(status) == STEPS // PERIOD, 30)
+    assert ros_probe.spin_until(
+        lambda: len(cmds) == STEPS and len(status) == len(preds) == STEPS // PERIOD, 30
+    )
     u = np.array([[c.twist.angular.z, c.twist.linear.x] for c in cmds])
     assert [stamp_ns(c.header.stamp) for c in cmds] == [k * DT_NS for k in range(STEPS)]
     assert np.abs(u[:KICK] - offline.u[:KICK]).max() <= 1e-9  # every step computed
