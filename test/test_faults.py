@@ -368,6 +368,8 @@ def pstack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]
                 and probe.node.count_publishers("cmd_vel") >= 1,
                 20, "predictor and logger on odom",
             )  # fmt: skip
+            for topic in ("/odom", "/cmd_vel", "/predictor/status"):  # the bag must hold them all
+                logger.wait_for(rf"{topic}: 1 publisher", 20)
             probe.spin_for(0.3)
             yield {"probe": probe, "side": side, "pred": pred, "logger": logger, "tmp": tmp}
         finally:
