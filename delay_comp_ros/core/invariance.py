@@ -9,6 +9,11 @@ there (P_1 from the identity, P_i from P_{i-1}, all in X_k's frame) with the con
 into the same frame, kappa^F(z, t) = kappa(from_frame(X_k, z), t), and every prediction is
 mapped back with X_k (``from_frame``). With an exact inner predictor it is exact (round-off);
 a learned one then only ever sees the identity as its first state, whatever X_k is.
+
+A learned P_i (i >= 2) may also read the controller's reference over its window as input
+channels (``reference_channels``: the pose and feed-forward of r(t) at the window's grid times,
+the pose in X_k's frame), built by the same function for the frame dataset and at run time
+(``FramedController.reference_features``).
 """
 
 from __future__ import annotations
@@ -16,10 +21,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core import references as refs
+from delay_comp_ros.core.controllers import Controller, GuidedController
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
@@ -28,6 +35,42 @@ from delay_comp_ros.core.systems import System
 FloatArray = NDArray[np.float64]
 #: a registry name ``<predictor>_frame`` is ``<predictor>`` in the measured state's frame
 SUFFIX = "_frame"
+#: reference channels: (x_r, y_r, cos theta_r, sin theta_r) in X_k's frame, v_r, omega_r
+N_REFERENCE = 6
+#: the reference of a controller without one: the origin, at rest
+_ORIGIN = np.concatenate([np.zeros(refs.IDX_KIND), refs.goal(0.0, 0.0, 0.0).encoded()])
+
+
+@numba.njit(cache=True)
+def _reference_table(params: FloatArray, times: FloatArray, out: FloatArray) -> None:
+    """out[j] = (x_r, y_r, theta_r, v_r, omega_r) of the reference in params at times[j]."""
+    for j in range(times.shape[0]):
+        xr, yr, th, v, w, _ = refs.reference_at(params, times[j])
+        out[j, 0], out[j, 1], out[j, 2], out[j, 3], out[j, 4] = xr, yr, th, v, w
+
+
+def reference_params(controller: Any) -> FloatArray:
+    """The parameter array holding the controller's reference (the guided controller's; the
+    origin at rest for a controller without one)."""
+    inner = getattr(controller, "inner", controller)
+    if isinstance(inner, GuidedController):
+        return np.asarray(inner.kappa_params, dtype=np.float64)
+    return _ORIGIN
+
+
+def reference_channels(
+    system: System, params: FloatArray, x_ref: FloatArray, times: FloatArray
+) -> FloatArray:
+    """(..., T, 6): r at times (..., T) as channels, the pose in the frame of x_ref (..., n)."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    table = np.empty((t.size, 5))
+    _reference_table(np.ascontiguousarray(params, dtype=np.float64), t.reshape(-1), table)
+    table = table.reshape(*t.shape, 5)
+    z = system.to_frame(np.asarray(x_ref, dtype=np.float64)[..., None, :], table[..., :3])
+    return np.stack(
+        [z[..., 0], z[..., 1], np.cos(z[..., 2]), np.sin(z[..., 2]), table[..., 3], table[..., 4]],
+        axis=-1,
+    )
 
 
 def base_name(name: str) -> str | None:
@@ -44,12 +87,17 @@ class FramedController(Controller):
         self.n_time_features = controller.n_time_features
         self.learned_with = str(getattr(controller, "learned_with", controller.name))
         self.x_ref = np.zeros(system.n)
+        self.n_reference_features = N_REFERENCE
 
     def __call__(self, x: FloatArray, t: FloatArray | float) -> FloatArray:
         return self.inner(self.system.from_frame(self.x_ref, x), t)
 
     def time_features(self, t: FloatArray | float) -> FloatArray:
         return self.inner.time_features(t)
+
+    def reference_features(self, t: FloatArray) -> FloatArray:
+        """The reference channels at times t (T,), (T, 6), in the frame of ``x_ref``."""
+        return reference_channels(self.system, reference_params(self.inner), self.x_ref, t)
 
 
 class FramePredictor(Predictor):

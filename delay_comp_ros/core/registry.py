@@ -139,12 +139,16 @@ def _framed(
 ) -> Predictor:
     """The inner predictor of ``name`` (``<inner>_frame``) with the controller in the frame; a
     neural one loads the models trained in the frame (``<inner>_frame_p{i}.pt``, trained with
-    this controller) where they are shipped and no ``model_paths`` are given; else its own."""
-    if inner in NEURAL_PREDICTORS and not options.get("model_paths"):
+    this controller) where they are shipped and no ``model_paths`` are given; else its own.
+    Given ``model_paths`` trained with this controller load with it too."""
+    if inner in NEURAL_PREDICTORS:
+        from pathlib import Path
+
         from delay_comp_ros.core.neural.checkpoint import read_checkpoint
         from delay_comp_ros.core.neural.predictor import default_model_paths
 
-        paths = default_model_paths(name, framed.m)
+        given = options.get("model_paths")
+        paths = [Path(p) for p in given] if given else default_model_paths(name, framed.m)
         mine = all(p.is_file() for p in paths) and all(
             read_checkpoint(p)["controller"] == framed.inner.name for p in paths
         )

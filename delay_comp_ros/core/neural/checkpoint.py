@@ -7,6 +7,8 @@ A checkpoint is a dict of tensors and plain types (loads with ``torch.load(weigh
     state_dict    weights and normalisation buffers (loaded with strict matching)
     system, controller, delays (seconds), dt (of the data), nx (grid), predictor_index (1-based),
     n_predictors, phi (window length, s), time_features (channels among the fields)
+    reference_features  (optional) the last channels of the fields are the controller's reference
+                  in the measured state's frame (core/invariance.py); absent = none
     parameter_count, ranges (training ranges of states and input fields, for supervision),
     delay_box     (optional) one [lo, hi] per input, seconds: a delay-generic model, accepted for
                   any delays inside the box with D_1 < ... < D_m (``delays`` is then its centre)

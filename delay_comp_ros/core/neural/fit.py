@@ -72,7 +72,14 @@ def checkpoint_meta(
         "phi_range": [float(data.phi.min()), float(data.phi.max())],
         **({"delay_box": [list(b) for b in dc["delay_box"]]} if dc.get("delay_box") else {}),
         "time_features": int(
-            data.fields.shape[2] - (len(dc["delays"]) - dc["predictor_index"] + 1)
+            data.fields.shape[2]
+            - (len(dc["delays"]) - dc["predictor_index"] + 1)
+            - int(dc.get("reference_features", 0))
+        ),
+        **(
+            {"reference_features": int(dc["reference_features"])}
+            if dc.get("reference_features")
+            else {}
         ),
         "ranges": ranges(data.subset("train")),
         "input_resampling": dc.get("input_resampling", "point"),

@@ -6,6 +6,10 @@ starts near the reference's pose at t = 0, perturbed), and goals up to 3 m away 
 heading. The operator samples are the dataset's (``dataset._assemble``: the exact cascade
 re-run from each sampled X_k); every state of a sample, its Q and its target on the grid, is
 then moved into the frame of X_k (``System.to_frame``), so P_1 always starts at the identity.
+With ``reference_channels`` the fields of P_i (i >= 2) end with the loop's reference at the
+window's grid times in X_k's frame (``invariance.reference_channels``, the channels the runtime
+``FramedController`` builds), and the config records ``reference_features``. Every file also
+keeps X_k in the odometry frame (``x_k``), from which the channels can be rebuilt.
 The files have the format of ``dataset`` (``p{i}.npz``) with ``frame: true`` in their config.
 """
 
@@ -26,6 +30,7 @@ from delay_comp_ros.core.controllers import GuidedController
 from delay_comp_ros.core.defaults import DT
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.invariance import N_REFERENCE, reference_channels, reference_params
 from delay_comp_ros.core.neural import dataset
 from delay_comp_ros.core.registry import make_system
 from delay_comp_ros.core.simulate import simulate_batch
@@ -50,6 +55,8 @@ class FrameDatasetConfig:
     seed: int = 1
     split: tuple[float, float, float] = (0.7, 0.15, 0.15)
     input_resampling: str = "average"
+    #: P_i (i >= 2) fields end with the reference channels (False: the data of old checkpoints)
+    reference_channels: bool = True
 
     def validate(self) -> None:
         """Raise ConfigError naming the first bad field."""
@@ -112,6 +119,24 @@ def to_frame_parts(system: Any, parts: list[dict[str, Any]]) -> list[dict[str, A
     return out
 
 
+def with_reference(
+    system: Any, controller: GuidedController, parts: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """The samples of P_i (i >= 2) with the reference channels appended to their fields: r at
+    the window's grid times, t0 + s phi, in the frame of X_k (P_1's Q, before ``to_frame``)."""
+    x_ref = np.asarray(parts[0]["q"], dtype=np.float64)
+    params = reference_params(controller)
+    out = [parts[0]]
+    for part in parts[1:]:
+        nx = part["fields"].shape[1]
+        times = part["t0"][:, None] + np.linspace(0.0, 1.0, nx)[None, :] * part["phi"][:, None]
+        ch = reference_channels(system, params, x_ref, times).astype(np.float32)
+        out.append(
+            {**part, "fields": np.ascontiguousarray(np.concatenate([part["fields"], ch], 2))}
+        )
+    return out
+
+
 def generate(cfg: FrameDatasetConfig, log: Any = None) -> list[dict[str, Any]]:
     """Simulate every loop, sample, move into the frames; one dict of arrays per predictor."""
     cfg.validate()
@@ -156,8 +181,12 @@ def generate(cfg: FrameDatasetConfig, log: Any = None) -> list[dict[str, Any]]:
             step,
             split_of[b : b + 1],
         )
+        x_k = np.array(parts[0]["q"], dtype=np.float64)  # the measured states, odometry frame
         for part in parts:
             part["traj"] = np.full(per, b, dtype=np.int64)
+            part["x_k"] = x_k
+        if cfg.reference_channels:
+            parts = with_reference(system, controller, parts)
         pieces.append(to_frame_parts(system, parts))
         if log:
             log(f"loop {b + 1}/{len(loops)}: {ref.label}")
@@ -168,6 +197,7 @@ def generate(cfg: FrameDatasetConfig, log: Any = None) -> list[dict[str, Any]]:
         }
         config = json.loads(pieces[0][i]["config"])
         config.update(frame=True, frame_dataset=asdict(cfg), trajectories=len(loops))
+        config["reference_features"] = N_REFERENCE if cfg.reference_channels and i > 0 else 0
         merged["config"] = json.dumps(config)
         out.append(merged)
     return out

@@ -406,6 +406,25 @@ def resample_points(fields: Tensor, nx: int) -> Tensor:
     return fields[:, idx]
 
 
+def widen_fields(model: FNO1d, c: int, f_mean: Tensor, f_std: Tensor) -> FNO1d:
+    """The FNO with input channels appended up to c: the lifting layer's weights of the new
+    channels are zero, so it computes what ``model`` does; their normalisation is
+    (f_mean, f_std) (c - model.c values each). Every other weight and buffer is copied."""
+    extra = c - model.c
+    if extra < 0 or tuple(f_mean.shape) != (extra,) or tuple(f_std.shape) != (extra,):
+        raise ValueError(f"widen: {model.c} -> {c} channels with {tuple(f_mean.shape)} stats")
+    wide = FNO1d(**{**model.config(), "c": c})
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    w = state["lift1.weight"]  # (2W, n + c + 2): Q, fields, phi, grid
+    at = model.n + model.c
+    state["lift1.weight"] = torch.cat([w[:, :at], w.new_zeros(w.shape[0], extra), w[:, at:]], 1)
+    state["f_mean"] = torch.cat([state["f_mean"], f_mean.to(w.dtype)])
+    state["f_std"] = torch.cat([state["f_std"], f_std.to(w.dtype)])
+    wide.load_state_dict(state, strict=True)
+    wide.spectral = model.spectral
+    return wide
+
+
 def build_model(kind: str, config: dict[str, Any]) -> OperatorModel:
     """A model of ``kind`` from its config dict (as stored in a checkpoint)."""
     classes: dict[str, type[OperatorModel]] = {

@@ -4,7 +4,9 @@ P_1 from the measured X_k and the commands in flight, then P_i from P_{i-1}(1) (
 enforced: the next window starts exactly where the previous one ends), each window's inputs
 sampled from the command history onto the model grid by zero-order hold, or by cell average
 for checkpoints whose ``input_resampling`` is "average" (see ``grids``; checkpoints without the
-field keep point sampling), the time channels along the window for i >= 2. Only P_i(1) is
+field keep point sampling), the time channels along the window for i >= 2, then the reference
+channels for checkpoints with ``reference_features`` (the controller's
+``reference_features(times)``: a ``FramedController``, core/invariance.py). Only P_i(1) is
 computed unless windows are asked.
 
 A delay-generic cascade (``fno_generic``: checkpoints with a ``delay_box``) serves any delays
@@ -14,6 +16,7 @@ delays asked; delays outside the box are refused with the box in the message.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -112,6 +115,17 @@ class NeuralPredictor(Predictor):
         self.phi_t = [torch.tensor([p], dtype=torch.float32) for p in self.phi]
         self.s = np.linspace(0.0, 1.0, nx)
         self.n_tf = [int(c.get("time_features", 0)) for c in self.checkpoints]
+        # reference channels (models trained in the frame with them; older checkpoints: none)
+        self.n_rf = [int(c.get("reference_features", 0)) for c in self.checkpoints]
+        self.reference_features: Callable[[FloatArray], FloatArray] | None = getattr(
+            self.controller, "reference_features", None
+        )
+        if any(self.n_rf) and self.reference_features is None:
+            raise ConfigError(
+                f"model: {str(self.paths[self.n_rf.index(max(self.n_rf))])!r} reads the "
+                "reference as input channels, built in the measured state's frame; give the "
+                "predictor with the suffix _frame"
+            )
         self.resampling = [
             grids.check_resampling(str(c.get("input_resampling", "point")))
             for c in self.checkpoints
@@ -122,7 +136,7 @@ class NeuralPredictor(Predictor):
         ]
         self.slices = [grids.history_slices(steps, i) for i in range(self.delays.m)]
         for i, mdl in enumerate(self.models):
-            want = (self.delays.m - i) + self.n_tf[i]
+            want = (self.delays.m - i) + self.n_tf[i] + self.n_rf[i]
             if mdl.c != want:
                 raise ConfigError(
                     f"model: {str(self.paths[i])!r} reads {mdl.c} input channels, "
@@ -161,6 +175,10 @@ class NeuralPredictor(Predictor):
             lo = self.bounds[i][0]
             tf = self.controller.time_features(t0 + lo * self.delays.dt + self.s * self.phi[i])
             f = np.concatenate([f, np.broadcast_to(tf, (f.shape[0], *tf.shape))], axis=2)
+        if self.n_rf[i] and self.reference_features is not None:
+            times = t0 + self.bounds[i][0] * self.delays.dt + self.s * self.phi[i]
+            rf = self.reference_features(times)
+            f = np.concatenate([f, np.broadcast_to(rf, (f.shape[0], *rf.shape))], axis=2)
         return f
 
     def predict_batch(

@@ -22,7 +22,7 @@ from torch import Tensor
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural.dataset import OperatorData, command_line
 from delay_comp_ros.core.neural.device import resolve_device
-from delay_comp_ros.core.neural.models import KINDS, OperatorModel, build_model
+from delay_comp_ros.core.neural.models import KINDS, FNO1d, OperatorModel, build_model, widen_fields
 
 #: learning-rate schedules of :class:`TrainConfig`
 SCHEDULES = ("exponential", "cosine")
@@ -206,6 +206,11 @@ def train(
         from delay_comp_ros.core.neural.checkpoint import load_checkpoint
 
         model, _ = load_checkpoint(cfg.init, kind=cfg.kind)
+        if isinstance(model, FNO1d) and (model.n, model.nx) == (n, nx) and model.c < c:
+            # new input channels appended (e.g. the reference's): zero weights, data statistics
+            stats = normalisation(tr)
+            say(f"init: {cfg.init} widened from {model.c} to {c} input channels (zero weights)")
+            model = widen_fields(model, c, stats["f_mean"][model.c :], stats["f_std"][model.c :])
         if (model.n, model.c, model.nx) != (n, c, nx):
             raise ConfigError(
                 f"init: {cfg.init!r} reads (n, c, NX) = {(model.n, model.c, model.nx)}, "
