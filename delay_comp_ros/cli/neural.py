@@ -103,7 +103,9 @@ def register(sub: Any) -> None:
         "--rollout",
         default="exact",
         help="predictor closing the loops: exact (default) or a neural kind (fno, deeponet, "
-        "deeponet_compact) for on-policy pairs; the targets are always the exact operator's",
+        "deeponet_compact, fno_generic) for on-policy pairs; the targets are always the exact "
+        "operator's; with --delay-box, a delay-generic model whose box holds the data's "
+        "(fno_generic), its loops closed in this process, 16 at a time",
     )
     p.add_argument(
         "--rollout-models",
