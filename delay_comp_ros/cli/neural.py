@@ -265,10 +265,12 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         check_box,
         generate_and_save,
     )
-    from delay_comp_ros.core.neural.device import resolve_device
+    from delay_comp_ros.core.neural.device import check_name, resolve_device
     from delay_comp_ros.core.registry import make_controller, make_system
 
-    resolve_device(args.device)
+    check_name(args.device)
+    if args.device == "cuda":  # auto and cpu need no torch here (the loops run on the CPU)
+        resolve_device(args.device)
     if args.frame:
         return _frame_dataset(args)
     system = make_system(args.system)

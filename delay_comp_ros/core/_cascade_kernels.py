@@ -150,3 +150,62 @@ def closed_loop(
             for j in range(x.size):
                 x[j] += noise[b, k, j] * dt
             xs[b, k + 1] = x
+
+
+@numba.njit(cache=CACHE, parallel=True)
+def pairs(
+    xs: Any,
+    us: Any,
+    hist0: Any,
+    traj: Any,
+    step: Any,
+    steps: Any,
+    dt: float,
+    mode: int,
+    nx: int,
+    q_out: Any,
+    f_out: Any,
+    p_out: Any,
+    average: bool,
+    avg_w: Any,
+    avg_span: Any,
+    params: Any,
+) -> None:
+    """Operator samples of a dataset for every (traj[r], step[r]) and every window i: the exact
+    cascade from the loop's state and commands (core/neural/dataset.py describes the arrays).
+
+    q_out (m, S, n); f_out (m, S, nx, m) (channels i..m-1 used); p_out (m, S, nx, n);
+    average: inputs by cell average with weights avg_w (m, nx, W) over the window's steps
+    avg_span[i, g, 0] .. avg_span[i, g, 1] - 1 (relative to lo), else by point sampling.
+    """
+    m, length, n = steps.size, hist0.shape[0], xs.shape[2]
+    for r in prange(traj.size):
+        b, k = traj[r], step[r]
+        hist = np.empty((length, m))
+        for row in range(length):
+            src = k - length + row
+            for ll in range(m):
+                hist[row, ll] = us[b, src, ll] if src >= 0 else hist0[row + k, ll]
+        path = np.empty((length + 1, n))
+        p = np.empty((m, n))
+        cascade(xs[b, k].copy(), k * dt, hist, steps, dt, mode, p, path, True, params)
+        lo = 0
+        for i in range(m):
+            hi = steps[i]
+            for j in range(n):
+                q_out[i, r, j] = path[lo, j]
+            for g in range(nx):
+                pos = lo + (hi - lo) * (g / (nx - 1))
+                left = min(max(int(np.floor(pos + 1e-9)), lo), max(hi - 1, lo))
+                a = pos - left
+                for j in range(n):
+                    p_out[i, r, g, j] = (1.0 - a) * path[left, j] + a * path[left + 1, j]
+                for ll in range(i, m):
+                    if average:
+                        acc = 0.0
+                        for j in range(avg_span[i, g, 0], avg_span[i, g, 1]):
+                            acc += avg_w[i, g, j] * hist[length + lo + j - steps[ll], ll]
+                        f_out[i, r, g, ll] = acc
+                    else:
+                        f_out[i, r, g, ll] = hist[length + left - steps[ll], ll]
+            lo = hi

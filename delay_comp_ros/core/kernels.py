@@ -152,7 +152,8 @@ def instantiate(step_fn: Any, kappa_fn: Any) -> ModuleType:
 class Kernels:
     """The compiled cascade bound to one system's step kernel and one controller's kappa kernel.
 
-    ``cascade``, ``commands``, ``control_step`` and ``closed_loop``: see _cascade_kernels.py.
+    ``cascade``, ``commands``, ``control_step``, ``closed_loop`` and ``pairs``: see
+    _cascade_kernels.py.
     """
 
     def __init__(self, step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> None:
@@ -161,6 +162,7 @@ class Kernels:
         self.commands: Callable[..., None] = module.commands
         self.control_step: Callable[..., None] = module.control_step
         self.closed_loop: Callable[..., None] = module.closed_loop
+        self.pairs: Callable[..., None] = module.pairs
 
 
 @cache

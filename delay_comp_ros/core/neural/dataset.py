@@ -32,9 +32,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
-from numba import prange
 from numpy.typing import NDArray
 
 from delay_comp_ros.core import kernels
@@ -112,9 +110,11 @@ class DatasetConfig:
         grids.check_resampling(self.input_resampling)
         if self.delay_box:
             check_box(self.delay_box, len(self.delays), self.dt)
-        from delay_comp_ros.core.neural.predictor import NAMES
+        if self.rollout == "exact":
+            return
+        from delay_comp_ros.core.neural.predictor import NAMES  # torch: only for a neural rollout
 
-        if self.rollout != "exact" and self.rollout not in NAMES:
+        if self.rollout not in NAMES:
             raise ConfigError(
                 f"rollout: {self.rollout!r} not accepted; give exact or one of {', '.join(NAMES)}"
             )
@@ -167,67 +167,6 @@ def draw_delays(
         out[filled : filled + cand.shape[0]] = cand
         filled += cand.shape[0]
     return out
-
-
-@numba.njit(parallel=True)
-def _pairs(
-    xs: Any,
-    us: Any,
-    hist0: Any,
-    traj: Any,
-    step: Any,
-    steps: Any,
-    dt: float,
-    mode: int,
-    nx: int,
-    q_out: Any,
-    f_out: Any,
-    p_out: Any,
-    cascade: Any,
-    average: bool,
-    avg_w: Any,
-    avg_span: Any,
-    params: Any,
-) -> None:
-    """Operator samples for every (traj[r], step[r]) and every window i (see module doc).
-
-    q_out (m, S, n); f_out (m, S, nx, m) (channels i..m-1 used); p_out (m, S, nx, n);
-    cascade: the compiled exact cascade of the system/controller pair (``kernels.build``);
-    average: inputs by cell average with weights avg_w (m, nx, W) over the window's steps
-    avg_span[i, g, 0] .. avg_span[i, g, 1] - 1 (relative to lo), else by point sampling;
-    params: what the controller's kappa kernel reads (``kernels.params_of``).
-    """
-    m, length, n = steps.size, hist0.shape[0], xs.shape[2]
-    for r in prange(traj.size):
-        b, k = traj[r], step[r]
-        hist = np.empty((length, m))
-        for row in range(length):
-            src = k - length + row
-            for ll in range(m):
-                hist[row, ll] = us[b, src, ll] if src >= 0 else hist0[row + k, ll]
-        path = np.empty((length + 1, n))
-        p = np.empty((m, n))
-        cascade(xs[b, k].copy(), k * dt, hist, steps, dt, mode, p, path, True, params)
-        lo = 0
-        for i in range(m):
-            hi = steps[i]
-            for j in range(n):
-                q_out[i, r, j] = path[lo, j]
-            for g in range(nx):
-                pos = lo + (hi - lo) * (g / (nx - 1))
-                left = min(max(int(np.floor(pos + 1e-9)), lo), max(hi - 1, lo))
-                a = pos - left
-                for j in range(n):
-                    p_out[i, r, g, j] = (1.0 - a) * path[left, j] + a * path[left + 1, j]
-                for ll in range(i, m):
-                    if average:
-                        acc = 0.0
-                        for j in range(avg_span[i, g, 0], avg_span[i, g, 1]):
-                            acc += avg_w[i, g, j] * hist[length + lo + j - steps[ll], ll]
-                        f_out[i, r, g, ll] = acc
-                    else:
-                        f_out[i, r, g, ll] = hist[length + left - steps[ll], ll]
-            lo = hi
 
 
 def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
@@ -461,7 +400,7 @@ def _assemble(
     kern = kernels.build(system.step_kernel, controller.kappa_kernel)
     hist0 = np.zeros((delays.max_steps, m))
     avg_w, avg_span = _average_tables(delays.steps, nx)
-    _pairs(
+    kern.pairs(  # compiled once per system/controller pair and cached on disk (kernels.py)
         xs,
         us,
         hist0,
@@ -474,7 +413,6 @@ def _assemble(
         q,
         f,
         p,
-        kern.cascade,
         cfg.input_resampling == "average",
         avg_w,
         avg_span,

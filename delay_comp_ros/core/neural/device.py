@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
 
 from delay_comp_ros.core.errors import ConfigError
+
+if TYPE_CHECKING:
+    import torch
 
 DEVICES = ("auto", "cpu", "cuda")
 CUDA_INSTALL = (
@@ -13,10 +16,17 @@ CUDA_INSTALL = (
 )
 
 
-def resolve_device(name: str) -> torch.device:
-    """The torch device for ``name``, or ConfigError (one line) when it cannot be used."""
+def check_name(name: str) -> None:
+    """ConfigError (one line) unless ``name`` is one of DEVICES (no torch import)."""
     if name not in DEVICES:
         raise ConfigError(f"device: {name!r} not accepted; give one of {', '.join(DEVICES)}")
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device for ``name``, or ConfigError (one line) when it cannot be used."""
+    check_name(name)
+    import torch  # here, not at the top: `delay-comp dataset` checks names without torch
+
     if name == "cpu":
         return torch.device("cpu")
     if torch.cuda.is_available():
