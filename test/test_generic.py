@@ -8,6 +8,7 @@ import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -246,3 +247,49 @@ def test_runtime_feeds_the_model_what_the_box_dataset_stored(generic: list[Path]
             assert np.allclose(fields, stored["fields"][r], atol=1e-5), (k, i)
             assert pred.phi[i] == pytest.approx(stored["phi"][r])  # type: ignore[attr-defined]
             assert np.allclose(stored["target"][r][-1], p[i], atol=1e-5), (k, i)
+
+
+def _batch(net: Any) -> Callable[[np.ndarray, int, np.ndarray], np.ndarray]:
+    return lambda x, k, h: net.predict_batch(x, k, h)[0]
+
+
+def test_on_policy_box_dataset_labels_the_generic_models_own_loops_with_exact_targets() -> None:
+    """`dataset --rollout fno_generic --delay-box`: each loop at its own pair in the box, closed
+    by the shipped generic cascade (loops batched, one network call per step), its pairs the
+    exact operator's outputs on the visited states and commands; a fixed-delay model is
+    refused."""
+    from delay_comp_ros.core.neural.predictor import NeuralPredictor
+    from delay_comp_ros.core.neural.rollout import rollout_batch
+    from delay_comp_ros.core.simulate import simulate_batch
+
+    cfg = box_config(
+        trajectories=2, T=0.3, sample_fraction=1.0, noise=0.0, split=(0.5, 0.5, 0.0),
+        rollout="fno_generic",
+    )  # fmt: skip
+    p1, p2 = ds.generate(cfg, progress=False)
+    assert sorted(set(p1["traj"].tolist())) == [0, 1] and len(p1["q"]) == 2 * 30
+    on_policy = 0.0
+    for b in (0, 1):
+        rows = np.flatnonzero(p1["traj"] == b)
+        (pair,) = {tuple(d) for d in np.round(p1["delays"][rows], 9)}
+        assert 0.1 - 1e-9 <= pair[0] <= 0.4 + 1e-9 and 0.3 - 1e-9 <= pair[1] <= 0.9 + 1e-9
+        assert pair[1] > pair[0]
+        delays = Delays(pair, DT)
+        x0 = p1["q"][rows[p1["step"][rows] == 0]]
+        net = NeuralPredictor(SYSTEM, CONTROLLER, delays, kind="fno_generic")
+        xs, _, us = rollout_batch(SYSTEM, CONTROLLER, delays, x0, 30, _batch(net))  # alone
+        ref = simulate_batch(SYSTEM, CONTROLLER, delays, x0, 30, 0.0, [0]).x
+        on_policy = max(on_policy, float(np.abs(xs - ref).max()))
+        exact = make_predictor("exact", SYSTEM, CONTROLLER, delays)
+        hist = CommandHistory(delays)
+        for r in rows:
+            k = int(p1["step"][r])
+            for j in range(hist.next_step, k):
+                hist.record(j, us[0, j])
+            p = exact.predict(xs[0, k], k, hist).P
+            np.testing.assert_allclose(p1["q"][r], xs[0, k], atol=1e-6)
+            np.testing.assert_allclose(p1["target"][r, -1], p[0], atol=1e-5)
+            np.testing.assert_allclose(p2["target"][r, -1], p[1], atol=1e-5)
+    assert on_policy > 1e-4  # the network's loops, not the exact predictor's
+    with pytest.raises(ConfigError, match="rollout: 'fno' not accepted with delay box"):
+        ds.generate(box_config(trajectories=1, T=0.05, rollout="fno"), progress=False)

@@ -28,6 +28,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -194,8 +195,6 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
     traj = np.repeat(np.arange(n_traj), per)
     split_of_traj = _split_trajectories(n_traj, cfg.split, rng)
     if cfg.delay_box:
-        if cfg.rollout != "exact":
-            raise ConfigError("rollout: a delay box is generated under the exact predictor only")
         each = draw_delays(tuple(cfg.delay_box), cfg.dt, n_traj, rng)
         return _generate_box(
             cfg, system, controller, x0, seeds, traj, step, split_of_traj, each, progress
@@ -231,47 +230,147 @@ def _generate_box(
     each: NDArray[np.int64],
     progress: bool = True,
 ) -> list[dict[str, Any]]:
-    """One closed loop per trajectory at its own delays (exact predictor), its pairs sampled as
-    in the fixed-delay case; the files' arrays concatenated in trajectory order."""
-    n_steps = round(cfg.T / cfg.dt)
+    """One closed loop per trajectory at its own delays (exact predictor, or the delay-generic
+    neural cascade of ``cfg.rollout`` for on-policy pairs), its pairs sampled as in the
+    fixed-delay case; the files' arrays concatenated in trajectory order. Loops closed by the
+    network that diverge are left out (one line on stderr)."""
+    n_traj = x0.shape[0]
     parts: list[list[dict[str, Any]]] = []
-    bar = _bar(progress, x0.shape[0])
-    for b in range(x0.shape[0]):
-        delays = Delays(tuple(float(d) * cfg.dt for d in each[b]), cfg.dt)
-        res = simulate_batch(
-            system, controller, delays, x0[b : b + 1], n_steps, cfg.noise, seeds[b : b + 1]
-        )
-        if not np.isfinite(res.x).all():
+    kept: list[int] = []
+    bar = _bar(progress, n_traj)
+    loops = _box_loops(cfg, system, controller)
+    chunk = 1 if cfg.rollout == "exact" else BOX_ROLLOUT_BATCH
+    for a in range(0, n_traj, chunk):
+        group = range(a, min(a + chunk, n_traj))
+        delays = [Delays(tuple(float(d) * cfg.dt for d in each[b]), cfg.dt) for b in group]
+        xs, us = loops(delays, x0[a : group.stop], seeds[a : group.stop])
+        bad = np.asarray(~np.isfinite(xs).all(axis=(1, 2)), dtype=bool)
+        if cfg.rollout == "exact" and bad.any():
             raise ConfigError(
                 "dataset: a simulated trajectory is not finite; lower noise or check delays"
             )
-        mine = traj == b
-        parts.append(
-            _assemble(
-                cfg,
-                system,
-                controller,
-                delays,
-                res.x,
-                res.u,
-                np.zeros(int(mine.sum()), dtype=np.int64),
-                step[mine],
-                split_of_traj[b : b + 1],
+        if cfg.rollout != "exact":
+            bad |= _diverged(xs)
+        for j, b in enumerate(group):
+            if bad[j]:
+                continue
+            mine = traj == b
+            parts.append(
+                _assemble(
+                    cfg,
+                    system,
+                    controller,
+                    delays[j],
+                    xs[j : j + 1],
+                    us[j : j + 1],
+                    np.zeros(int(mine.sum()), dtype=np.int64),
+                    step[mine],
+                    split_of_traj[b : b + 1],
+                )
             )
-        )
-        bar.update(1)
+            kept.append(b)
+        bar.update(len(group))
     bar.close()
+    if len(kept) < n_traj:
+        print(
+            f"dataset: {n_traj - len(kept)} of {n_traj} loops closed by {cfg.rollout} diverged; "
+            "their pairs are left out",
+            file=sys.stderr,
+        )
+    if not kept:
+        raise ConfigError(f"rollout: every loop closed by {cfg.rollout} diverged; no pairs left")
     out = []
     for i in range(system.m):
         pieces = [p[i] for p in parts]
+        sizes = [len(p["q"]) for p in pieces]
         merged = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0] if k != "config"}
-        merged["traj"] = traj
-        merged["delays"] = np.repeat(each * cfg.dt, [len(p["q"]) for p in pieces], axis=0)
+        merged["traj"] = np.repeat(np.array(kept, dtype=np.int64), sizes)
+        merged["delays"] = np.repeat(each[kept] * cfg.dt, sizes, axis=0)
         config = json.loads(pieces[0]["config"])
         config.update(window_steps=None, delay_box=[list(p) for p in cfg.delay_box])
         merged["config"] = json.dumps(config)
         out.append(merged)
     return out
+
+
+#: loops of a neural box rollout closed together (one network call per step for all of them,
+#: each at its own delays)
+BOX_ROLLOUT_BATCH = 16
+
+BoxLoops = Callable[[list[Delays], FloatArray, NDArray[np.int64]], tuple[FloatArray, FloatArray]]
+
+
+def _box_loops(cfg: DatasetConfig, system: System, controller: Controller) -> BoxLoops:
+    """(xs (B, N+1, n), us (B, N, m)) of loops from x0 (B, n), loop b at delays[b], closed by
+    ``cfg.rollout``: exact (compiled), or a delay-generic neural cascade whose box holds
+    ``cfg.delay_box`` (in this process, one torch thread)."""
+    n_steps = round(cfg.T / cfg.dt)
+    if cfg.rollout == "exact":
+
+        def exact(
+            delays: list[Delays], x0: FloatArray, seeds: NDArray[np.int64]
+        ) -> tuple[FloatArray, FloatArray]:
+            (one,) = delays
+            res = simulate_batch(system, controller, one, x0, n_steps, cfg.noise, seeds)
+            return res.x, res.u
+
+        return exact
+    from delay_comp_ros.core.neural.predictor import NeuralPredictor
+    from delay_comp_ros.core.neural.rollout import mixed_delay_predict, rollout_batch
+
+    models = _rollout_models(cfg, system, controller)
+
+    def neural(
+        delays: list[Delays], x0: FloatArray, seeds: NDArray[np.int64]
+    ) -> tuple[FloatArray, FloatArray]:
+        preds = [
+            NeuralPredictor(system, controller, d, kind=cfg.rollout, models=models, threads=1)
+            for d in delays
+        ]
+        predict = mixed_delay_predict(preds)
+        xs, _, us = rollout_batch(
+            system, controller, delays, x0, n_steps, predict, cfg.noise, seeds
+        )
+        return xs, us
+
+    return neural
+
+
+def _rollout_models(
+    cfg: DatasetConfig, system: System, controller: Controller
+) -> list[tuple[Any, dict[str, Any]]]:
+    """The rollout's checkpoints (``cfg.rollout_models`` or the shipped ones), loaded once;
+    ConfigError unless they are delay-generic and their box holds the data's box."""
+    from delay_comp_ros.core.neural.checkpoint import box_text, load_checkpoint
+    from delay_comp_ros.core.neural.predictor import default_model_paths, model_kind
+
+    paths = default_model_paths(cfg.rollout, system.m)
+    if cfg.rollout_models:
+        paths = [Path(cfg.rollout_models) / p.name for p in paths]
+    models = [
+        load_checkpoint(
+            path,
+            kind=model_kind(cfg.rollout),
+            system=system.name,
+            controller=getattr(controller, "learned_with", controller.name),
+            predictor_index=i + 1,
+        )
+        for i, path in enumerate(paths)
+    ]
+    want = [list(b) for b in cfg.delay_box]
+    for path, (_, ck) in zip(paths, models, strict=True):
+        box = ck.get("delay_box") or []
+        covers = len(box) == len(want) and all(
+            lo - 1e-9 <= a and b <= hi + 1e-9 for (lo, hi), (a, b) in zip(box, want, strict=True)
+        )
+        if not covers:
+            held = f"covers {box_text(box)}" if box else "serves fixed delays only"
+            raise ConfigError(
+                f"rollout: {cfg.rollout!r} not accepted with delay box {box_text(want)}: "
+                f"{str(path)!r} {held}; give a delay-generic model (fno_generic) whose box "
+                "holds the data's"
+            )
+    return models
 
 
 def _diverged(xs: FloatArray) -> NDArray[np.bool_]:

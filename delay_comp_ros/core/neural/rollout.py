@@ -56,8 +56,9 @@ def rollout_batch(
     ps = np.empty((b, n_steps, m, n))
     x = np.array(x0, dtype=np.float64)
     xs[:, 0] = x
+    rows: slice | NDArray[np.int64] = slice(None)
     if isinstance(delays, Delays):
-        d, steps, rows = delays.seconds_array(), delays.steps_array(), slice(None)
+        d, steps = delays.seconds_array(), delays.steps_array()
     else:
         d = np.array([q.seconds_array() for q in per])  # (B, m)
         steps = np.array([q.steps_array() for q in per])
