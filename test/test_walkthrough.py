@@ -3,26 +3,32 @@
 Record (a short lockstep run whose plant has delays the stack does not know), identify ->
 parameter file, configure, run the stack with that file. The commands are read from the doc's
 blocks marked ``<!-- walkthrough -->``; the lines of their expected output that carry the
-identified figures must match. The training step (``<!-- walkthrough: train -->``) runs only
-with DELAY_COMP_WALKTHROUGH_TRAIN=1: even at its smallest size it costs more than the 20 s CI
-allows it.
+identified figures must match. The training step (``<!-- walkthrough: train -->``: a dataset at
+the identified delays, one tiny FNO per predictor, a short lockstep run with them) runs too; its
+lines carrying checkpoints and the run's summary must appear as well (their figures vary).
 """
 
 from __future__ import annotations
 
-import os
 import re
 import shlex
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 DOC = Path(__file__).resolve().parents[1] / "docs" / "your-robot.md"
 MARK = re.compile(r"<!-- walkthrough(: (\w+))? -->\s*\n```\w*\n(.*?)```", re.S)
 #: expected-output lines compared: the identified dead times and the parameter file
 CHECKED = ("  input ", "yaml:", "    delays:")
+#: expected-output lines of the training step whose beginning (up to the figures) must appear
+STARTS = (
+    "wrote data/p1.npz",
+    "wrote data/p2.npz",
+    "wrote fno_p1.pt",
+    "wrote fno_p2.pt",
+    "episode summary",
+    "  steps ",
+)
 
 
 def blocks() -> list[tuple[str, list[tuple[str, list[str]]]]]:
@@ -59,15 +65,20 @@ def test_the_doc_has_every_step() -> None:
     assert any(c.startswith("delay-comp run --config") for c in commands)
 
 
-def _walk(tmp_path: Path, train: bool, env: dict[str, str]) -> None:
+def _start(line: str) -> str:
+    """The line up to its first figure (sizes, times and errors vary from run to run)."""
+    return re.split(r"\s[(\d]", line.strip(), maxsplit=1)[0].rstrip()
+
+
+def test_walkthrough(tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """Every marked block in the doc's order, the training step included."""
+    trained = False
     for kind, steps in blocks():
-        if kind == "train" and not train:
-            continue
         for command, expected in steps:
             done = subprocess.run(
                 _argv(command),
                 cwd=tmp_path,
-                env=env,
+                env=ros_env,
                 capture_output=True,
                 text=True,
                 timeout=300,
@@ -79,16 +90,12 @@ def _walk(tmp_path: Path, train: bool, env: dict[str, str]) -> None:
                 if line.startswith(CHECKED):
                     want = _figures(line)
                     assert want in lines, f"{command}: {want!r} not in\n{done.stdout}"
-
-
-def test_walkthrough(tmp_path: Path, ros_env: dict[str, str]) -> None:
-    _walk(tmp_path, train=False, env=ros_env)
-
-
-@pytest.mark.skipif(
-    os.environ.get("DELAY_COMP_WALKTHROUGH_TRAIN") != "1",
-    reason="the training step costs more than 20 s even at its smallest size; "
-    "DELAY_COMP_WALKTHROUGH_TRAIN=1 runs it",
-)
-def test_walkthrough_with_training(tmp_path: Path, ros_env: dict[str, str]) -> None:
-    _walk(tmp_path, train=True, env=ros_env)
+                elif kind == "train" and line.startswith(STARTS):
+                    want = _start(line)
+                    assert any(_start(got) == want for got in lines), (
+                        f"{command}: no line starting {want!r} in\n{done.stdout}"
+                    )
+        trained |= kind == "train"
+    assert trained
+    for name in ("fno_p1.pt", "fno_p2.pt"):
+        assert (tmp_path / name).stat().st_size > 10_000
