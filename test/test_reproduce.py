@@ -101,10 +101,14 @@ def test_results_json_and_readme(quick):
     assert sorted(res["dataset"]) == ["average", "point"]
     for part in res["dataset"].values():
         assert part["files"][0]["samples"] == 4 * 400  # 4 trajectories x 20 % of 2000
-    exact = simulate(Scenario(x0=tuple(res["figure1"]["x0"]), T=2.0)).summary()["l2"]
+    t_test = res["config"]["T_test"]
+    exact = simulate(Scenario(x0=tuple(res["figure1"]["x0"]), T=t_test)).summary()["l2"]
     assert res["figure1"]["l2"]["exact"] == pytest.approx(exact, rel=1e-12)
     rows = {r["predictor"]: r for r in res["table1"]}
-    assert rows["fixed_point"]["l2_mean"] == pytest.approx(rows["exact"]["l2_mean"], rel=1e-3)
+    # fixed_point runs the first test loop only (quick); its L2 against exact's on that loop
+    assert rows["fixed_point"]["trajectories"] == 1 and rows["exact"]["trajectories"] == 2
+    assert rows["fixed_point"]["l2_mean"] == pytest.approx(rows["exact"]["l2_each"][0], rel=1e-3)
+    assert abs(rows["fixed_point"]["l2_vs_exact_pct"]) < 0.1
     readme = (quick / "README.md").read_text()
     assert "reproduce --quick" in readme and "cores" in readme and "seed" in readme
 

@@ -2,9 +2,10 @@
 
 Each stage is the repository's own function: that of ``delay-comp dataset`` (generation), of
 ``delay-comp train`` (``core.neural.fit``, one checkpoint per operator, P_1 and P_2 side by side
-in worker processes), ``evaluate-models`` (Table I), the predictor
-timing of ``bench predictors`` (Table II) and ``simulate`` (Figure 1). Writes ``table1.md``,
-``table2.md``, ``figure1.png``, ``results.json`` and ``README.md`` under ``--out``.
+in worker processes; a quick run trains them in its own process), ``evaluate-models`` (Table
+I), the predictor timing of ``bench predictors`` (Table II) and ``simulate`` (Figure 1). Writes
+``table1.md``, ``table2.md``, ``figure1.png``, ``results.json`` and ``README.md`` under
+``--out``.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help="tiny sizes: 4 trajectories x 2 s, tiny models, 2 epochs, 3 test runs",
+        help="tiny sizes: 4 trajectories x 2 s, tiny models, 2 epochs, 2 test runs of 1 s",
     )
     p.add_argument(
         "--use-shipped-models",
@@ -291,10 +292,15 @@ def _run_trainings(
     inits: list[Path | None],
     threads: int,
     device: str = "cpu",
+    in_process: bool = False,
 ) -> list[list[str]]:
     """The trainings of one stage, each in a worker process: side by side when there are
     threads for each (one thread each: small models gain little from a second one), else one
-    after the other. Their ``delay-comp train`` arguments (without threads and progress)."""
+    after the other; with ``in_process`` (a quick run's tiny models, which train in less time
+    than a worker takes to start) one after the other in this process, with the same
+    configurations. Their ``delay-comp train`` arguments (without threads and progress)."""
+    import torch
+
     from delay_comp_ros.core.neural.fit import FitJob, fit_all
 
     parallel = threads >= len(outs)
@@ -315,7 +321,15 @@ def _run_trainings(
     ]
     for job in jobs:
         job.cfg.validate()
-    for line in fit_all(jobs, parallel):
+    if in_process:
+        saved = torch.get_num_threads()
+        try:
+            lines = [job.run() for job in jobs]
+        finally:
+            torch.set_num_threads(saved)
+    else:
+        lines = fit_all(jobs, parallel)
+    for line in lines:
         print(line, flush=True)
     return argvs
 
@@ -361,7 +375,9 @@ def stage_training(run: Run) -> None:
             for path in outs:
                 path.parent.mkdir(parents=True, exist_ok=True)
             inits = [previous[i] if st.get("init") and previous else None for i in range(len(outs))]
-            argvs = _run_trainings(kind, data, outs, st, c.seed, inits, c.train_threads, c.device)
+            argvs = _run_trainings(
+                kind, data, outs, st, c.seed, inits, c.train_threads, c.device, c.quick
+            )
             trained += [
                 {"path": _shown(o), "stage": n, "command": "delay-comp " + " ".join(a)}
                 for a, o in zip(argvs, outs, strict=True)
@@ -443,12 +459,15 @@ def stage_table1(run: Run) -> None:
         0.0,
         str(run.models_dir) if run.models_dir else None,
         threads=1,
+        fixed_point_trajectories=c.table1_fixed_point_trajectories,
     )
     run.results["table1"] = rows
+    fp_loops = min(c.table1_fixed_point_trajectories, c.test_trajectories)
     run.sizes.append(
         f"Table I: {c.test_trajectories} closed loops x {c.T_test} s per predictor from the "
         f"held-out seed {c.test_seed} (initial states (1, 1, 1) + U(-0.2, 0.2)^3, no "
         "disturbance), fixed point at dx = 0.01"
+        + (f" on the first {fp_loops}" if fp_loops < c.test_trajectories else "")
     )
 
 

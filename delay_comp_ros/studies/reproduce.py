@@ -146,6 +146,9 @@ class ReproduceConfig:
     #: torch device of the trainings (auto, cpu, cuda); checkpoints are saved from the CPU
     device: str = "cpu"
     test_trajectories: int = 25
+    #: Table I's fixed_point loops: the first of the test trajectories (its L2 against exact's is
+    #: taken on the same ones)
+    table1_fixed_point_trajectories: int = 25
     test_seed: int = 1000
     T_test: float = 10.0
     table2_samples: int = 1000
@@ -157,12 +160,14 @@ class ReproduceConfig:
 
     @classmethod
     def quick_run(cls) -> ReproduceConfig:
-        """The same pipeline at a size CI affords (well under a minute on 2 cores)."""
+        """The same pipeline at a size CI affords (Table I and Figure 1 over 1 s: fixed_point
+        costs about 10 ms a step on one thread)."""
         return cls(
             trajectories=4,
             T_data=2.0,
-            test_trajectories=3,
-            T_test=2.0,
+            test_trajectories=2,
+            table1_fixed_point_trajectories=1,
+            T_test=1.0,
             table2_samples=50,
             table2_fixed_point_samples=5,
             T_table2=2.0,
