@@ -151,6 +151,7 @@ class Child:
 #: long file that starts last keeps one worker busy while the other has nothing left to do
 SLOW_FIRST = (
     "test_reproduce.py",
+    "test_walkthrough.py",
     "test_neural_pipeline.py",
     "test_mismatch.py",
     "test_replay_ros.py",

@@ -135,6 +135,8 @@ def test_neural_generalisation_needs_the_opt_in_and_retargets(tmp_path):
                 "1",
                 "--batch",
                 "128",
+                "--threads",
+                "1",
                 "--model-opt",
                 "width=8",
                 "--model-opt",

@@ -187,21 +187,33 @@ def test_batched_loop_matches_simulate_batch() -> None:
     np.testing.assert_allclose(us, ref.u, atol=1e-10)
 
 
-def test_cli_bad_input_exits_2(tmp_path: Path) -> None:
-    for argv in (
-        ["dataset", "--out", str(tmp_path), "--noise", "-1"],
-        ["train", "--data", str(tmp_path / "none.npz"), "--out", str(tmp_path / "m.pt")],
-        ["evaluate-models", "--predictors", "exact,nope"],
-    ):
-        proc = subprocess.run(
-            [sys.executable, "-m", "delay_comp_ros.cli", *argv],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert proc.returncode == 2, (argv, proc.stderr)
-        assert "error:" in proc.stderr and "Traceback" not in proc.stderr
-        assert len(proc.stderr.strip().splitlines()) == 1
+def test_cli_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """One line and exit code 2: the first as a user runs it (a process of its own), the others
+    through the same entry point in this process (each process start costs seconds of imports)."""
+    from delay_comp_ros.cli import main
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "delay_comp_ros.cli", "dataset", "--out", str(tmp_path)]
+        + ["--noise", "-1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "error:" in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    threads = torch.get_num_threads()
+    try:
+        for argv in (
+            ["train", "--data", str(tmp_path / "none.npz"), "--out", str(tmp_path / "m.pt")],
+            ["evaluate-models", "--predictors", "exact,nope"],
+        ):
+            capsys.readouterr()
+            assert main(argv) == 2, argv
+            err = capsys.readouterr().err
+            assert "error:" in err and len(err.strip().splitlines()) == 1, (argv, err)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def test_fine_tune_from_checkpoint_with_early_weighting(
