@@ -11,23 +11,25 @@ from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import build, simulate, simulate_batch, simulate_delay_free
 from delay_comp_ros.core.systems import Unicycle
 
-SYSTEMS = [("unicycle", (1.0, 1.0, 1.0)), ("chain3", None)]
+#: (system, x0, T): Chain3 over 3 s (its state is down to 6 % of |X_0| by then, 0.1 % at 7 s,
+#: so the later steps add only near-zero states; its 10-substep cascade costs about 1.3 ms a step)
+SYSTEMS = [("unicycle", (1.0, 1.0, 1.0), 10.0), ("chain3", None, 3.0)]
 
 
-@pytest.fixture(scope="module", params=SYSTEMS, ids=[s for s, _ in SYSTEMS])
+@pytest.fixture(scope="module", params=SYSTEMS, ids=[s for s, _, _ in SYSTEMS])
 def exact_run(request):
-    name, x0 = request.param
-    scenario = Scenario(system=name, x0=x0, T=10.0)
+    name, x0, horizon = request.param
+    scenario = Scenario(system=name, x0=x0, T=horizon)
     return scenario, simulate(scenario)
 
 
 def test_predictions_equal_the_future_state(exact_run):
     """max_k |P_i,k - X_{k+d_i}| <= 1e-12 for every predictor of the cascade."""
-    _, result = exact_run
+    scenario, result = exact_run
     errors = result.prediction_errors()
     assert len(errors) == result.delays.m
     for err in errors:
-        assert err.size > 9000
+        assert err.size >= scenario.n_steps - result.delays.max_steps > 2000
         assert err.max() <= 1e-12
 
 
