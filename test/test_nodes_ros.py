@@ -52,8 +52,9 @@ def test_lockstep_reproduces_offline_simulation(
     assert summary["steps"] == n == 2000
     assert len(data["odom"]) == n + 1 and len(data["clock"]) == n + 1
     assert len(data["applied_cmd"]) == n
-    assert len(data["cmd_vel"]) == n + 1
-    # the stop after the episode may land between the last step's command and its status row
+    # the predictor is stopped when the episode ends: its reply to the final odometry (a command
+    # for step n, which is never applied) and that reply's status row may or may not be out
+    assert len(data["cmd_vel"]) in (n, n + 1)
     assert len(data["predictor/status"]) in (n, n + 1)
     xs = odom_states(data["odom"])
     assert np.abs(xs - reference.x).max() <= 1e-9
