@@ -95,6 +95,23 @@ def test_box_dataset_draws_a_pair_per_trajectory() -> None:
         box_config(delay_box=((0.4, 0.1), (0.3, 0.9))).validate()
 
 
+def test_draw_box_puts_the_pairs_in_a_sub_box_and_keeps_the_models_box(tmp_path: Path) -> None:
+    sub = ((0.1, 0.2), (0.45, 0.55))
+    p1, p2 = ds.generate(box_config(draw_box=sub, trajectories=4), progress=False)
+    for d1, d2 in np.round(p1["delays"], 9):
+        assert 0.1 - 1e-9 <= d1 <= 0.2 + 1e-9 and 0.45 - 1e-9 <= d2 <= 0.55 + 1e-9
+    files = ds.save([p1, p2], tmp_path / "focus")
+    whole = ds.save(ds.generate(box_config(trajectories=2), progress=False), tmp_path / "whole")
+    focus, base = ds.load(files[1]), ds.load(whole[1])
+    assert [list(b) for b in focus.config["delay_box"]] == [list(b) for b in BOX]
+    both = ds.concatenate([base, focus], ["whole", "focus"])  # the same box: they train together
+    assert len(both) == len(base) + len(focus)
+    with pytest.raises(ConfigError, match=r"draw_box: .* not accepted with the delay box"):
+        box_config(draw_box=((0.1, 0.5), (0.45, 0.55))).validate()
+    with pytest.raises(ConfigError, match=r"draw_box: .* not accepted with no delay box"):
+        box_config(draw_box=sub, delay_box=(), delays=(0.25, 0.6)).validate()
+
+
 def test_phi_scaled_head_and_its_fast_path_agree() -> None:
     torch.manual_seed(0)
     model = build_model(

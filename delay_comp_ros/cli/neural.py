@@ -122,6 +122,15 @@ def register(sub: Any) -> None:
         "--delays is then ignored (the box's centre is recorded)",
     )
     p.add_argument(
+        "--draw-box",
+        type=_box,
+        default=None,
+        metavar="LO:HI,...",
+        help="with --delay-box: the trajectories draw their delays inside this sub-box (more "
+        "pairs where a model is weak); the files record --delay-box, so they train together "
+        "with the box's other files",
+    )
+    p.add_argument(
         "--frame",
         default=None,
         metavar="F8,CIRCLE,GOAL",
@@ -263,6 +272,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         DatasetConfig,
         box_centre,
         check_box,
+        check_sub_box,
         generate_and_save,
     )
     from delay_comp_ros.core.neural.device import check_name, resolve_device
@@ -286,6 +296,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         controller=controller,
         delays=delays,
         delay_box=box,
+        draw_box=check_sub_box(args.draw_box, box, system.m, args.dt) if args.draw_box else (),
         device=args.device,
         dt=args.dt,
         T=args.T,

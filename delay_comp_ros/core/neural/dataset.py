@@ -85,6 +85,9 @@ class DatasetConfig:
     #: one (lo, hi) interval of seconds per input: each trajectory draws its own delays in it
     #: (empty: every trajectory at ``delays``)
     delay_box: tuple[tuple[float, float], ...] = ()
+    #: a sub-box of ``delay_box`` the trajectories draw their delays from (empty: the whole box),
+    #: to add pairs where a model is weak; the files keep ``delay_box`` (the model's)
+    draw_box: tuple[tuple[float, float], ...] = ()
     #: the --device asked (auto, cpu, cuda), recorded; the loops run on the CPU (the exact ones
     #: are compiled CPU code, a neural rollout uses the CPU inference path)
     device: str = "cpu"
@@ -111,6 +114,8 @@ class DatasetConfig:
         grids.check_resampling(self.input_resampling)
         if self.delay_box:
             check_box(self.delay_box, len(self.delays), self.dt)
+        if self.draw_box:
+            check_sub_box(self.draw_box, self.delay_box, len(self.delays), self.dt)
         if self.rollout == "exact":
             return
         from delay_comp_ros.core.neural.predictor import NAMES  # torch: only for a neural rollout
@@ -138,6 +143,20 @@ def check_box(box: Any, m: int, dt: float) -> tuple[tuple[float, float], ...]:
         raise ConfigError(
             f"delay_box: {list(box)!r} not accepted; give {m} intervals lo:hi of seconds with "
             "0 < lo <= hi, one per input, that leave room for D_1 < ... < D_m"
+        )
+    return pairs
+
+
+def check_sub_box(sub: Any, box: Any, m: int, dt: float) -> tuple[tuple[float, float], ...]:
+    """The draw box as m (lo, hi) pairs inside ``box``, or ConfigError naming it."""
+    pairs = check_box(sub, m, dt)
+    if not box or any(
+        lo < a - 1e-12 or hi > b + 1e-12 for (lo, hi), (a, b) in zip(pairs, box, strict=True)
+    ):
+        given = "no delay box" if not box else f"the delay box {[list(b) for b in box]!r}"
+        raise ConfigError(
+            f"draw_box: {[list(p) for p in pairs]!r} not accepted with {given}; give intervals "
+            "inside --delay-box"
         )
     return pairs
 
@@ -195,7 +214,7 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
     traj = np.repeat(np.arange(n_traj), per)
     split_of_traj = _split_trajectories(n_traj, cfg.split, rng)
     if cfg.delay_box:
-        each = draw_delays(tuple(cfg.delay_box), cfg.dt, n_traj, rng)
+        each = draw_delays(tuple(cfg.draw_box or cfg.delay_box), cfg.dt, n_traj, rng)
         return _generate_box(
             cfg, system, controller, x0, seeds, traj, step, split_of_traj, each, progress
         )
