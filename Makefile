@@ -75,12 +75,14 @@ demo: venv
 # A figure-eight (size 1 m, mean speed 0.5 m/s, one lap 12.2 s) through the ROS stack with the
 # shipped FNO in the measured state's frame (fno_frame, docs/goals.md), supervised by the exact
 # predictor; bag and report with plan view. TRACK_PREDICTOR=fno: the FNO in the odometry frame.
-# (Values with commas are variables: $(call) splits its arguments at literal commas.)
+# (Values with commas are variables: $(call) splits its arguments at literal commas.) Each run
+# replaces the previous demo's bag runs/bags/$(TRACK_BAG).
 TRACK_PREDICTOR ?= fno_frame
 TRACK_BAG ?= track_$(TRACK_PREDICTOR)
 TRACK_REFERENCE ?= figure8,1,0.5
 TRACK_X0 ?= 0,0,0.7853981633974483
 demo-track: venv
+	@rm -rf runs/bags/$(TRACK_BAG)
 	@$(call with_ros_env,$(VENV)/bin/delay-comp run --config config/paper_scenario.yaml \
 	  --mode lockstep --T 16 --bag-dir runs/bags --bag-name $(TRACK_BAG) --predictor $(TRACK_PREDICTOR) \
 	  --reference $(TRACK_REFERENCE) --x0 $(TRACK_X0) --timeout 1800 \

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -104,9 +107,45 @@ def test_fno_in_the_frame_tracks_the_figure_eight_and_stays_in_its_ranges():
     tracking = np.hypot(result.x[:, 0] - r[:, 0], result.x[:, 1] - r[:, 1])
     assert float(errors[0].max()) < 0.01 and tracking[-1] < 0.01, (errors[0].max(), tracking[-1])
     system, controller, delays, primary = build(scenario)
-    assert all("fno_frame_p" in str(p) for p in primary.inner.paths)  # type: ignore[attr-defined]
+    paths = [Path(p).name for p in primary.inner.paths]  # type: ignore[attr-defined]
+    assert paths == ["fno_frame_p1.pt", "fno_frame_track_p2.pt"]  # a timed reference
     supervised = SupervisedPredictor(primary, make_predictor("exact", system, controller, delays))
     simulate(scenario, predictor=supervised)
     assert all(e.reason != "out_of_range" for e in supervised.events), [
         e.text() for e in supervised.events
     ]
+
+
+def test_fno_frame_serves_goals_and_timed_references_with_their_own_p2() -> None:
+    """The shipped fno_frame: P_2 for timed references reads the reference channels, the goals'
+    does not; the model in charge follows the controller's reference from the next step (a goal
+    given live), and the supervisor's region holds both models' training ranges."""
+    from delay_comp_ros.core.invariance import FramePredictor
+    from delay_comp_ros.core.simulate import build
+    from delay_comp_ros.core.supervisor import training_region
+
+    scenario = Scenario(
+        predictor="fno_frame", reference="figure8,1,0.5", x0=(0.0, 0.0, np.pi / 4), T=0.2, dt=DT
+    )
+    system, controller, delays, primary = build(scenario)
+    assert isinstance(primary, FramePredictor) and primary.tracking()
+    track, goal = primary.tracking_inner, primary.goal_inner
+    assert track is not None and primary.inner is track
+    assert track.checkpoints[1]["reference_features"] == 6  # type: ignore[attr-defined]
+    assert "reference_features" not in goal.checkpoints[1]  # type: ignore[attr-defined]
+    controller.set_reference(refs.goal(1.0, 0.5, 0.3))  # type: ignore[attr-defined]
+    assert not primary.tracking() and primary.inner is goal
+    x = np.array([0.2, -0.1, 0.4])
+    history = CommandHistory(delays)
+    u_goal, _ = primary.control(x, 0, history)
+    u_inner, _ = goal.control(system.to_frame(x, x), 0, history)
+    np.testing.assert_array_equal(u_goal, u_inner)
+    region = training_region(primary)
+    assert region is not None
+    for i, ckpts in enumerate(zip(goal.checkpoints, track.checkpoints, strict=True)):  # type: ignore[attr-defined]
+        for c in ckpts:
+            lo, hi = np.asarray(c["ranges"]["state_min"]), np.asarray(c["ranges"]["state_max"])
+            assert (region.states[i].lo <= lo).all() and (region.states[i].hi >= hi).all()
+    paths = [str(p) for p in goal.paths]  # type: ignore[attr-defined]
+    given = build(dataclasses.replace(scenario, options={"model_paths": paths}))[3]
+    assert isinstance(given, FramePredictor) and given.tracking_inner is None

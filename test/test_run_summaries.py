@@ -135,3 +135,19 @@ def test_logger_matching_under_a_namespace(
     cli_run._wait_logger_matched(child, cli_run.PREDICTOR_TOPICS, 5.0)
     assert "warning" not in capsys.readouterr().err
     child.stop(5)
+
+
+def test_run_refuses_an_existing_bag_before_starting_a_node(tmp_path: Path) -> None:
+    """The logger never overwrites a bag: ``run`` says so in one line (exit 2), nothing starts."""
+    import subprocess
+
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "metadata.yaml").write_text("kept\n")
+    cmd = [sys.executable, "-m", "delay_comp_ros.cli", "run", "--T", "1"]
+    cmd += ["--bag-dir", str(tmp_path), "--bag-name", "taken"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "exists already; give another --bag-name" in lines[0], lines
+    assert (tmp_path / "taken" / "metadata.yaml").read_text() == "kept\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]

@@ -230,6 +230,11 @@ def make_plan(args: argparse.Namespace) -> Plan:
     if plan.logger:
         name = args.bag_name or "run_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%fZ")
         plan.bag_path = args.bag_dir.resolve() / name
+        if plan.bag_path.exists():
+            raise ConfigError(
+                f"--bag-name: {plan.bag_path} exists already; give another --bag-name or "
+                "remove that folder (the logger never overwrites a bag)"
+            )
         ov["logger_node"]["output_dir"] = str(args.bag_dir.resolve())
         ov["logger_node"]["bag_name"] = name
         if "system" not in params.get("logger_node", {}):  # the bag records the stack's system

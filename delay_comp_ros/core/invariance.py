@@ -109,9 +109,12 @@ class FramePredictor(Predictor):
         controller: Controller,
         delays: Delays,
         make_inner: Callable[[FramedController], Predictor],
+        make_tracking: Callable[[FramedController], Predictor] | None = None,
     ) -> None:
         """``make_inner(framed_controller)`` builds the inner predictor (with the controller
-        moved into the frame)."""
+        moved into the frame); ``make_tracking``, if given, the one used while the controller
+        follows a timed reference (a path, a figure-eight), ``make_inner``'s serving goals and
+        the behaviour without a reference."""
         super().__init__(system, controller, delays)
         if not system.has_frame:
             raise ConfigError(
@@ -119,20 +122,41 @@ class FramePredictor(Predictor):
                 "group action (System.to_frame); give a predictor without the suffix"
             )
         self.framed = FramedController(system, controller)
-        self.inner = make_inner(self.framed)
-        self.name = f"{self.inner.name}{SUFFIX}"
+        self.goal_inner = make_inner(self.framed)
+        self.tracking_inner = make_tracking(self.framed) if make_tracking else None
+        self.name = f"{self.goal_inner.name}{SUFFIX}"
+
+    @property
+    def inner(self) -> Predictor:
+        """The inner predictor in charge: the tracking one while a timed reference is followed
+        (where there is one), else the goal one."""
+        if self.tracking_inner is not None and self.tracking():
+            return self.tracking_inner
+        return self.goal_inner
+
+    def tracking(self) -> bool:
+        """Whether the controller follows a timed reference now (not a goal, not none)."""
+        reference = getattr(self.framed.inner, "reference", None)
+        return reference is not None and not reference.is_goal
 
     # -- what a supervisor reads of the inner predictor ---------------------------------------
     @property
     def checkpoints(self) -> list[dict[str, Any]] | None:
-        """The inner predictor's checkpoints (its training ranges), if it has any."""
+        """The checkpoints of the inner predictor in charge, if it has any."""
         ckpts: list[dict[str, Any]] | None = getattr(self.inner, "checkpoints", None)
         return ckpts
 
     @property
     def training_ranges(self) -> Any:
-        """The inner predictor's training ranges, if it states them."""
-        return getattr(self.inner, "training_ranges", None)
+        """The inner predictor's training ranges; with a tracking inner predictor, per P_i the
+        union of the two models' boxes of states and commands (the region the supervisor
+        builds once and checks whichever is in charge against)."""
+        if self.tracking_inner is None:
+            return getattr(self.inner, "training_ranges", None)
+        both = [getattr(p, "checkpoints", None) for p in (self.goal_inner, self.tracking_inner)]
+        if not both[0] or not both[1]:
+            return None
+        return [_union(a["ranges"], b["ranges"]) for a, b in zip(*both, strict=True)]
 
     def frame_states(self, x: FloatArray, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         """X_k and P (m, n) as the inner predictor sees them: in X_k's frame."""
@@ -166,7 +190,23 @@ class FramePredictor(Predictor):
         return u, self._back(prediction)
 
     def warmup(self) -> None:
-        self.inner.warmup()
+        for inner in self._inners():
+            inner.warmup()
 
     def reset(self) -> None:
-        self.inner.reset()
+        for inner in self._inners():
+            inner.reset()
+
+    def _inners(self) -> list[Predictor]:
+        return [p for p in (self.goal_inner, self.tracking_inner) if p is not None]
+
+
+def _union(a: dict[str, Any], b: dict[str, Any]) -> dict[str, list[float]]:
+    """The smallest ranges holding both (states; the fields both models have)."""
+    out: dict[str, list[float]] = {}
+    for key, pick in (("state_min", np.minimum), ("state_max", np.maximum),
+                      ("field_min", np.minimum), ("field_max", np.maximum)):  # fmt: skip
+        u, v = np.asarray(a[key], dtype=np.float64), np.asarray(b[key], dtype=np.float64)
+        k = min(u.size, v.size)
+        out[key] = [float(x) for x in pick(u[:k], v[:k])]
+    return out

@@ -111,8 +111,21 @@ def make_predictor(
     ``<name>_frame`` (FRAME_PREDICTORS) is ``<name>`` run in the measured state's frame.
     """
     if name in FRAME_PREDICTORS and (inner := base_name(name)) is not None:
+        tracking = _tracking_paths(name, inner, delays.m, options)
         return FramePredictor(
-            system, controller, delays, lambda framed: _framed(name, inner, framed, delays, options)
+            system,
+            controller,
+            delays,
+            lambda framed: _framed(name, inner, framed, delays, options),
+            (
+                (
+                    lambda framed: _framed(
+                        name, inner, framed, delays, {**options, "model_paths": tracking}
+                    )
+                )
+                if tracking
+                else None
+            ),
         )
     if name == "exact":
         return ExactPredictor(system, controller, delays)
@@ -132,6 +145,19 @@ def make_predictor(
 
         return make_neural_predictor(name, system, controller, delays, **options)
     raise _unknown("predictor", name, PREDICTORS)
+
+
+def _tracking_paths(name: str, inner: str, m: int, options: dict[str, Any]) -> list[str] | None:
+    """The shipped models of ``name`` for timed references: ``<name>_p1.pt`` and
+    ``<name>_track_p{i}.pt`` (i >= 2), where those are shipped and no ``model_paths`` are
+    given; else None (one set of models serves goals and references)."""
+    if inner not in NEURAL_PREDICTORS or options.get("model_paths"):
+        return None
+    from delay_comp_ros.core.neural.predictor import default_model_paths
+
+    paths = default_model_paths(name, m)
+    track = [paths[0], *(p.with_name(f"{name}_track_p{i}.pt") for i, p in enumerate(paths[1:], 2))]
+    return [str(p) for p in track] if all(p.is_file() for p in track) else None
 
 
 def _framed(
