@@ -219,4 +219,4 @@ def print_summary(summary: dict[str, Any]) -> None:
     print(f"  steps / wall time         {summary['steps']} / {summary['wall_time_s']:.3f} s")
     for key, value in summary.get("tracking", {}).items():
         shown = f"{value:.4g}" if isinstance(value, float) else value
-        print(f"  {key.replace('_', ' '):<34}{shown}")
+        print(f"  {key.replace('_', ' '):<25} {shown}")  # a space after the longest label
