@@ -112,20 +112,16 @@ def make_predictor(
     """
     if name in FRAME_PREDICTORS and (inner := base_name(name)) is not None:
         tracking = _tracking_paths(name, inner, delays.m, options)
+        track_options = {**options, "model_paths": tracking}
+
+        def goal_inner(framed: FramedController) -> Predictor:
+            return _framed(name, inner, framed, delays, options)
+
+        def tracking_inner(framed: FramedController) -> Predictor:
+            return _framed(name, inner, framed, delays, track_options)
+
         return FramePredictor(
-            system,
-            controller,
-            delays,
-            lambda framed: _framed(name, inner, framed, delays, options),
-            (
-                (
-                    lambda framed: _framed(
-                        name, inner, framed, delays, {**options, "model_paths": tracking}
-                    )
-                )
-                if tracking
-                else None
-            ),
+            system, controller, delays, goal_inner, tracking_inner if tracking else None
         )
     if name == "exact":
         return ExactPredictor(system, controller, delays)
