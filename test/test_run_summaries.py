@@ -151,3 +151,8 @@ def test_run_refuses_an_existing_bag_before_starting_a_node(tmp_path: Path) -> N
     assert len(lines) == 1 and "exists already; give another --bag-name" in lines[0], lines
     assert (tmp_path / "taken" / "metadata.yaml").read_text() == "kept\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]
+    (tmp_path / "fleet_robot1").mkdir()  # one robot's bag of a fleet run
+    fleet = [*cmd[:-1], "fleet", "--robots", "2"]
+    done = subprocess.run(fleet, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "fleet_robot1 exists already" in done.stderr, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fleet_robot1", "taken"]

@@ -230,11 +230,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
     if plan.logger:
         name = args.bag_name or "run_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%fZ")
         plan.bag_path = args.bag_dir.resolve() / name
-        if plan.bag_path.exists():
-            raise ConfigError(
-                f"--bag-name: {plan.bag_path} exists already; give another --bag-name or "
-                "remove that folder (the logger never overwrites a bag)"
-            )
+        _check_new_bag(plan.bag_path)
         ov["logger_node"]["output_dir"] = str(args.bag_dir.resolve())
         ov["logger_node"]["bag_name"] = name
         if "system" not in params.get("logger_node", {}):  # the bag records the stack's system
@@ -249,6 +245,15 @@ def make_plan(args: argparse.Namespace) -> Plan:
     if buffer:
         add_buffer(plan, buffer)
     return plan
+
+
+def _check_new_bag(path: Path) -> None:
+    """ConfigError if the bag folder exists (the logger never overwrites a bag)."""
+    if path.exists():
+        raise ConfigError(
+            f"--bag-name: {path} exists already; give another --bag-name or remove that folder "
+            "(the logger never overwrites a bag)"
+        )
 
 
 def add_buffer(plan: Plan, buffer: float) -> None:
@@ -308,6 +313,7 @@ def robot_plans(plan: Plan, n: int, folder: Path) -> list[Plan]:
         bag_path = None
         if plan.logger and plan.bag_path is not None:
             bag_path = plan.bag_path.with_name(f"{plan.bag_path.name}_{label}")
+            _check_new_bag(bag_path)
             ov["logger_node"]["bag_name"] = bag_path.name
         remaps = {node: list(items) for node, items in plan.remaps.items()}
         plans.append(
