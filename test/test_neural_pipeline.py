@@ -21,6 +21,15 @@ from delay_comp_ros.core.simulate import simulate_batch
 from delay_comp_ros.studies.evaluate import serial
 
 DELAYS = (0.25, 0.6)
+EPS32 = float(np.finfo(np.float32).eps)
+
+
+def float32_atol(paths: list[Path], scale: float) -> float:
+    """How far two float32 evaluations of the same networks may differ (other kernels, thread
+    counts or batch shapes: AVX2 and AVX-512 sum in other orders): eps32 sqrt(n) for n
+    parameters (rounding errors adding up as a random walk), times the size of what is compared."""
+    n = max(load_checkpoint(p)[1]["parameter_count"] for p in paths)
+    return EPS32 * float(np.sqrt(n)) * scale
 
 
 @pytest.fixture(scope="module")
@@ -282,15 +291,20 @@ def test_on_policy_dataset_pairs_the_networks_loop_with_exact_targets(
         seeds,
     )
     exact = make_predictor("exact", system, controller, delays)
+    tol = float32_atol(tiny_models["paths"]["fno"], float(np.abs(xs).max()))
+    base_xs = simulate_batch(system, controller, delays, x0, 1500, 0.2, seeds).x
     for r in (0, 123, len(p1) - 1):
         b, k = int(p1.traj[r]), int(p1.step[r])
         hist = CommandHistory(delays, np.zeros(2), capacity=2000)
         for j in range(k):
             hist.record(j, us[b, j])
         pred = exact.predict(xs[b, k], k, hist)
-        np.testing.assert_allclose(p1.q[r], xs[b, k], atol=1e-12)
-        np.testing.assert_allclose(p1.target[r, -1], pred.P[0], atol=1e-6)
-        np.testing.assert_allclose(p2.target[r, -1], pred.P[1], atol=1e-6)
+        # the dataset's loop and this one are two float32 paths through the same networks
+        np.testing.assert_allclose(p1.q[r], xs[b, k], atol=tol)
+        np.testing.assert_allclose(p1.target[r, -1], pred.P[0], atol=1e-6 + tol)
+        np.testing.assert_allclose(p2.target[r, -1], pred.P[1], atol=1e-6 + tol)
+    # the tolerance still tells the network's loop from the exact one
+    assert tol < 1e-3 and not np.allclose(xs, base_xs, atol=100 * tol)
 
 
 def test_training_on_several_files(tiny_data: list[Path], tmp_path: Path) -> None:
