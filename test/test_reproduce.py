@@ -119,6 +119,7 @@ def test_on_policy_recipe_trains_on_the_loops_of_its_first_stage(tmp_path):
     from delay_comp_ros.cli import build_parser
     from delay_comp_ros.cli import reproduce as cli_rp
     from delay_comp_ros.core.neural.checkpoint import read_checkpoint
+    from delay_comp_ros.studies.reproduce_training import stage_dataset, stage_training
 
     args = build_parser().parse_args(
         [
@@ -133,9 +134,9 @@ def test_on_policy_recipe_trains_on_the_loops_of_its_first_stage(tmp_path):
             "--no-progress",
         ]
     )
-    run = cli_rp.Run(args, cli_rp._config(args))
-    cli_rp.stage_dataset(run)
-    cli_rp.stage_training(run)
+    run = cli_rp.run_of(args)
+    stage_dataset(run)
+    stage_training(run)
     on_policy = tmp_path / "work" / "on_policy" / "fno_stage2"
     assert sorted(p.name for p in on_policy.glob("p*.npz")) == ["p1.npz", "p2.npz"]
     for i in (1, 2):

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from delay_comp_ros.core.errors import ConfigError
-from delay_comp_ros.core.neural import dataset as ds
+from delay_comp_ros.core.neural import data_files
 from delay_comp_ros.core.neural.train import TrainConfig, _scheduler, train
 
 
@@ -52,7 +52,7 @@ def test_cosine_training_records_a_falling_lr() -> None:
     fields = rng.normal(size=(b, nx, 2)).astype(np.float32)
     s = np.linspace(0.0, 1.0, nx).reshape(1, nx, 1)
     target = (q[:, None, :] + s * fields[:, :, :1].mean(1, keepdims=True)).astype(np.float32)
-    data = ds.OperatorData(
+    data = data_files.OperatorData(
         q=q,
         fields=fields,
         phi=np.full(b, 0.25),
@@ -81,10 +81,10 @@ def test_cosine_training_records_a_falling_lr() -> None:
 
 
 def test_a_reproduce_stage_passes_the_schedule_to_train() -> None:
-    from delay_comp_ros.cli import reproduce as cli_rp
+    from delay_comp_ros.studies.reproduce_training import train_argv, train_config
 
     st = {"epochs": 3, "lr": 6e-4, "schedule": "cosine", "warmup": 0.03, "lr_floor": 0.1}
-    cfg = cli_rp._train_config("deeponet", st, 0, None, 1)
+    cfg = train_config("deeponet", st, 0, None, 1)
     assert (cfg.schedule, cfg.warmup, cfg.lr_floor) == ("cosine", 0.03, 0.1)
-    argv = cli_rp._train_argv("deeponet", [Path("p1.npz")], Path("m.pt"), st, 0, None)
+    argv = train_argv("deeponet", [Path("p1.npz")], Path("m.pt"), st, 0, None)
     assert argv[argv.index("--schedule") + 1] == "cosine" and "--lr-floor" in argv

@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -17,21 +16,16 @@ from typing import Any
 
 import numpy as np
 
+from delay_comp_ros.cli.provenance import command_line
 from delay_comp_ros.core import defaults
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import NEURAL_PREDICTORS, PREDICTORS
-from delay_comp_ros.studies.mismatch import (
-    ALLOW_OTHER_DELAYS,
-    DEFAULT_SCALES,
-    DIVERGENCE_BOUND,
-    Cell,
-    CellResult,
-    Study,
-    StudyConfig,
+from delay_comp_ros.core.types import DIVERGED_NORM
+from delay_comp_ros.studies.mismatch import ALLOW_OTHER_DELAYS, DEFAULT_SCALES, Study, StudyConfig
+from delay_comp_ros.studies.mismatch_cells import Cell, CellResult, make_cells, parse_scales
+from delay_comp_ros.studies.mismatch_report import (
     generalisation_table,
-    make_cells,
     mismatch_table,
-    parse_scales,
     plot_diagonal,
     plot_heatmap,
     results_json,
@@ -210,7 +204,7 @@ def run_mismatch(args: argparse.Namespace) -> int:
             bar.close()
             cfg.options[name].pop(NEURAL_OTHER_DELAYS_OPTION)
     wall = time.perf_counter() - start
-    _write(out, args, study, mismatch, general, notes, wall)
+    _write(out, command_line(), study, mismatch, general, notes, wall)
     print((out / "README.md").read_text())
     return 0
 
@@ -235,7 +229,7 @@ def _cells_for(name: str, full: list[Cell], slow: list[Cell], fp_cells: str) -> 
 
 def _write(
     out: Path,
-    args: argparse.Namespace,
+    command: str,
     study: Study,
     mismatch: dict[str, list[CellResult]],
     general: dict[str, list[CellResult]],
@@ -271,7 +265,6 @@ def _write(
                     who="assumed = plant",
                 )
             images.append(path.name)
-    command = "delay-comp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     data = {
         "command": command,
         "wall_time_s": wall,
@@ -284,7 +277,7 @@ def _write(
             "noise": study.cfg.noise,
             "seed": study.cfg.seed,
             "dx": study.cfg.dx,
-            "divergence_bound": DIVERGENCE_BOUND,
+            "divergence_bound": DIVERGED_NORM,
         },
         "mismatch": {k: results_json(v) for k, v in mismatch.items()},
         "generalisation": {k: results_json(v) for k, v in general.items()},
