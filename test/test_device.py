@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from delay_comp_ros.core.errors import ConfigError
-from delay_comp_ros.core.neural.dataset import OperatorData
+from delay_comp_ros.core.neural.data_files import OperatorData
 from delay_comp_ros.core.neural.device import resolve_device
 from delay_comp_ros.core.neural.train import TrainConfig, train
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.neural import data_files
 from delay_comp_ros.core.neural import dataset as ds
 from delay_comp_ros.core.neural.checkpoint import read_checkpoint
 from delay_comp_ros.core.neural.fit import FitJob, fit, fit_all
@@ -19,7 +20,7 @@ def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     cfg = ds.DatasetConfig(
         trajectories=4, T=1.0, sample_fraction=0.2, nx=17, seed=5, split=(0.5, 0.25, 0.25)
     )
-    return ds.save(ds.generate(cfg, progress=False), tmp_path_factory.mktemp("data"))
+    return data_files.save(ds.generate(cfg, progress=False), tmp_path_factory.mktemp("data"))
 
 
 def _cfg() -> TrainConfig:

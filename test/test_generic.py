@@ -17,12 +17,16 @@ from conftest import Child
 
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.neural import data_files
 from delay_comp_ros.core.neural import dataset as ds
+from delay_comp_ros.core.neural.delay_box import box_centre
 from delay_comp_ros.core.neural.fit import fit
 from delay_comp_ros.core.neural.models import build_model, fast_inference
+from delay_comp_ros.core.neural.pairs import assemble
 from delay_comp_ros.core.neural.train import TrainConfig
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
-from delay_comp_ros.core.supervisor import SupervisedPredictor, TrainingRegion
+from delay_comp_ros.core.supervisor import SupervisedPredictor
+from delay_comp_ros.core.training_region import TrainingRegion
 
 BOX = ((0.1, 0.4), (0.3, 0.9))
 DT = 0.01  # coarse steps keep the loops short; the point is the box, not dt
@@ -41,7 +45,7 @@ def box_config(**kw: object) -> ds.DatasetConfig:
         "split": (0.5, 0.25, 0.25),
         "input_resampling": "average",
         "delay_box": BOX,
-        "delays": ds.box_centre(BOX, DT),
+        "delays": box_centre(BOX, DT),
     }
     base.update(kw)
     return ds.DatasetConfig(**base)  # type: ignore[arg-type]
@@ -55,7 +59,7 @@ def generic(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     """A tiny delay-generic FNO (P_1, P_2) trained for two epochs on a box dataset."""
     if not _MODELS:
         out = tmp_path_factory.mktemp("generic")
-        files = ds.save(ds.generate(box_config(), progress=False), out / "data")
+        files = data_files.save(ds.generate(box_config(), progress=False), out / "data")
         cfg = TrainConfig(
             epochs=2,
             lr=3e-3,
@@ -90,7 +94,7 @@ def test_box_dataset_draws_a_pair_per_trajectory() -> None:
     assert np.allclose(p2["phi"], p2["delays"][:, 1] - p2["delays"][:, 0])
     assert p1["fields"].shape[1:] == (17, 2) and p2["fields"].shape[1:] == (17, 3)
     assert np.isfinite(p1["target"]).all() and np.isfinite(p2["target"]).all()
-    assert "delay_box" in ds.COMPATIBLE_KEYS
+    assert "delay_box" in data_files.COMPATIBLE_KEYS
     with pytest.raises(ConfigError, match="delay_box: .* not accepted; give 2 intervals"):
         box_config(delay_box=((0.4, 0.1), (0.3, 0.9))).validate()
 
@@ -100,11 +104,14 @@ def test_draw_box_puts_the_pairs_in_a_sub_box_and_keeps_the_models_box(tmp_path:
     p1, p2 = ds.generate(box_config(draw_box=sub, trajectories=4), progress=False)
     for d1, d2 in np.round(p1["delays"], 9):
         assert 0.1 - 1e-9 <= d1 <= 0.2 + 1e-9 and 0.45 - 1e-9 <= d2 <= 0.55 + 1e-9
-    files = ds.save([p1, p2], tmp_path / "focus")
-    whole = ds.save(ds.generate(box_config(trajectories=2), progress=False), tmp_path / "whole")
-    focus, base = ds.load(files[1]), ds.load(whole[1])
+    files = data_files.save([p1, p2], tmp_path / "focus")
+    whole = data_files.save(
+        ds.generate(box_config(trajectories=2), progress=False), tmp_path / "whole"
+    )
+    focus, base = data_files.load(files[1]), data_files.load(whole[1])
     assert [list(b) for b in focus.config["delay_box"]] == [list(b) for b in BOX]
-    both = ds.concatenate([base, focus], ["whole", "focus"])  # the same box: they train together
+    # the same box: they train together
+    both = data_files.concatenate([base, focus], ["whole", "focus"])
     assert len(both) == len(base) + len(focus)
     with pytest.raises(ConfigError, match=r"draw_box: .* not accepted with the delay box"):
         box_config(draw_box=((0.1, 0.5), (0.45, 0.55))).validate()
@@ -241,7 +248,7 @@ def test_runtime_feeds_the_model_what_the_box_dataset_stored(generic: list[Path]
     res = simulate_batch(SYSTEM, CONTROLLER, delays, np.array([[1.1, 0.9, 1.05]]), 90, 0.2, [3])
     steps = np.array([0, 5, 17, 40, 62, 89])
     cfg = box_config(delays=delays.seconds)
-    parts = ds._assemble(
+    parts = assemble(
         cfg, SYSTEM, CONTROLLER, delays, res.x, res.u, np.zeros(steps.size, dtype=np.int64),
         steps, np.zeros(1, dtype=np.int8),
     )  # fmt: skip

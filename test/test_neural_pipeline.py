@@ -12,6 +12,7 @@ import torch
 
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.neural import data_files
 from delay_comp_ros.core.neural import dataset as ds
 from delay_comp_ros.core.neural.checkpoint import load_checkpoint, save_checkpoint
 from delay_comp_ros.core.neural.rollout import rollout_batch
@@ -37,10 +38,10 @@ def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     cfg = ds.DatasetConfig(
         trajectories=6, T=1.5, sample_fraction=0.2, nx=33, seed=3, split=(0.5, 0.25, 0.25)
     )
-    return ds.save(ds.generate(cfg, progress=False), tmp_path_factory.mktemp("data"))
+    return data_files.save(ds.generate(cfg, progress=False), tmp_path_factory.mktemp("data"))
 
 
-def _meta(data: ds.OperatorData, record: dict) -> dict:
+def _meta(data: data_files.OperatorData, record: dict) -> dict:
     dc = data.config
     return {
         "system": dc["system"],
@@ -64,7 +65,7 @@ def tiny_models(tiny_data: list[Path], tmp_path_factory: pytest.TempPathFactory)
     for kind, opts in (("fno", {"width": 8, "layers": 2}), ("deeponet_compact", {"width": 32})):
         paths = []
         for path in tiny_data:
-            data = ds.load(path)
+            data = data_files.load(path)
             model, record = train(
                 data,
                 TrainConfig(kind=kind, epochs=4, batch=32, lr=3e-3, threads=1, model=opts),
@@ -79,7 +80,7 @@ def tiny_models(tiny_data: list[Path], tmp_path_factory: pytest.TempPathFactory)
 
 
 def test_dataset_targets_are_the_exact_predictor(tiny_data: list[Path]) -> None:
-    p1, p2 = ds.load(tiny_data[0]), ds.load(tiny_data[1])
+    p1, p2 = data_files.load(tiny_data[0]), data_files.load(tiny_data[1])
     assert p1.fields.shape[1:] == (33, 2) and p2.fields.shape[1:] == (33, 3)  # U_2 + cos/sin 3t
     cfg = ds.DatasetConfig(trajectories=6, T=1.5, seed=3)
     rng = np.random.default_rng(cfg.seed)
@@ -106,7 +107,7 @@ def test_loss_falls_and_reload_is_exact(tiny_models: dict, tiny_data: list[Path]
     for (kind, i), record in tiny_models["records"].items():
         losses = [e["train_mse"] for e in record["epochs"]]
         assert losses[-1] < 0.5 * losses[0], (kind, i, losses)
-    data = Tensors.of(ds.load(tiny_data[1]))
+    data = Tensors.of(data_files.load(tiny_data[1]))
     for kind in ("fno", "deeponet_compact"):
         path = tiny_models["paths"][kind][1]
         raw = torch.load(path, weights_only=True)
@@ -228,7 +229,7 @@ def test_cli_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str
 def test_fine_tune_from_checkpoint_with_early_weighting(
     tiny_models: dict, tiny_data: list[Path]
 ) -> None:
-    data = ds.load(tiny_data[0])
+    data = data_files.load(tiny_data[0])
     init = tiny_models["paths"]["deeponet_compact"][0]
     before, _ = load_checkpoint(init)
     cfg = TrainConfig(
@@ -265,10 +266,10 @@ def test_on_policy_dataset_pairs_the_networks_loop_with_exact_targets(
         rollout_models=str(folder),
     )
     p1, p2 = (
-        ds.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={})
+        data_files.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={})
         for part in ds.generate(cfg, progress=False)
     )
-    base = ds.load(tiny_data[0])
+    base = data_files.load(tiny_data[0])
     assert len(p1) == len(base)  # same seeds: same loops, steps and split, other commands
     np.testing.assert_array_equal(p1.split, base.split)
     assert not np.allclose(p1.fields[base.step > 300], base.fields[base.step > 300], atol=1e-3)
@@ -341,11 +342,11 @@ def test_training_on_several_files(tiny_data: list[Path], tmp_path: Path) -> Non
     )
     assert proc.returncode == 0, proc.stderr
     _, ck = load_checkpoint(out)
-    base = len(ds.load(tiny_data[0]))
+    base = len(data_files.load(tiny_data[0]))
     assert ck["data"]["size"] == 2 * base and len(ck["training"]["errors_by_data"]) == 2
     assert ck["config"]["head"] == "integral"
     with pytest.raises(ConfigError, match="predictor_index"):
-        ds.concatenate([ds.load(p) for p in tiny_data], [str(p) for p in tiny_data])
+        data_files.concatenate([data_files.load(p) for p in tiny_data], [str(p) for p in tiny_data])
 
 
 def test_on_policy_loops_fall_back_to_one_process(tiny_models: dict, tmp_path: Path) -> None:

@@ -10,6 +10,7 @@ from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural import dataset as ds
 from delay_comp_ros.core.neural import grids
 from delay_comp_ros.core.neural.checkpoint import load_checkpoint
+from delay_comp_ros.core.neural.pairs import assemble
 from delay_comp_ros.core.neural.predictor import NeuralPredictor, default_model_paths
 from delay_comp_ros.core.registry import make_controller, make_system
 
@@ -75,7 +76,7 @@ def test_dataset_and_predictor_average_alike() -> None:
     xs = 1.0 + 0.01 * rng.standard_normal((1, 1001, 3))
     us = rng.standard_normal((1, 1000, 2))
     step = np.array([650, 900])
-    parts = ds._assemble(
+    parts = assemble(
         cfg, system, controller, delays, xs, us, np.zeros(2, np.int64), step, np.zeros(1, np.int8)
     )
     pred = _shipped("deeponet_compact", "average")
@@ -84,7 +85,7 @@ def test_dataset_and_predictor_average_alike() -> None:
         for i in range(2):
             got = parts[i]["fields"][r]
             np.testing.assert_allclose(got, pred.fields(i, k * 1e-3, hist)[0], atol=1e-6)
-    point = ds._assemble(
+    point = assemble(
         ds.DatasetConfig(trajectories=1, T=1.0),
         system,
         controller,

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from delay_comp_ros.core.neural import data_files
 from delay_comp_ros.core.neural import dataset as ds
 from delay_comp_ros.core.neural.checkpoint import load_checkpoint
 from delay_comp_ros.core.neural.models import DeepONetPaper, FNO1d
@@ -27,7 +28,9 @@ def check_sample(resampling: str) -> tuple[Tensors, ...]:
         trajectories=3, T=10.0, sample_fraction=0.02, seed=2024, input_resampling=resampling
     )
     return tuple(
-        Tensors.of(ds.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={}))
+        Tensors.of(
+            data_files.OperatorData(**{k: v for k, v in part.items() if k != "config"}, config={})
+        )
         for part in ds.generate(check, progress=False)
     )
 

@@ -200,6 +200,7 @@ def test_events_text_and_config_validation() -> None:
 
 def train_tiny_fno(out: Path) -> list[Path]:
     """FNO checkpoints for P_1, P_2 trained on 4 closed loops of 1.5 s from (1, 1, 1) +/- 0.2."""
+    from delay_comp_ros.core.neural import data_files
     from delay_comp_ros.core.neural import dataset as ds
     from delay_comp_ros.core.neural.checkpoint import save_checkpoint
     from delay_comp_ros.core.neural.train import TrainConfig, ranges, train
@@ -208,8 +209,8 @@ def train_tiny_fno(out: Path) -> list[Path]:
         trajectories=4, T=1.5, sample_fraction=0.1, nx=17, seed=5, split=(0.5, 0.25, 0.25)
     )
     paths = []
-    for path in ds.save(ds.generate(cfg, progress=False), out / "data"):
-        data = ds.load(path)
+    for path in data_files.save(ds.generate(cfg, progress=False), out / "data"):
+        data = data_files.load(path)
         model, record = train(
             data,
             TrainConfig(kind="fno", epochs=2, lr=3e-3, threads=1, model={"width": 8, "layers": 2}),

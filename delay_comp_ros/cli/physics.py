@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 import time
 from pathlib import Path
 
 from delay_comp_ros.cli.plant import add_plant_arguments, options_from_args
+from delay_comp_ros.cli.provenance import command_line
 from delay_comp_ros.cli.simulate import (
     add_reference_arguments,
     add_scenario_arguments,
@@ -132,9 +131,8 @@ def run_physics(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - start
     print(f"wall time {wall:.1f} s")
     if args.out is not None:
-        command = "delay-comp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         meta = {
-            "command": command,
+            "command": command_line(),
             "wall_s": wall,
             "scenario": scenario.to_dict(),
             "physics": options.__dict__,

@@ -10,7 +10,7 @@ from typing import Any
 
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural.checkpoint import save_checkpoint
-from delay_comp_ros.core.neural.dataset import OperatorData, concatenate, load
+from delay_comp_ros.core.neural.data_files import OperatorData, concatenate, load
 from delay_comp_ros.core.neural.models import OperatorModel
 from delay_comp_ros.core.neural.train import Tensors, TrainConfig, evaluate, ranges, train
 
@@ -93,18 +93,16 @@ def fit(
     cfg: TrainConfig,
     out: str | Path,
     progress: bool = True,
-    command: str | None = None,
+    command: str = "",
     log: Callable[[str], None] | None = None,
 ) -> Fitted:
     """Train on the files (one predictor's, each keeping its split) and save the checkpoint to
-    out; ``command`` replaces the running command line in the training record."""
+    out; ``command`` is the command line recorded in the training record."""
     cfg.validate()
     paths = [str(p) for p in data_paths]
     files = [load(path) for path in paths]
     data = concatenate(files, paths)
-    model, record = train(data, cfg, progress=progress, log=log)
-    if command is not None:
-        record["command"] = command
+    model, record = train(data, cfg, progress=progress, log=log, command=command)
     if len(files) > 1:
         record["errors_by_data"] = errors_by_data(model, files, paths)
     meta = checkpoint_meta(data, paths, record)

@@ -3,14 +3,14 @@
 The loops are closed by the exact predictor with the unicycle's guided controller on seeded
 references: figure-eights and circles of random size, speed, centre and phase (the robot
 starts near the reference's pose at t = 0, perturbed), and goals up to 3 m away with any
-heading. The operator samples are the dataset's (``dataset._assemble``: the exact cascade
+heading. The operator samples are the dataset's (``pairs.assemble``: the exact cascade
 re-run from each sampled X_k); every state of a sample, its Q and its target on the grid, is
 then moved into the frame of X_k (``System.to_frame``), so P_1 always starts at the identity.
 With ``reference_channels`` the fields of P_i (i >= 2) end with the loop's reference at the
 window's grid times in X_k's frame (``invariance.reference_channels``, the channels the runtime
 ``FramedController`` builds), and the config records ``reference_features``. Every file also
 keeps X_k in the odometry frame (``x_k``), from which the channels can be rebuilt.
-The files have the format of ``dataset`` (``p{i}.npz``) with ``frame: true`` in their config.
+The files have the format of ``data_files`` (``p{i}.npz``) with ``frame: true`` in their config.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from delay_comp_ros.core import references as refs
 from delay_comp_ros.core.controllers import GuidedController
@@ -32,10 +31,12 @@ from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.invariance import N_REFERENCE, reference_channels, reference_params
 from delay_comp_ros.core.neural import dataset
+from delay_comp_ros.core.neural.data_files import save
+from delay_comp_ros.core.neural.pairs import assemble, split_trajectories
 from delay_comp_ros.core.registry import make_system
 from delay_comp_ros.core.simulate import simulate_batch
+from delay_comp_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 KINDS = ("figure8", "circle", "goal")
 
 
@@ -146,7 +147,7 @@ def generate(cfg: FrameDatasetConfig, log: Any = None) -> list[dict[str, Any]]:
     loops = references(cfg, rng)
     n_steps = round(cfg.T / cfg.dt)
     per = max(1, round(cfg.sample_fraction * n_steps))
-    split_of = dataset._split_trajectories(len(loops), cfg.split, rng)
+    split_of = split_trajectories(len(loops), cfg.split, rng)
     base = dataset.DatasetConfig(
         controller="guided",
         delays=tuple(cfg.delays),
@@ -170,7 +171,7 @@ def generate(cfg: FrameDatasetConfig, log: Any = None) -> list[dict[str, Any]]:
         if not np.isfinite(res.x).all():
             raise ConfigError(f"frame dataset: loop {b} ({ref.label}) is not finite")
         step = np.sort(rng.choice(n_steps, per, replace=False))
-        parts = dataset._assemble(
+        parts = assemble(
             base,
             system,
             controller,
@@ -204,11 +205,12 @@ def generate(cfg: FrameDatasetConfig, log: Any = None) -> list[dict[str, Any]]:
 
 
 def generate_and_save(
-    cfg: FrameDatasetConfig, out_dir: str | Path, log: Any = None
+    cfg: FrameDatasetConfig, out_dir: str | Path, command: str, log: Any = None
 ) -> tuple[list[Path], float]:
-    """Generate, save (``dataset.save``); the files and the wall time in seconds."""
+    """Generate, save (``data_files.save``, ``command`` recorded in every file's config); the
+    files and the wall time in seconds."""
     start = time.perf_counter()
     parts = generate(cfg, log)
     wall = time.perf_counter() - start
-    extra = {"wall_time_s": round(wall, 2), "command": dataset.command_line()}
-    return dataset.save(parts, out_dir, extra), wall
+    extra = {"wall_time_s": round(wall, 2), "command": command}
+    return save(parts, out_dir, extra), wall

@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 
 from delay_comp_ros.core.errors import ConfigError
-from delay_comp_ros.core.neural.dataset import OperatorData, command_line
+from delay_comp_ros.core.neural.data_files import OperatorData
 from delay_comp_ros.core.neural.device import resolve_device
 from delay_comp_ros.core.neural.models import KINDS, FNO1d, OperatorModel, build_model, widen_fields
 
@@ -189,8 +189,10 @@ def train(
     cfg: TrainConfig,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
+    command: str = "",
 ) -> tuple[OperatorModel, dict[str, Any]]:
-    """Train on data's train split, select on val; returns the best model and the record."""
+    """Train on data's train split, select on val; returns the best model and the record
+    (``command``: the command line recorded in it)."""
     cfg.validate()
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
@@ -292,7 +294,7 @@ def train(
         "wall_time_s": wall,
         "errors": errors,
         "samples": {"train": len(tr), "val": len(va), "test": len(te)},
-        "command": command_line(),
+        "command": command,
         "torch": str(torch.__version__),
         "device": record_device,
     }
