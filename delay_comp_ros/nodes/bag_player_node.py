@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from delay_comp_ros.conventions import CLOCK_TOPIC, NS, ODOM_TOPIC
-from delay_comp_ros.nodes.logger_node import LoggerError, import_msg_class, parse_topic_entry
+from delay_comp_ros.nodes.logger_config import LoggerError, import_msg_class, parse_topic_entry
 from delay_comp_ros.nodes.params import (
     STARTUP_TIMEOUT_PARAM,
     SUMMARY_FILE_PARAM,
@@ -34,7 +34,7 @@ from delay_comp_ros.nodes.params import (
 )
 from delay_comp_ros.nodes.spin import run_node
 from delay_comp_ros.nodes.summary import write_summary
-from delay_comp_ros.recording.run import bag_topics
+from delay_comp_ros.recording.messages import bag_topics
 from delay_comp_ros.recording.storage import BagError, jazzy_typestore
 
 #: the bag player's parameters

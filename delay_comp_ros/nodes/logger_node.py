@@ -15,14 +15,10 @@ the topics and their publisher counts, then ``stopped``, with the message counts
 
 from __future__ import annotations
 
-import importlib
-import shutil
 import signal
 import sys
 import time
 from collections.abc import Callable
-from datetime import UTC, datetime
-from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -30,124 +26,23 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from delay_comp_ros.conventions import (
-    APPLIED_TOPIC,
-    CLOCK_TOPIC,
-    CMD_TOPIC,
-    DIAGNOSTICS_TOPIC,
-    FOLLOWED_TOPIC,
-    GOAL_TOPIC,
-    ODOM_TOPIC,
-    REFERENCE_PATH_TOPIC,
-    STATUS_TOPIC,
-    prediction_topic,
+from delay_comp_ros.nodes.logger_config import (
+    EXIT_CONFIG,
+    EXIT_WRITE,
+    LoggerError,
+    bag_path,
+    check_free,
+    import_msg_class,
+    logger_params,
+    make_qos,
+    parse_topic_entry,
 )
-from delay_comp_ros.nodes.params import (
-    SUMMARY_FILE_PARAM,
-    NodeConfigError,
-    Param,
-    declare_all,
-    declare_system,
-)
+from delay_comp_ros.nodes.params import NodeConfigError, declare_all, declare_system
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.recording.storage import BagError
 from delay_comp_ros.recording.writer import BagRecorder
-
-EXIT_CONFIG, EXIT_WRITE = 2, 1
-RELIABILITY = ("reliable", "best_effort")
-
-
-def default_topics(m: int) -> list[str]:
-    """The stack's topics for m inputs: 'name:type', or 'name' where the type varies."""
-    return [
-        f"{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock",
-        f"{ODOM_TOPIC}:nav_msgs/msg/Odometry",
-        CMD_TOPIC,  # Twist or TwistStamped (the simulator's use_stamped_cmd)
-        f"{APPLIED_TOPIC}:geometry_msgs/msg/TwistStamped",
-        *(f"{prediction_topic(i)}:nav_msgs/msg/Odometry" for i in range(m)),
-        f"{DIAGNOSTICS_TOPIC}:diagnostic_msgs/msg/DiagnosticArray",
-        f"{STATUS_TOPIC}:std_msgs/msg/Float64MultiArray",
-        f"{GOAL_TOPIC}:geometry_msgs/msg/PoseStamped",
-        f"{REFERENCE_PATH_TOPIC}:nav_msgs/msg/Path",
-        f"{FOLLOWED_TOPIC}:nav_msgs/msg/Path",
-    ]
-
-
-def logger_params(m: int) -> tuple[Param, ...]:
-    """The logger's parameters (after ``system``) for a system of m inputs."""
-    return (
-        Param("output_dir", "runs/bags", "folder that receives one bag folder per run"),
-        Param("bag_name", "", "bag folder name; empty: UTC time stamp"),
-        Param(
-            "topics",
-            default_topics(m),
-            "topics to record: 'name' (type discovered from the graph) or 'name:pkg/msg/Type'",
-        ),
-        Param("flush_period", 1.0, "seconds between flushes to disk", float_range=(0.01, 60.0)),
-        Param("fsync", True, "fsync the bag file at every flush"),
-        Param(
-            "min_free_mb",
-            10.0,
-            "refuse to start with less free space in output_dir (MB)",
-            float_range=(0.0, 1e7),
-        ),
-        Param("qos_depth", 10000, "subscription history depth", int_range=(1, 1000000)),
-        Param("reliability", "reliable", "subscription reliability", choices=RELIABILITY),
-        Param(
-            "poll_period",
-            0.01,
-            "seconds between takes of the queued messages",
-            float_range=(0.0005, 1.0),
-        ),
-        Param(
-            "discovery_period",
-            0.1,
-            "seconds between graph queries for topics of unknown type",
-            float_range=(0.01, 10.0),
-        ),
-        SUMMARY_FILE_PARAM,
-    )
-
-
-class LoggerError(Exception):
-    """A configuration or write error that ends the node with a clear message."""
-
-    def __init__(self, message: str, code: int) -> None:
-        super().__init__(message)
-        self.code = code
-
-
-def parse_topic_entry(entry: str) -> tuple[str, str | None]:
-    """Split 'name' or 'name:pkg/msg/Type' into (name, type or None)."""
-    name, _, msgtype = entry.strip().partition(":")
-    if not name or (msgtype and msgtype.count("/") != 2):
-        msg = f"parameter 'topics': bad entry {entry!r}; expected 'name' or 'name:pkg/msg/Type'"
-        raise LoggerError(msg, EXIT_CONFIG)
-    return name, msgtype or None
-
-
-def import_msg_class(msgtype: str) -> Any:
-    """The Python class of 'pkg/msg/Type'."""
-    pkg, sub, name = msgtype.split("/")
-    try:
-        return getattr(importlib.import_module(f"{pkg}.{sub}"), name)
-    except (ImportError, AttributeError) as err:
-        msg = f"message type {msgtype!r} cannot be imported: {err}"
-        raise LoggerError(msg, EXIT_CONFIG) from err
-
-
-def _check_free(folder: Path, min_mb: float) -> None:
-    """LoggerError when ``folder`` has less than ``min_mb`` MB free."""
-    free_mb = shutil.disk_usage(folder).free / 1e6
-    if free_mb < min_mb:
-        msg = (
-            f"parameter 'output_dir': {str(folder)!r} has {free_mb:.1f} MB free, less than "
-            f"min_free_mb = {min_mb:g}"
-        )
-        raise LoggerError(msg, EXIT_CONFIG)
 
 
 class _PolledGroup(CallbackGroup):
@@ -175,9 +70,9 @@ class LoggerNode(Node):
         self.flush_period = float(p["flush_period"])
         self._pending = self._topics(p["topics"])
         self.topics = list(self._pending)
-        self.qos = self._make_qos(int(p["qos_depth"]), str(p["reliability"]))
-        self.path = self._bag_path(str(p["output_dir"]), str(p["bag_name"]))
-        _check_free(self.path.parent, float(p["min_free_mb"]))
+        self.qos = make_qos(int(p["qos_depth"]), str(p["reliability"]))
+        self.path = bag_path(str(p["output_dir"]), str(p["bag_name"]))
+        check_free(self.path.parent, float(p["min_free_mb"]))
         try:
             self.recorder = BagRecorder(self.path, fsync=bool(p["fsync"]))
             self.recorder.annotate("system", str(self.get_parameter("system").value))
@@ -191,7 +86,7 @@ class LoggerNode(Node):
         self.poll_period = float(p["poll_period"])
         self.discovery_period = float(p["discovery_period"])
         try:
-            self._resolve()
+            self.resolve()
         except LoggerError:
             self.recorder.close()
             raise
@@ -230,38 +125,7 @@ class LoggerNode(Node):
             out[full] = msgtype
         return out
 
-    @staticmethod
-    def _make_qos(depth: int, reliability: str) -> QoSProfile:
-        policies = {
-            "reliable": ReliabilityPolicy.RELIABLE,
-            "best_effort": ReliabilityPolicy.BEST_EFFORT,
-        }
-        if reliability not in policies:
-            msg = f"parameter 'reliability': {reliability!r}; accepted: 'reliable', 'best_effort'"
-            raise LoggerError(msg, EXIT_CONFIG)
-        return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=depth,
-            reliability=policies[reliability],
-            durability=DurabilityPolicy.VOLATILE,
-        )
-
-    @staticmethod
-    def _bag_path(output_dir: str, bag_name: str) -> Path:
-        base = Path(output_dir).expanduser()
-        if not bag_name:
-            bag_name = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%fZ")
-        if "/" in bag_name:
-            msg = f"parameter 'bag_name': {bag_name!r} must not contain '/'"
-            raise LoggerError(msg, EXIT_CONFIG)
-        try:
-            base.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            msg = f"parameter 'output_dir': cannot create {str(base)!r}: {err.strerror or err}"
-            raise LoggerError(msg, EXIT_CONFIG) from err
-        return base / bag_name
-
-    def _resolve(self) -> None:
+    def resolve(self) -> None:
         """Subscribe to every pending topic whose type is configured or now visible in the graph."""
         if not self._pending:
             return
@@ -317,7 +181,8 @@ class LoggerNode(Node):
             while (taken := handle.take_message(cls, True)) is not None:
                 write(conn, taken[1]["received_timestamp"], taken[0])
 
-    def _guarded(self, func: Callable[..., Any], *args: Any) -> None:
+    def guarded(self, func: Callable[..., Any], *args: Any) -> None:
+        """Call func(*args) unless an error is recorded; a BagError is recorded (exit 1)."""
         if self.error is not None:
             return
         try:
@@ -325,9 +190,10 @@ class LoggerNode(Node):
         except BagError as err:
             self.error = LoggerError(str(err), EXIT_WRITE)
 
-    def _on_flush(self) -> None:
+    def flush(self) -> None:
+        """Flush the bag to disk (guarded)."""
         n = self.recorder.flushed
-        self._guarded(self.recorder.flush)
+        self.guarded(self.recorder.flush)
         if self.recorder.flushed != n:
             self.get_logger().debug(f"flushed {self.recorder.flushed} messages")
 
@@ -361,13 +227,13 @@ def run(node: LoggerNode, executor: SingleThreadedExecutor, stop: _Stop) -> None
     now = time.monotonic()
     next_flush, next_graph, next_spin = now + node.flush_period, now, now
     while rclpy.ok() and not stop.signum and node.error is None:
-        node._guarded(node.poll)
+        node.guarded(node.poll)
         now = time.monotonic()
         if now >= next_flush:
-            node._on_flush()
+            node.flush()
             next_flush = max(next_flush + node.flush_period, now)
         if now >= next_graph:
-            node._resolve()
+            node.resolve()
             node.report_matches()
             next_graph = now + node.discovery_period
         if now >= next_spin:
@@ -381,7 +247,7 @@ def _drain(node: LoggerNode, quiet_s: float = 0.5, limit_s: float = 5.0) -> None
     end = time.monotonic() + limit_s
     last, since = node.recorder.written, time.monotonic()
     while time.monotonic() < end and time.monotonic() - since < quiet_s and node.error is None:
-        node._guarded(node.poll)
+        node.guarded(node.poll)
         if node.recorder.written != last:
             last, since = node.recorder.written, time.monotonic()
         time.sleep(0.01)

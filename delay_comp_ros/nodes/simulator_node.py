@@ -38,7 +38,6 @@ subscribers receive the last messages.
 
 from __future__ import annotations
 
-import heapq
 import math
 import time
 from collections import deque
@@ -49,8 +48,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -63,112 +60,28 @@ from delay_comp_ros.conventions import (
     ODOM_TOPIC,
     dt_to_ns,
 )
-from delay_comp_ros.core import defaults
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.stamp_queue import StampQueue
-from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.types import step_of_ns
 from delay_comp_ros.nodes.cdr import ClockWriter, TwistWriter, parse_twist_cdr
 from delay_comp_ros.nodes.convert import OdometryWriter
+from delay_comp_ros.nodes.link import DelayLink
 from delay_comp_ros.nodes.params import (
-    BASE_FRAME_PARAM,
-    DIAGNOSTICS_PERIOD_PARAM,
-    DT_PARAM,
-    ODOM_FRAME_PARAM,
-    STARTUP_TIMEOUT_PARAM,
-    SUMMARY_FILE_PARAM,
-    USE_STAMPED_PARAM,
     NodeConfigError,
-    Param,
     config_call,
     declare_all,
     declare_system,
-    delays_param,
-    initial_history_param,
     on_change,
 )
-from delay_comp_ros.nodes.physics_params import PLANT_PARAMS, physics_options
-from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SubscriptionWaiter, run_node
+from delay_comp_ros.nodes.physics_params import physics_options
+from delay_comp_ros.nodes.simulator_episode import Episode
+from delay_comp_ros.nodes.simulator_params import simulator_params
+from delay_comp_ros.nodes.spin import run_node
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.validation import warn_unknown_parameters
 from delay_comp_ros.physics.plants import make_plant
 
-MODES = ("lockstep", "realtime")
-HOLD_POLICIES = ("hold_last", "zero")
 QOS_DEPTH = 1000
-LINGER_S = 0.3
-#: at the end, the longest wait for the readers' acknowledgements, all publishers together (s)
-ACKED_TIMEOUT_S = 3.0
-
-
-def simulator_params(system: System) -> tuple[Param, ...]:
-    """The simulator's parameters (after ``system``) for a system."""
-    return (
-        Param("mode", "lockstep", "stepping", choices=MODES),
-        DT_PARAM,
-        delays_param(system),
-        Param("T", defaults.T, "episode length, s (0: no end)", float_range=(0.0, 1e9)),
-        Param("x0", list(system.default_x0), "initial state", size=system.n),
-        initial_history_param(system, "commands applied before the first"),
-        Param(
-            "noise",
-            0.0,
-            "uniform disturbance amplitude on dX/dt (0 = off)",
-            float_range=(0.0, 1e3),
-        ),
-        Param("seed", 0, "disturbance (and link jitter) seed", int_range=(0, 2**31 - 1)),
-        Param(
-            "odom_rate",
-            0.0,
-            "odometry rate, Hz (0: every step)",
-            float_range=(0.0, 1e6),
-        ),
-        Param(
-            "odom_latency",
-            0.0,
-            "s from an odometry sample to its publication (rounded to steps)",
-            float_range=(0.0, 3600.0),
-        ),
-        Param(
-            "link_delay",
-            0.0,
-            "realtime: wall s each received command is held back",
-            float_range=(0.0, 3600.0),
-        ),
-        Param(
-            "link_jitter",
-            0.0,
-            "realtime: extra hold-back |U(-j, j)| s per command (seeded)",
-            float_range=(0.0, 3600.0),
-        ),
-        USE_STAMPED_PARAM,
-        ODOM_FRAME_PARAM,
-        BASE_FRAME_PARAM,
-        Param(
-            "lockstep_timeout",
-            1.0,
-            "lockstep: wall seconds to wait for the command of a step",
-            float_range=(1e-4, 3600.0),
-            read_only=False,
-        ),
-        Param(
-            "hold_policy",
-            "hold_last",
-            "command used on a lockstep miss or a rejected command",
-            choices=HOLD_POLICIES,
-            read_only=False,
-        ),
-        Param(
-            "wait_for_subscribers",
-            1,
-            "odom subscribers (and a cmd_vel publisher) to wait for before step 0",
-            int_range=(0, 100),
-        ),
-        STARTUP_TIMEOUT_PARAM,
-        Param("publish_clock", True, "publish /clock (sim time = k dt)"),
-        DIAGNOSTICS_PERIOD_PARAM,
-        SUMMARY_FILE_PARAM,
-        *PLANT_PARAMS,
-    )
 
 
 class SimulatorNode(Node):
@@ -207,17 +120,17 @@ class SimulatorNode(Node):
         self._odom_period = 1.0 / (self.odom_rate * self.delays.dt) if self.odom_rate else 1.0
         self._odom_samples = 0
         self._odom_queue: deque[tuple[int, bytes]] = deque()
-        # (release wall time, seq, (stamp ns, command)): commands held back by the link
-        self._link: list[tuple[float, int, tuple[int, tuple[float, ...]]]] = []
-        self._link_seq = 0
-        self._link_rng = np.random.default_rng(self.seed)
+        # (stamp ns, command): the commands held back by the link (realtime only)
+        self.link: DelayLink[tuple[int, tuple[float, ...]]] = DelayLink(
+            self.link_delay, self.link_jitter, self.seed
+        )
         self._applied_prev = np.zeros(m)
         self._make_io()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._start_wall = time.monotonic()
         self._ticks = 0
         self._diag_timer = self.create_timer(
-            self.diagnostics_period, self._publish_diagnostics, clock=steady
+            self.diagnostics_period, self.publish_diagnostics, clock=steady
         )
         warn_unknown_parameters(self)
         self._missed_ticks = 0
@@ -271,7 +184,7 @@ class SimulatorNode(Node):
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         cmd_type = TwistStamped if self.use_stamped else Twist
-        self.cmd_sub = self.create_subscription(cmd_type, CMD_TOPIC, self._on_cmd, qos, raw=True)
+        self.cmd_sub = self.create_subscription(cmd_type, CMD_TOPIC, self.on_cmd, qos, raw=True)
         self._odom = OdometryWriter(self.odom_frame, self.base_frame)
         self._applied_cdr = TwistWriter(self.system.m, True, self.base_frame)  # CDR, per step
         self._clock_cdr = ClockWriter()
@@ -279,23 +192,19 @@ class SimulatorNode(Node):
     @property
     def link_active(self) -> bool:
         """Whether received commands are held back by the link (realtime only)."""
-        return self.mode == "realtime" and (self.link_delay > 0.0 or self.link_jitter > 0.0)
+        return self.mode == "realtime" and self.link.enabled
 
-    def _on_cmd(self, msg: bytes) -> None:
+    def on_cmd(self, msg: bytes) -> None:
         """A cmd_vel message (CDR bytes): to the plant, or held back by the link."""
         cmd = parse_twist_cdr(msg, self.system.m, self.use_stamped)
         if self.link_active:
-            hold = self.link_delay + abs(self._link_rng.uniform(-1.0, 1.0)) * self.link_jitter
-            self._link_seq += 1
-            heapq.heappush(self._link, (time.monotonic() + hold, self._link_seq, cmd))
+            self.link.hold(cmd)
             return
         self._take_cmd(*cmd)
 
     def release_link(self, now: float) -> float | None:
         """Hand the commands whose link hold-back has passed to the plant; the next release."""
-        while self._link and self._link[0][0] <= now:
-            self._take_cmd(*heapq.heappop(self._link)[2])
-        return self._link[0][0] if self._link else None
+        return self.link.release(now, lambda cmd: self._take_cmd(*cmd))
 
     def _take_cmd(self, ns: int, cmd: tuple[float, ...]) -> None:
         """A command u stamped ns (TwistStamped; 0 for Twist) reaches the plant."""
@@ -308,9 +217,9 @@ class SimulatorNode(Node):
         u = self._incoming
         u[:] = cmd
         if self.stamp_queue is not None:
-            if self.stamp_queue.receive((ns + self.dt_ns // 2) // self.dt_ns, u):
+            if self.stamp_queue.receive(step_of_ns(ns, self.dt_ns), u):
                 self.counters["too_late"] += 1
-        elif self.use_stamped and (ns + self.dt_ns // 2) // self.dt_ns < self.plant.k:
+        elif self.use_stamped and step_of_ns(ns, self.dt_ns) < self.plant.k:
             self.counters["stale"] += 1
             return
         self.counters["commands"] += 1
@@ -356,6 +265,21 @@ class SimulatorNode(Node):
         self.applied_pub.publish(self._applied_cdr.write(applied.tolist(), k * self.dt_ns))
 
     # -- realtime ----------------------------------------------------------------------------
+    def start_ticks(self) -> float:
+        """Start counting realtime ticks from now (monotonic clock); returns now."""
+        self._start_wall = time.monotonic()
+        self._ticks = 0
+        return self._start_wall
+
+    @property
+    def missed_ticks(self) -> int:
+        """Realtime ticks that started more than dt late, or that a stall skipped."""
+        return self._missed_ticks
+
+    def count_missed(self, n: int) -> None:
+        """Count n ticks skipped by a stall (the schedule restarted from now)."""
+        self._missed_ticks += n
+
     def realtime_tick(self, lateness: float) -> None:
         """One wall-clock tick: step with the latest command; lateness in s past its due time."""
         self._ticks += 1
@@ -377,7 +301,8 @@ class SimulatorNode(Node):
         return self._rtt_sum / n * 1e3, self._rtt_max * 1e3
 
     # -- diagnostics -------------------------------------------------------------------------
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self) -> None:
+        """Publish /diagnostics (counters, rates); the summary file while running."""
         status = DiagnosticStatus(name="simulator_node: plant", hardware_id=self.get_name())
         c = self.counters
         problems = c["misses"] + c["rejected"]
@@ -414,6 +339,7 @@ class SimulatorNode(Node):
 
     # -- start-up ----------------------------------------------------------------------------
     def peers_ready(self) -> bool:
+        """Whether the odom subscribers and a cmd_vel publisher awaited at start-up are there."""
         need = self.wait_for_subscribers
         return need == 0 or (
             self.odom_pub.get_subscription_count() >= need
@@ -421,160 +347,10 @@ class SimulatorNode(Node):
         )
 
 
-def _wait_acked(node: SimulatorNode, seconds: float) -> None:
-    """Wait, at most ``seconds`` in all, until every reliable reader (a lagging logger too) has
-    acknowledged every odometry, applied-command and /clock sample: exiting earlier loses them.
-    A reader that died without leaving (SIGKILL) never answers: hence the bound."""
-    end = time.monotonic() + seconds
-    for pub in (node.odom_pub, node.applied_pub, node.clock_pub):
-        left = max(0.0, end - time.monotonic())
-        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-            node.get_logger().warning(
-                f"{pub.topic_name}: not every sample acknowledged within {seconds:g} s at the end"
-            )
-            return
-
-
-def _linger(executor: Any, seconds: float) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.02)
-
-
-def _wait_for_peers(node: SimulatorNode, executor: Any) -> bool:
-    deadline = time.monotonic() + node.startup_timeout
-    while not node.peers_ready():
-        if time.monotonic() > deadline:
-            node.get_logger().error(
-                f"startup: {node.odom_pub.get_subscription_count()} odom subscribers and "
-                f"{node.cmd_sub.get_publisher_count()} cmd_vel publishers after "
-                f"{node.startup_timeout:g} s (waiting for {node.wait_for_subscribers}); giving up"
-            )
-            node.exit_code = EXIT_RUNTIME
-            return False
-        executor.spin_once(timeout_sec=0.02)
-    _linger(executor, 0.2 if node.wait_for_subscribers else 0.0)
-    return True
-
-
 def spin(node: Node) -> None:
     """Run the episode in the node's mode, then return (the node exits)."""
     assert isinstance(node, SimulatorNode)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        if not _wait_for_peers(node, executor):
-            return
-        node.get_logger().info(
-            f"simulator_node ready: {node.mode}, dt={node.delays.dt:g} s, "
-            f"delays={list(node.delays.seconds)} s, T={node.T:g} s, x0={node.x0.tolist()}"
-        )
-        node.write_summary("ready")
-        if node.mode == "lockstep" and (node.link_delay > 0.0 or node.link_jitter > 0.0):
-            node.get_logger().warn("link_delay / link_jitter act in realtime only; ignored")
-        start = time.monotonic()
-        node.publish_state()
-        if node.mode == "lockstep":
-            _lockstep(node, executor)
-        else:
-            _realtime(node, executor)
-            node.counters["missed_ticks"] = node._missed_ticks
-        wall = time.monotonic() - start
-        rtt = node.round_trip_ms()
-        final_norm = float(np.linalg.norm(node.plant.x))
-        node.get_logger().info(
-            f"episode done: {node.plant.k} steps in {wall:.3f} s wall "
-            f"({node.plant.k / max(wall, 1e-9):.0f} steps/s, cpu {time.process_time():.3f} s), "
-            f"counters {node.counters}, round trip mean {rtt[0]:.3f} ms max {rtt[1]:.1f} ms, "
-            f"final |X| = {final_norm:.6g}"
-        )
-        node.write_summary(
-            "done",
-            steps=node.plant.k,
-            wall_s=wall,
-            steps_per_s=node.plant.k / max(wall, 1e-9),
-            counters=dict(node.counters),
-            round_trip_ms_mean=rtt[0],
-            round_trip_ms_max=rtt[1],
-            final_norm=final_norm,
-        )
-        node._publish_diagnostics()
-        _linger(executor, LINGER_S)
-        _wait_acked(node, ACKED_TIMEOUT_S)
-    finally:
-        executor.remove_node(node)
-        executor.shutdown()
-
-
-def _realtime(node: SimulatorNode, executor: Any) -> None:
-    """Tick every dt of wall time (monotonic clock); commands are taken between ticks. A tick
-    that falls due while the loop is busy runs at once (counted as missed when more than dt
-    late); after a stall of over a second the schedule restarts from now."""
-    waiter = SubscriptionWaiter(node, node.cmd_sub, executor)
-    period = node.delays.dt
-    node._start_wall = due = time.monotonic()
-    node._ticks = 0
-    due += period
-    try:
-        release: float | None = None
-        while not node.done and node.context.ok():
-            now = time.monotonic()
-            if release is not None and now >= release:
-                release = node.release_link(now)
-            if now < due:
-                wake = due if release is None else min(due, release)
-                msg = waiter.take(min(wake - now, 0.01))
-                if msg is not None:
-                    node._on_cmd(msg)
-                    if node.link_active:
-                        release = node._link[0][0]
-                waiter.service()
-                continue
-            # Running behind, the loop ticks without waiting: take what has arrived first, so
-            # that no command waits in (or overflows) the subscription's queue.
-            while (msg := waiter.take(0.0)) is not None:
-                node._on_cmd(msg)
-            if node._link:
-                release = node.release_link(now)
-            node.realtime_tick(now - due)
-            due += period
-            if now - due > 1.0:
-                node._missed_ticks += int((now - due) / period)
-                due = now + period
-    finally:
-        waiter.destroy()
-
-
-def _lockstep(node: SimulatorNode, executor: Any) -> None:
-    waiter = SubscriptionWaiter(node, node.cmd_sub, executor)
-    try:
-        _lockstep_loop(node, waiter)
-    finally:
-        waiter.destroy()
-
-
-def _lockstep_loop(node: SimulatorNode, waiter: SubscriptionWaiter) -> None:
-    while not node.done and node.context.ok():
-        deadline = time.monotonic() + node.lockstep_timeout
-        while not node.cmd_ready:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0.0:
-                node.counters["misses"] += 1
-                node.get_logger().warn(
-                    f"lockstep: no command for step {node.plant.k} within "
-                    f"{node.lockstep_timeout:g} s; {node.hold_policy}",
-                    throttle_duration_sec=1.0,
-                )
-                break
-            msg = waiter.take(min(remaining, 0.01))
-            if msg is not None:
-                node._on_cmd(msg)
-            waiter.service()
-        # Whatever else is queued now answered an earlier step (e.g. a command that came after
-        # a miss): drop it, so that it is not taken as the command of the next step.
-        while waiter.take(0.0) is not None:
-            node.counters["stale"] += 1
-        node.advance(node.cmd_ready)
+    Episode(node).run()
 
 
 def main(args: list[str] | None = None) -> int:

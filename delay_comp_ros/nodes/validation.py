@@ -80,7 +80,7 @@ def check_ros_args(args: Sequence[str]) -> str | None:
 def unknown_parameters(node: Node) -> list[tuple[str, str | None]]:
     """(key, nearest declared name or None) for each override the node does not declare."""
     overrides: dict[str, Any] = getattr(node, "_parameter_overrides", {})
-    declared = {name for name in node._parameters} | IMPLICIT
+    declared = set(node.get_parameters_by_prefix("")) | IMPLICIT
     out = []
     for name in sorted(set(overrides) - declared):
         near = difflib.get_close_matches(name, sorted(declared), n=1, cutoff=0.6)
