@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from delay_comp_ros.cli import run as cli_run
+from delay_comp_ros.cli import run_plan
 from delay_comp_ros.cli.processes import NodeProcess, cleanup_shm, in_state, ros_env, shm_files
 
 NODES = ("logger_node", "predictor_node", "simulator_node")
@@ -55,7 +56,7 @@ def cpu_s(pid: int) -> float:
         return 0.0
 
 
-def make_plan(minutes: float, bag_dir: Path, extra: list[str]) -> cli_run.Plan:
+def make_plan(minutes: float, bag_dir: Path, extra: list[str]) -> run_plan.Plan:
     parser = argparse.ArgumentParser()
     cli_run.register(parser.add_subparsers())
     argv = ["run", "--mode", "realtime", "--T", str(minutes * 60.0), "--bag-dir", str(bag_dir)]
@@ -69,7 +70,7 @@ def make_plan(minutes: float, bag_dir: Path, extra: list[str]) -> cli_run.Plan:
         *extra,
     ):
         argv += ["--param", item]
-    return cli_run.make_plan(parser.parse_args(argv))
+    return run_plan.make_plan(parser.parse_args(argv))
 
 
 def trend_per_minute(t: np.ndarray, y: np.ndarray) -> float:
@@ -154,14 +155,14 @@ def main() -> int:
     print(f"soak: {args.minutes:g} min, logs in {log_dir}, bag in {bag_dir}", flush=True)
     try:
         for exe in ("logger_node", "predictor_node"):
-            cmd = cli_run.node_command(exe, plan, log_dir / f"{exe}.json")
+            cmd = run_plan.node_command(exe, plan, log_dir / f"{exe}.json")
             procs[exe] = NodeProcess(exe, cmd, log_dir / f"{exe}.log", env, log_dir / f"{exe}.json")
         for exe, state in (("logger_node", "recording"), ("predictor_node", "ready")):
             if procs[exe].wait_summary(in_state(state), 120.0) is None:
                 print(f"soak: {exe} did not start\n{procs[exe].tail()}", file=sys.stderr)
                 return 1
         exe = "simulator_node"
-        cmd = cli_run.node_command(exe, plan, log_dir / f"{exe}.json")
+        cmd = run_plan.node_command(exe, plan, log_dir / f"{exe}.json")
         sim = procs[exe] = NodeProcess(
             exe, cmd, log_dir / f"{exe}.log", env, log_dir / f"{exe}.json"
         )

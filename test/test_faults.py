@@ -40,7 +40,7 @@ from test_supervisor import tiny_fno
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.loop import DelayedPlant
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
-from delay_comp_ros.recording.run import iter_messages
+from delay_comp_ros.recording.messages import iter_messages
 
 pytestmark = pytest.mark.ros
 shm_files = getattr(conftest, "shm_files", None) or conftest._shm_files

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from delay_comp_ros.cli import main
-from delay_comp_ros.cli.run import load_config
+from delay_comp_ros.cli.run_plan import load_config
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, simulate
 from delay_comp_ros.recording.identify import identify

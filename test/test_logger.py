@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from delay_comp_ros.recording.messages import iter_messages
 from delay_comp_ros.recording.recover import recover_bag
-from delay_comp_ros.recording.run import iter_messages
 
 pytestmark = pytest.mark.ros
 

@@ -11,8 +11,10 @@ import pytest
 from delay_comp_ros.core.registry import make_system
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, simulate
-from delay_comp_ros.recording.report import signal_names, write_report
-from delay_comp_ros.recording.run import bag_topics, read_run
+from delay_comp_ros.recording.messages import bag_topics
+from delay_comp_ros.recording.report import write_report
+from delay_comp_ros.recording.run import read_run
+from delay_comp_ros.recording.run_figures import signal_names
 from delay_comp_ros.recording.synthetic import write_simulation_bag
 
 

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from conftest import Child
 
-from delay_comp_ros.cli.run import odom_states, read_bag_topics
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
+from delay_comp_ros.recording.messages import odom_states, read_bag_topics
 
 pytestmark = pytest.mark.ros
 DELAY_COMP = [sys.executable, "-m", "delay_comp_ros.cli"]

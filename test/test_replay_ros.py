@@ -191,7 +191,7 @@ def test_player_drives_a_predictor_to_the_original_commands(
     finally:
         stack.stop_all()
     original = read_run(live_bag).cmd.values
-    from delay_comp_ros.recording.run import iter_messages
+    from delay_comp_ros.recording.messages import iter_messages
 
     replayed = np.array(
         [
@@ -211,7 +211,7 @@ def test_player_drives_a_predictor_to_the_original_commands(
 def test_player_paces_by_rate_and_selects_topics(live_bag: Path, stack_root: Path) -> None:
     import re
 
-    from delay_comp_ros.recording.run import bag_topics, iter_messages
+    from delay_comp_ros.recording.messages import bag_topics, iter_messages
 
     stamps = [s for _, s, _ in iter_messages(live_bag, ["/odom"])]
     span = (stamps[-1] - stamps[0]) / 1e9

@@ -12,8 +12,10 @@ import pytest
 
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, simulate
-from delay_comp_ros.recording.run import MissingTopicsError, TopicNames, read_run, unwrap_yaw
+from delay_comp_ros.recording.run import read_run
+from delay_comp_ros.recording.series import unwrap_yaw
 from delay_comp_ros.recording.synthetic import write_simulation_bag
+from delay_comp_ros.recording.topics import MissingTopicsError, TopicNames
 
 REPO = Path(__file__).resolve().parents[1]
 

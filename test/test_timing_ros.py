@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 from conftest import Child, RosProbe, ros_environment
 
-from delay_comp_ros.cli.run import odom_states, read_bag_topics
 from delay_comp_ros.conventions import FLAG_RESUMED
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
@@ -22,6 +21,7 @@ from delay_comp_ros.core.registry import make_controller, make_predictor, make_s
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
 from delay_comp_ros.core.timing import lookback_steps
+from delay_comp_ros.recording.messages import odom_states, read_bag_topics
 
 pytestmark = pytest.mark.ros
 DELAY_COMP = [sys.executable, "-m", "delay_comp_ros.cli"]

@@ -19,8 +19,9 @@ from pathlib import Path
 from delay_comp_ros.cli.report import _floats
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.recording.identify import MAX_DELAY, MIN_FIT, Identification, InputEstimate
-from delay_comp_ros.recording.run import TopicNames, read_run
+from delay_comp_ros.recording.run import read_run
 from delay_comp_ros.recording.storage import BagError
+from delay_comp_ros.recording.topics import TopicNames
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -142,7 +143,7 @@ def run_identify(args: argparse.Namespace) -> int:
     if args.yaml:
         import yaml
 
-        from delay_comp_ros.cli.run import default_config
+        from delay_comp_ros.cli.run_plan import default_config
 
         base_path = args.base or default_config()
         try:

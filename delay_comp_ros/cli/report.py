@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from delay_comp_ros.recording.recover import recover_bag
-from delay_comp_ros.recording.run import TopicNames, read_run
+from delay_comp_ros.recording.run import read_run
 from delay_comp_ros.recording.storage import BagError
+from delay_comp_ros.recording.topics import TopicNames
 
 
 def _floats(text: str) -> list[float]:
@@ -151,7 +152,8 @@ def _short(values: list[float]) -> str:
 def run_replay(args: argparse.Namespace) -> int:
     """Re-predict, print and write the comparison; exit code 2 on bad input."""
     from delay_comp_ros.core.errors import ConfigError
-    from delay_comp_ros.recording.report import json_safe, plot_replay, replay
+    from delay_comp_ros.recording.replay import plot_replay, replay
+    from delay_comp_ros.recording.report import json_safe
 
     try:
         run = read_run(args.bag, _names(args), require=("odom", "cmd"), backend=args.backend)

@@ -34,7 +34,7 @@ from delay_comp_ros.nodes.params import (
 )
 from delay_comp_ros.nodes.spin import run_node
 from delay_comp_ros.nodes.summary import write_summary
-from delay_comp_ros.recording.run import bag_topics
+from delay_comp_ros.recording.messages import bag_topics
 from delay_comp_ros.recording.storage import BagError, jazzy_typestore
 
 #: the bag player's parameters

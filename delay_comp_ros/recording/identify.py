@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from delay_comp_ros.conventions import CMD_FIELDS, NS
-from delay_comp_ros.recording.run import YAW, Run
+from delay_comp_ros.recording.run import Run
+from delay_comp_ros.recording.series import YAW
 from delay_comp_ros.recording.storage import FloatArray
 
 #: the twist fields the pose can measure: u_1 = angular.z (yaw rate), u_2 = linear.x (speed)

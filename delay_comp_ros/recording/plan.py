@@ -76,7 +76,7 @@ def followed_reference(path: Any, topic: str) -> tuple[FloatArray, FloatArray] |
     """The last goal or reference a recording's predictor/reference topic holds: stamps (K,)
     and poses (K, 3); None if the bag has none."""
     from delay_comp_ros.conventions import NS, quaternion_yaw
-    from delay_comp_ros.recording.run import iter_messages
+    from delay_comp_ros.recording.messages import iter_messages
 
     last = None
     for _, _, msg in iter_messages(path, [topic]):
@@ -112,7 +112,7 @@ def plan_report(run: Any, out_dir: Any) -> tuple[dict[str, Any], list[Any]]:
     recorded on predictor/reference, the tracking error over time (tracking_error.png)."""
     from delay_comp_ros.conventions import FOLLOWED_TOPIC
     from delay_comp_ros.recording.figures import pyplot
-    from delay_comp_ros.recording.run import bag_topic
+    from delay_comp_ros.recording.topics import bag_topic
 
     x, t = run.odom.values, run.odom.t
     if x.shape[0] < 2 or x.shape[1] < 3:

@@ -14,7 +14,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
-from delay_comp_ros.recording.run import bag_topics
+from delay_comp_ros.recording.messages import bag_topics
 from delay_comp_ros.recording.storage import (
     _OP_CHUNK,
     _OP_DATA_END,

@@ -28,7 +28,7 @@ from delay_comp_ros.conventions import (
 from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, build
-from delay_comp_ros.recording.run import bag_topic
+from delay_comp_ros.recording.topics import bag_topic
 from delay_comp_ros.recording.writer import BagRecorder
 
 FloatArray = NDArray[np.float64]

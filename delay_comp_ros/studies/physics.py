@@ -20,7 +20,7 @@ from delay_comp_ros.core.simulate import SimResult, build, simulate, simulate_de
 from delay_comp_ros.core.supervisor import SupervisedPredictor, SupervisorConfig
 from delay_comp_ros.physics.plant import PhysicsOptions, PhysicsPlant
 from delay_comp_ros.physics.plants import make_plant, plant_factory
-from delay_comp_ros.recording.report import plot_errors
+from delay_comp_ros.recording.plots import plot_errors
 
 FloatArray = NDArray[np.float64]
 
