@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from rosbags.typesys.store import Typestore
 
 from delay_comp_ros.conventions import (
@@ -28,10 +27,9 @@ from delay_comp_ros.conventions import (
 from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, build
+from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.recording.topics import bag_topic
 from delay_comp_ros.recording.writer import BagRecorder
-
-FloatArray = NDArray[np.float64]
 
 
 class _Msgs:

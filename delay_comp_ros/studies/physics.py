@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from delay_comp_ros.core.metrics import trajectory_l2
 from delay_comp_ros.core.references import tracking_summary
@@ -18,11 +17,10 @@ from delay_comp_ros.core.registry import make_system
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, build, simulate, simulate_delay_free
 from delay_comp_ros.core.supervisor import SupervisedPredictor, SupervisorConfig
+from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.physics.plant import PhysicsOptions, PhysicsPlant
 from delay_comp_ros.physics.plants import make_plant, plant_factory
 from delay_comp_ros.recording.plots import plot_errors
-
-FloatArray = NDArray[np.float64]
 
 #: the rows of the table (``delay_free``: the loop without delays, u = kappa(X(t), t))
 PREDICTORS = ("exact", "fno", "equalized", "none")
