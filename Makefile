@@ -2,6 +2,8 @@
 #   make demo   the paper scenario through the ROS stack (lockstep), then its summary
 #   make demo-track   a figure-eight through the ROS stack with the shipped FNO, bag and report
 #   make test   ruff (check, format) + mypy (strict, the whole package) + pytest with the ROS environment set
+#   make test-fast / test-loaded / test-cpu   the edit loop; the timing tests beside load; the neural
+#               tests on each CPU kernel set and thread count (docs/development.md)
 # Everything runs from .venv, created or updated from requirements/*.txt (idempotent: a stamp file
 # depends on the requirements files, so an unchanged venv costs nothing).
 
@@ -32,7 +34,7 @@ env $(ROS_ENV) ROS_DOMAIN_ID=$$domain ROS_LOG_DIR=$$logdir $(1); rc=$$?; \
 rm -rf "$$logdir"; exit $$rc
 endef
 
-.PHONY: venv test lint demo demo-track demo-physics bench clean distclean
+.PHONY: venv test test-fast test-loaded test-cpu test-neural lint demo demo-track demo-physics bench clean distclean
 
 venv: $(STAMP_PKG)
 
@@ -58,13 +60,42 @@ $(STAMP_PKG): $(STAMP_REQS) setup.py setup.cfg package.xml
 	  rm -rf $(VENV)/share/$(PKG)/$$item; ln -sfn $(CURDIR)/$$item $(VENV)/share/$(PKG)/$$item; done
 	@touch $@
 
+# ruff (with flake8-self: no private access from outside a class), mypy strict, and a copy
+# detector: no block of 6 or more lines repeated inside the package (pylint's duplicate-code)
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy $(PKG)
+	$(VENV)/bin/pylint --disable=all --enable=duplicate-code --min-similarity-lines=6 \
+	  --score=n $(PKG)
 
 test: lint
 	@$(call with_ros_env,$(VPY) -m pytest $(PYTEST_ARGS))
+
+# The edit loop: every test not marked slow (core, conventions, parameters, the fast node
+# tests), no lint; under a minute on 2 cores.
+test-fast: venv
+	@$(call with_ros_env,$(VPY) -m pytest -n 2 -m "not slow" --durations=5 $(FAST_ARGS))
+
+# The tests marked timing (real processes on the wall clock) beside two busy processes, one per
+# core: what the suite meets on a loaded machine. LOADED_RUNS=3 runs them three times in a row.
+LOADED_RUNS ?= 1
+test-loaded: venv
+	@$(call with_ros_env,bash scripts/beside_load.sh $(LOADED_RUNS) $(VPY) -m pytest -n 2 \
+	  --dist loadfile -m timing $(LOADED_ARGS))
+
+# The neural tests (marked neural) once for each CPU kernel set torch can pick here
+# (ATEN_CPU_CAPABILITY default, avx2 and the machine's own) and for 1 and 2 torch threads: two
+# float32 paths that differ on another CPU fail here too.
+test-cpu: venv
+	@for cap in default avx2 native; do for threads in 1 2; do \
+	  echo "test-cpu: ATEN_CPU_CAPABILITY=$$cap OMP_NUM_THREADS=$$threads"; \
+	  if [ $$cap = native ]; then unset ATEN_CPU_CAPABILITY; else export ATEN_CPU_CAPABILITY=$$cap; fi; \
+	  OMP_NUM_THREADS=$$threads $(MAKE) --no-print-directory test-neural || exit 1; \
+	done; done
+
+test-neural: venv
+	@$(call with_ros_env,$(VPY) -m pytest -n 2 --dist loadfile -m neural -q $(NEURAL_ARGS))
 
 # The paper scenario through the ROS stack: logger, predictor and simulator as three processes,
 # lockstep, from (1, 1, 1), 10 s at dt = 1 ms, exact predictor, no noise; bag under runs/bags.

@@ -162,8 +162,51 @@ SLOW_FIRST = (
 )
 
 
+#: the files that make test-fast leaves out (marked slow here, in one place): each takes more
+#: than a few seconds on 2 cores (make test --durations shows them)
+SLOW_FILES = frozenset(
+    {
+        "test_cli_simulate.py", "test_device.py", "test_faults.py", "test_fit.py",
+        "test_fuzz.py", "test_generic.py", "test_invariance.py", "test_logger.py",
+        "test_mismatch.py", "test_netns.py", "test_neural_pipeline.py", "test_neural_shipped.py",
+        "test_node_rate.py", "test_nodes_ros.py", "test_odom_backlog.py", "test_packaging.py",
+        "test_physics_ros.py", "test_recording_systems.py", "test_reference_channels.py",
+        "test_references_ros.py", "test_replay_ros.py", "test_report.py", "test_reproduce.py",
+        "test_robot_side.py", "test_robots.py", "test_run_summaries.py", "test_summary_files.py",
+        "test_supervisor.py", "test_timing_ros.py", "test_user_system.py", "test_walkthrough.py",
+    }
+)  # fmt: skip
+#: the slow tests of the other files
+SLOW_TESTS = frozenset(
+    {
+        "test_kernels_that_cannot_be_imported_by_name_still_compile",
+        "test_cdr_parse_equals_deserialised",
+        "test_comparison_rows_and_files",
+        "test_ten_goals_reached_within_15_s_exact_paper_delays",
+    }
+)
+#: the files whose tests run networks in float32 (marked neural: make test-cpu runs them on
+#: each CPU kernel set and thread count)
+NEURAL_FILES = frozenset(
+    {
+        "test_device.py", "test_fit.py", "test_generic.py", "test_invariance.py",
+        "test_mismatch.py", "test_neural_models.py", "test_neural_pipeline.py",
+        "test_neural_resampling.py", "test_neural_shipped.py", "test_reference_channels.py",
+        "test_reproduce.py", "test_supervisor.py", "test_train_schedule.py",
+        "test_walkthrough.py",
+    }
+)  # fmt: skip
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The files of SLOW_FIRST first (in that order), then the others as collected."""
+    """Marks slow and neural (above); then the files of SLOW_FIRST first (in that order), then
+    the others as collected."""
+    for item in items:
+        name = getattr(item, "originalname", None) or item.name
+        if item.path.name in SLOW_FILES or name in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
+        if item.path.name in NEURAL_FILES:
+            item.add_marker(pytest.mark.neural)
     rank = {name: i for i, name in enumerate(SLOW_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 

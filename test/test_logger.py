@@ -14,7 +14,7 @@ import pytest
 from delay_comp_ros.recording.messages import iter_messages
 from delay_comp_ros.recording.recover import recover_bag
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.timing]
 
 # Publishes n1 messages on odom and predictor/status at `rate` Hz (message k carries k), prints
 # "phase1", pauses, publishes n2 more, waits until all are acknowledged, prints "published N".
@@ -127,7 +127,9 @@ def test_sigkill_keeps_what_was_flushed_and_recover_rebuilds_metadata(
     logger.wait_for(r"recording \d+ topics", 20)
     pub = publisher(n1, 3000, rate=500.0, pause=1.0)
     pub.wait_for("phase1", 30)
-    logger.wait_for(rf"flushed {2 * n1} messages", 5)  # phase 1 is on disk
+    # phase 1 is on disk: a flush of at least its 600 messages (beside load it may take longer
+    # and include phase 2's first ones)
+    logger.wait_for(r"flushed ([6-9]\d\d|\d{4,}) messages", 30)
     time.sleep(1.5)  # half a second into phase 2
     flushed = [int(v) for v in re.findall(r"flushed (\d+) messages", logger.output())]
     logger.proc.send_signal(signal.SIGKILL)

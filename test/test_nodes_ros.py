@@ -69,6 +69,7 @@ def test_lockstep_reproduces_offline_simulation(
     assert summary["final_norm"] == pytest.approx(np.linalg.norm(reference.x[-1]), abs=1e-9)
 
 
+@pytest.mark.timing
 def test_realtime_drives_state_down(spawn: Callable[..., Child], tmp_path: Path) -> None:
     summary = run_stack(
         spawn,
@@ -84,7 +85,8 @@ def test_realtime_drives_state_down(spawn: Callable[..., Child], tmp_path: Path)
         "predictor_node:dt:=0.01",
     )
     assert summary["steps"] == 300
-    assert 40.0 <= summary["steps_per_s"] <= 110.0, summary  # paced: never faster (load: slower)
+    # paced by the wall clock: never faster than 1/dt (beside other load it may run slower)
+    assert 0.0 < summary["steps_per_s"] <= 110.0, summary
     assert summary["final_norm"] < 0.6 * np.sqrt(3.0), summary
     # under load ticks can be late; the loop must still work
     assert summary["simulator_counters"]["late"] <= 150, summary

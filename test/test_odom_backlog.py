@@ -18,7 +18,7 @@ from std_msgs.msg import Float64MultiArray
 from delay_comp_ros.conventions import FLAG_GAP
 from delay_comp_ros.nodes.convert import fill_odometry, make_odometry
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.timing]
 DT_NS = 1_000_000
 BURST = 400
 
@@ -37,6 +37,8 @@ def test_latest_backlog_drops_the_older_and_counts_them(
             "-p",
             "odom_backlog:=latest",
             "-p",
+            "predictor:=fixed_point",  # ~10 ms a step: the burst always waits behind a step
+            "-p",
             "odom_timeout:=30.0",
             "-p",
             f"summary_file:={summary}",
@@ -50,7 +52,7 @@ def test_latest_backlog_drops_the_older_and_counts_them(
     assert ros_probe.spin_until(lambda: pub.get_subscription_count() > 0, 30)
     ros_probe.spin(0.3)
     x = np.array([1.0, 1.0, 1.0])
-    for k in range(BURST):  # far faster than the node's ~0.4 ms per step
+    for k in range(BURST):  # far faster than the node's steps
         msg = make_odometry("odom", "base_link")
         fill_odometry(msg, k * DT_NS, x)
         pub.publish(msg)

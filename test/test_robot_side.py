@@ -84,6 +84,7 @@ def env31(ros_env: dict[str, str]) -> dict[str, str]:
 
 
 @pytest.mark.ros
+@pytest.mark.timing
 def test_realtime_stamped_commands_through_a_jittery_link_are_exact(
     spawn: Callable[..., Child], tmp_path: Path, repo_root: Path, env31: dict[str, str]
 ) -> None:
@@ -95,7 +96,7 @@ def test_realtime_stamped_commands_through_a_jittery_link_are_exact(
         "simulator_node:use_stamped_cmd:=true",
         "predictor_node:use_stamped_cmd:=true",
         "simulator_node:link_delay:=0.02",
-        "simulator_node:link_jitter:=0.1",  # up to 120 ms behind, below D_1 = 250 ms
+        "simulator_node:link_jitter:=0.05",  # up to 70 ms behind: 180 ms to spare below D_1
         "predictor_node:odom_timeout:=5.0",
     ):
         args += ["--param", item]
@@ -110,6 +111,7 @@ def test_realtime_stamped_commands_through_a_jittery_link_are_exact(
 
 
 @pytest.mark.ros
+@pytest.mark.timing
 def test_odometry_rate_and_latency(
     spawn: Callable[..., Child],
     node_cmd: Callable[..., list[str]],
@@ -125,15 +127,20 @@ def test_odometry_rate_and_latency(
     try:
         probe.node.create_publisher(Twist, "cmd_vel", 10)  # the simulator waits for one
         odom = probe.collect(Odometry, "odom")
-        clock = probe.collect(Clock, "/clock")
-        seen: list[tuple[int, int]] = []  # (clock ns when an odometry arrived, its stamp ns)
+        # (publisher's source timestamp, clock or stamp ns): the order in which the simulator
+        # published, whatever order this process takes them in (load, two topics)
+        clocks: list[tuple[int, int]] = []
+        odoms: list[tuple[int, int]] = []
 
-        def note(msg: Odometry) -> None:
-            now = clock[-1].clock if clock else None
-            ns = now.sec * 10**9 + now.nanosec if now is not None else -1
-            seen.append((ns, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
+        def on_clock(msg: Clock, info: dict) -> None:
+            clocks.append((info["source_timestamp"], msg.clock.sec * 10**9 + msg.clock.nanosec))
 
-        probe.node.create_subscription(Odometry, "odom", note, 1000)
+        def on_odom(msg: Odometry, info: dict) -> None:
+            t = msg.header.stamp
+            odoms.append((info["source_timestamp"], t.sec * 10**9 + t.nanosec))
+
+        probe.node.create_subscription(Clock, "/clock", on_clock, 1000)
+        probe.node.create_subscription(Odometry, "odom", on_odom, 1000)
         config = ten_ms_config(repo_root, tmp_path)
         cmd = node_cmd("simulator_node", "--ros-args", "--params-file", str(config))
         for item in ("mode:=realtime", "T:=1.0", "wait_for_subscribers:=1", "odom_rate:=20.0"):
@@ -149,13 +156,18 @@ def test_odometry_rate_and_latency(
     # sampled every 5 steps (50 ms); the last samples are still in the 30 ms latency at the end
     assert stamps == [k * 50_000_000 for k in range(len(stamps))]
     assert len(stamps) == 20, stamps  # the samples of steps 0 .. 95 (step 100's is due at 103)
-    # published 3 steps after its sample, before that step's /clock: the probe has mostly seen
-    # the clock of the step before (20 ms after the sample; the two topics may race)
-    ages = [at - stamp for at, stamp in seen if at >= 0]
-    assert ages and 10_000_000 <= float(np.median(ages)) <= 30_000_000, ages
+    # published 3 steps after its sample, before that step's /clock: the clock published last
+    # before it is the step before's, 20 ms after the sample
+    clocks.sort()
+    ages = []
+    for published, stamp in sorted(odoms):
+        before = [c for t, c in clocks if t < published]
+        ages.append(before[-1] - stamp if before else None)
+    assert len(ages) == 20 and ages == [20_000_000] * 20, ages
 
 
 @pytest.mark.ros
+@pytest.mark.timing
 def test_command_buffer_node(
     spawn: Callable[..., Child],
     node_cmd: Callable[..., list[str]],

@@ -23,7 +23,7 @@ from delay_comp_ros.core.simulate import simulate
 from delay_comp_ros.core.timing import lookback_steps
 from delay_comp_ros.recording.messages import odom_states, read_bag_topics
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.timing]
 DELAY_COMP = [sys.executable, "-m", "delay_comp_ros.cli"]
 DT = 0.01
 DT_NS = 10_000_000
@@ -155,7 +155,7 @@ def test_timer_trigger_bad_timing_is_counted_and_recovered(
         "use_sim_time": "true",
         "trigger": "timer",
         "dt": "0.01",
-        "odom_timeout": "1.0",
+        "odom_timeout": "3.0",  # wall: the silent ticks below never reach it, even beside load
         "max_odom_age": "0.1",
         "future_tolerance": "0.05",
         "publish_predictions": "false",
@@ -178,15 +178,16 @@ def test_timer_trigger_bad_timing_is_counted_and_recovered(
     assert sent == [True] * 9 + [False] * 6
     n_sent = len(robot.cmds)
     robot.publish_odom(34 * DT, robot.plant.x)  # 0.11 s old on arrival: too old
-    k = 46
-    while len(robot.cmds) == n_sent:  # sim time moving, no sane odometry: zero after 1 s
-        assert k < 400, "no zero command after odom_timeout"
-        robot.tick(k, odom_offset=None)
-        k += 1
+    for k in range(46, 60):  # sim time moves past the last odometry, nothing sent
+        assert robot.tick(k, odom_offset=None) is None
+    assert len(robot.cmds) == n_sent
+    # then sim time stands at step 59 (the plant too) and wall time runs: zero after 3 s
+    assert ros_probe.spin_until(lambda: len(robot.cmds) > n_sent, 3.0 + 10.0)
+    k = 60
     zero = robot.cmds[-1]
     assert zero.angular.z == 0.0 and zero.linear.x == 0.0
     found = child.wait_for(r"zero command sent \(from step (\d+)\)", timeout=10)
-    assert k - 5 <= int(found.group(1)) < k  # the step of the node's clock when it was sent
+    assert 46 <= int(found.group(1)) < k  # the node's clock when it was sent
     robot.ref.send_between(np.zeros(2), int(found.group(1)))
     robot.pending, robot.sample = np.zeros(2), None
     # recovery from the next sane sample, flagged as resumed
@@ -216,7 +217,7 @@ def test_timer_trigger_bad_timing_is_counted_and_recovered(
     for text in (
         "odom rejected: future",  # (the too old one within the same second is throttled)
         "latest odometry is 0.104 s old; nothing sent",
-        "no sane odometry for 1 s: zero command sent (from step",
+        "no sane odometry for 3 s: zero command sent (from step",
         "clock jumped back to 0.000000 s: command history restarted",
     ):
         assert text in output, output[-3000:]
