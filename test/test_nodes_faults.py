@@ -13,12 +13,8 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
 
+from delay_comp_ros.conventions import FLAG_GAP, FLAG_LIMITED, FLAG_RESUMED
 from delay_comp_ros.nodes.convert import fill_odometry, make_odometry, set_stamp
-from delay_comp_ros.nodes.predictor_node import (
-    FLAG_GAP,
-    FLAG_LIMITED,
-    FLAG_RESUMED,
-)
 
 pytestmark = pytest.mark.ros
 DT_NS = 1_000_000
