@@ -144,8 +144,8 @@ def test_kernels_that_cannot_be_imported_by_name_still_compile():
         def step_kernel(self):
             return local_step
 
-    assert kernels._reference(local_step) is None
-    assert kernels._reference(unicycle_step_kernel) is not None
+    assert kernels.importable_name(local_step) is None
+    assert kernels.importable_name(unicycle_step_kernel) is not None
     scenario = Scenario(T=1.0)
     reference = simulate(scenario)
     _, controller, delays, _ = build(scenario)

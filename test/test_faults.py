@@ -43,7 +43,7 @@ from delay_comp_ros.core.registry import make_controller, make_predictor, make_s
 from delay_comp_ros.recording.messages import iter_messages
 
 pytestmark = [pytest.mark.ros, pytest.mark.timing]
-shm_files = getattr(conftest, "shm_files", None) or conftest._shm_files
+shm_files = conftest.shm_files
 
 SYSTEM = make_system("unicycle")
 CONTROLLER = make_controller("pomet", SYSTEM)

@@ -56,7 +56,7 @@ def pair_of(module: str) -> tuple[Any, Any, bool, bool]:
         ) from None
 
 
-def _reference(fn: Any) -> str | None:
+def importable_name(fn: Any) -> str | None:
     """``module:qualname`` of a numba kernel if it can be imported by that name, else None."""
     py = getattr(fn, "py_func", fn)
     module, name = getattr(py, "__module__", None), getattr(py, "__qualname__", "")
@@ -137,7 +137,7 @@ def _in_memory(name: str, source: str) -> ModuleType:
 def instantiate(step_fn: Any, kappa_fn: Any) -> ModuleType:
     """The kernels of ``_cascade_kernels.py`` as a module bound to one pair (see above)."""
     source = SOURCE.read_text()
-    refs = (_reference(step_fn), _reference(kappa_fn))
+    refs = (importable_name(step_fn), importable_name(kappa_fn))
     cached = refs[0] is not None and refs[1] is not None
     if cached:
         deps = _defining_text(step_fn) + _defining_text(kappa_fn) + REFERENCES.read_text()
