@@ -26,7 +26,8 @@ from typing import Any
 
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
-from delay_comp_ros.recording.identify import Identification, identify
+from delay_comp_ros.recording.identify import identify
+from delay_comp_ros.recording.identify_report import Identification
 from delay_comp_ros.recording.run import read_run
 from delay_comp_ros.recording.synthetic import simulate_lagged, write_simulation_bag
 

@@ -122,7 +122,7 @@ def test_fno_frame_serves_goals_and_timed_references_with_their_own_p2() -> None
     given live), and the supervisor's region holds both models' training ranges."""
     from delay_comp_ros.core.invariance import FramePredictor
     from delay_comp_ros.core.simulate import build
-    from delay_comp_ros.core.supervisor import training_region
+    from delay_comp_ros.core.training_region import training_region
 
     scenario = Scenario(
         predictor="fno_frame", reference="figure8,1,0.5", x0=(0.0, 0.0, np.pi / 4), T=0.2, dt=DT

@@ -27,8 +27,8 @@ from delay_comp_ros.core.supervisor import (
     SupervisedPredictor,
     SupervisorConfig,
     SupervisorEvent,
-    TrainingRegion,
 )
+from delay_comp_ros.core.training_region import TrainingRegion
 
 SYSTEM = make_system("unicycle")
 CONTROLLER = make_controller("pomet", SYSTEM)

@@ -18,7 +18,8 @@ from pathlib import Path
 
 from delay_comp_ros.cli.report import _floats
 from delay_comp_ros.core.errors import ConfigError
-from delay_comp_ros.recording.identify import MAX_DELAY, MIN_FIT, Identification, InputEstimate
+from delay_comp_ros.recording.identify import MAX_DELAY, MIN_FIT
+from delay_comp_ros.recording.identify_report import Identification, InputEstimate
 from delay_comp_ros.recording.run import read_run
 from delay_comp_ros.recording.storage import BagError
 from delay_comp_ros.recording.topics import TopicNames
@@ -108,7 +109,8 @@ def describe(e: InputEstimate, h: float) -> str:
 
 def run_identify(args: argparse.Namespace) -> int:
     """Read, identify, print and write; exit code 2 on bad input or missing excitation."""
-    from delay_comp_ros.recording.identify import identify, parameter_file, plot_costs
+    from delay_comp_ros.recording.identify import identify
+    from delay_comp_ros.recording.identify_report import parameter_file, plot_costs
 
     if not math.isfinite(args.max_delay) or args.max_delay <= 0:
         return _error(f"--max-delay: {args.max_delay!r} not accepted; give seconds > 0")
