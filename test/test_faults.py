@@ -743,7 +743,11 @@ class TestLockstepSimulatorFaults:
             data = read_bag(bag, ("/odom", "/cmd_vel", "/clock", "/applied_cmd"))
             got = len(data["/odom"])
             assert [stamp(m) for m in data["/odom"]] == [k * 1_000_000 for k in range(got)]
-            assert sum(map(len, data.values())) >= flushed >= 400 and got >= 50
+            from rosbags.highlevel import AnyReader
+
+            with AnyReader([bag]) as reader:  # every topic the logger records, as flushed counts
+                total = sum(1 for _ in reader.messages())
+            assert total >= flushed >= 400 and got >= 50
             note["note"] = (
                 f"killed at step {k_kill}: {got} odom read back after recover "
                 f"(all {flushed} messages reported flushed before), stack ran on to step 400"
