@@ -12,7 +12,8 @@ import pytest
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
-from delay_comp_ros.studies.mismatch import make_cells, run_stats
+from delay_comp_ros.core.types import DIVERGED_NORM
+from delay_comp_ros.studies.mismatch_cells import make_cells, run_stats
 
 CLI = [sys.executable, "-m", "delay_comp_ros.cli"]
 
@@ -89,16 +90,19 @@ def test_cells_round_to_steps_and_flag_unsorted():
 
 
 def test_run_stats_marks_divergence_and_non_finite():
+    """Diverged: |X| (the norm) above DIVERGED_NORM somewhere, or not finite."""
     t = np.linspace(0.0, 1.0, 11)
     calm = np.stack([np.exp(-t)] * 3, axis=1)
-    wild = calm * 20.0
+    inside = calm * 0.99 * DIVERGED_NORM / np.sqrt(3.0)  # |X(0)| just under the bound
+    wild = calm * DIVERGED_NORM  # |X(0)| = sqrt(3) DIVERGED_NORM
     broken = calm.copy()
     broken[5, 0] = np.nan
-    xs = np.stack([calm, wild, broken])
-    ps = np.zeros((3, 10, 2, 3))
+    xs = np.stack([calm, inside, wild, broken])
+    ps = np.zeros((4, 10, 2, 3))
     l2s, div, _, maxes = run_stats(xs, ps, (1, 2), 0.1)
-    assert div == [False, True, True]
-    assert np.isfinite(l2s[0]) and l2s[1] == pytest.approx(20 * l2s[0]) and np.isinf(l2s[2])
+    assert div == [False, False, True, True]
+    assert np.isfinite(l2s[0]) and np.isinf(l2s[3])
+    assert l2s[2] == pytest.approx(DIVERGED_NORM * l2s[0])
     assert maxes[0][0] == pytest.approx(np.linalg.norm(calm[1]))
 
 

@@ -23,7 +23,6 @@ from typing import Any
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
 from delay_comp_ros.core import references as refs
 from delay_comp_ros.core.controllers import Controller, GuidedController
@@ -31,8 +30,8 @@ from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 #: a registry name ``<predictor>_frame`` is ``<predictor>`` in the measured state's frame
 SUFFIX = "_frame"
 #: reference channels: (x_r, y_r, cos theta_r, sin theta_r) in X_k's frame, v_r, omega_r
@@ -196,6 +195,12 @@ class FramePredictor(Predictor):
     def reset(self) -> None:
         for inner in self._inners():
             inner.reset()
+
+    def retarget(self, delays: Delays) -> None:
+        """The inner predictors (goal and tracking) retargeted alike."""
+        for inner in self._inners():
+            inner.retarget(delays)
+        super().retarget(delays)
 
     def _inners(self) -> list[Predictor]:
         return [p for p in (self.goal_inner, self.tracking_inner) if p is not None]

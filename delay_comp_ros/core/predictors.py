@@ -1,8 +1,9 @@
 """Predictors P_i(t) = X(t + D_i) of the cascade (SPEC §3), behind one interface.
 
 * ``exact``: the discrete-time cascade; reproduces the plant step by step (round-off).
-* ``fixed_point``: the paper's numerical baseline, successive approximation of the implicit
-  integral equation on a grid of spacing dx over each window (trapezoidal quadrature).
+* ``fixed_point`` (core/fixed_point.py): the paper's numerical baseline, successive
+  approximation of the implicit integral equation on a grid of spacing dx over each window
+  (trapezoidal quadrature).
 * ``published``: the published code's variant, which takes the undecided inputs 1..i-1 on window i
   as zero instead of kappa along the prediction. Only for comparison: it is wrong.
 * ``none``: no compensation, P_i = X_k and u_k = kappa(X_k, t_k) (a baseline, SPEC §6).
@@ -16,15 +17,13 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from delay_comp_ros.core import kernels
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.systems import System
-
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
 
 
 @dataclass
@@ -48,6 +47,16 @@ class Predictor(ABC):
                 f"(controller {controller.name!r} gives {controller.m}); give one delay per input"
             )
         self.system, self.controller, self.delays = system, controller, delays
+        self._delays_s = delays.seconds_array()
+
+    def retarget(self, delays: Delays) -> None:
+        """Assume ``delays`` (same m and dt) from the next call on, as if built at them; cheap."""
+        if delays.m != self.delays.m or delays.dt != self.delays.dt:
+            raise ConfigError(
+                f"delays: {list(delays.seconds)} s at dt {delays.dt:g} s not accepted; give "
+                f"{self.delays.m} delays at the predictor's dt {self.delays.dt:g} s"
+            )
+        self.delays = delays
         self._delays_s = delays.seconds_array()
 
     @abstractmethod
@@ -93,8 +102,16 @@ class ExactPredictor(Predictor):
         step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
         self.compiled = step_fn is not None and kappa_fn is not None
         self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
-        self._steps = delays.steps_array()
-        self._traj = np.empty((delays.max_steps + 1, system.n))
+        self._fit_delays()
+
+    def retarget(self, delays: Delays) -> None:
+        """New window ends and trajectory buffer; the compiled kernels do not depend on delays."""
+        super().retarget(delays)
+        self._fit_delays()
+
+    def _fit_delays(self) -> None:
+        self._steps = self.delays.steps_array()
+        self._traj = np.empty((self.delays.max_steps + 1, self.system.n))
 
     def predict(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
@@ -178,118 +195,6 @@ class PublishedPredictor(ExactPredictor):
     mode = kernels.FUTURE_ZERO
 
 
-@dataclass
-class _Window:
-    """Quadrature of one window: the grid cells cut at control-step boundaries into pieces."""
-
-    lo: int  # first control step of the window (relative to k)
-    hi: int  # one past the last
-    phi: float  # window length in seconds
-    cell: NDArray[np.int64]  # grid cell of each piece
-    step: NDArray[np.int64]  # control step (relative to k) whose held input acts on each piece
-    weight: FloatArray  # piece length / cell length, (pieces, 1)
-    cell_start: NDArray[np.int64]  # first piece of each cell (for np.add.reduceat)
-    interp_left: NDArray[np.int64]  # grid point left of each control step's start
-    interp_w: FloatArray  # linear interpolation weight, (steps, 1)
-
-
-class FixedPointPredictor(Predictor):
-    """Successive approximation of P_i(s) = Q + phi int_0^s f(P_i, kappa_<i(P_i), U_>=i) on a grid.
-
-    Each window [D_{i-1}, D_i] is mapped to s in [0, 1] with spacing dx (``1/dx + 1`` points).
-    The integral is the cumulative trapezoid over grid cells; a cell that a control-step boundary
-    cuts is split so that each piece uses the input held on it (zero-order hold). The undecided
-    inputs 1..i-1 follow the discrete-time semantics: kappa_l is evaluated at the start of each
-    control step (state interpolated linearly on the grid) and held over the step. The iteration
-    stops when the update is below ``tol`` (or after ``max_iter``); it converges to the exact
-    discrete predictor as dx shrinks.
-    """
-
-    name = "fixed_point"
-
-    def __init__(
-        self,
-        system: System,
-        controller: Controller,
-        delays: Delays,
-        dx: float = 0.01,
-        tol: float = 1e-10,
-        max_iter: int = 200,
-    ) -> None:
-        super().__init__(system, controller, delays)
-        if not (0 < dx <= 0.5) or abs(round(1 / dx) * dx - 1) > 1e-9:
-            raise ConfigError(f"dx: {dx!r} not accepted; give 1/N for an integer N >= 2, e.g. 0.01")
-        self.dx, self.tol, self.max_iter = dx, tol, max_iter
-        self.s = np.linspace(0.0, 1.0, round(1 / dx) + 1)
-        self._windows = [self._window(i) for i in range(system.m)]
-
-    def _window(self, i: int) -> _Window:
-        steps, dt = self.delays.steps, self.delays.dt
-        lo = steps[i - 1] if i > 0 else 0
-        hi = steps[i]
-        phi = (hi - lo) * dt
-        grid = lo + self.s * (hi - lo)  # grid points in units of control steps
-        cuts = np.union1d(grid, np.arange(lo, hi + 1, dtype=np.float64))
-        a, b = cuts[:-1], cuts[1:]
-        keep = b - a > 1e-12 * max(hi - lo, 1)
-        a, b = a[keep], b[keep]
-        mid = 0.5 * (a + b)
-        cell = np.clip(np.searchsorted(grid, mid) - 1, 0, self.s.size - 2)
-        step = np.clip(np.floor(mid).astype(np.int64), lo, max(hi - 1, lo))
-        weight = ((b - a) / np.maximum(grid[cell + 1] - grid[cell], 1e-300))[:, None]
-        cell_start = np.searchsorted(cell, np.arange(self.s.size - 1))
-        pos = (np.arange(lo, max(hi, lo + 1)) - lo) / max(hi - lo, 1) / self.dx
-        left = np.clip(np.floor(pos).astype(np.int64), 0, self.s.size - 2)
-        return _Window(lo, hi, phi, cell, step, weight, cell_start, left, (pos - left)[:, None])
-
-    def predict(
-        self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
-    ) -> Prediction:
-        hist = history.window(k)
-        length, m = hist.shape[0], self.system.m
-        t0 = k * self.delays.dt
-        q = np.asarray(x, dtype=np.float64)
-        p = np.empty((m, self.system.n))
-        wins: list[FloatArray] = []
-        total_iter = 0
-        for i, win in enumerate(self._windows):
-            u = np.zeros((win.step.size, m))
-            for ll in range(i, m):
-                u[:, ll] = hist[length + win.step - self.delays.steps[ll], ll]
-            traj, iters = self._solve(q, u, i, win, t0)
-            total_iter += iters
-            p[i] = q = traj[-1]
-            wins.append(traj)
-        return Prediction(p, wins if windows else None, total_iter)
-
-    def _solve(
-        self, q: FloatArray, u: FloatArray, i: int, win: _Window, t0: float
-    ) -> tuple[FloatArray, int]:
-        traj = np.tile(q, (self.s.size, 1))
-        if win.hi == win.lo:
-            return traj, 0
-        scale = 0.5 * self.dx * win.phi * win.weight
-        step_times = t0 + np.arange(win.lo, win.hi, dtype=np.float64) * self.delays.dt
-        piece_step = win.step - win.lo
-        for it in range(1, self.max_iter + 1):
-            if i > 0:
-                state = (
-                    traj[win.interp_left] * (1.0 - win.interp_w)
-                    + traj[win.interp_left + 1] * win.interp_w
-                )
-                u[:, :i] = self.controller(state, step_times)[piece_step, :i]
-            rate = self.system.f(traj[win.cell], u) + self.system.f(traj[win.cell + 1], u)
-            new = np.empty_like(traj)
-            new[0] = q
-            np.cumsum(np.add.reduceat(rate * scale, win.cell_start, axis=0), axis=0, out=new[1:])
-            new[1:] += q
-            delta = float(np.max(np.abs(new - traj)))
-            traj = new
-            if delta < self.tol:
-                return traj, it
-        return traj, self.max_iter
-
-
 class NoPredictor(Predictor):
     """No compensation: P_i = X_k, and the delay-free law as it stands, u_k = kappa(X_k, t_k)."""
 
@@ -313,6 +218,11 @@ def _pairs(steps: tuple[int, ...]) -> list[tuple[int, int]]:
     return list(zip((0, *steps[:-1]), steps, strict=True))
 
 
+def _padded(delays: Delays) -> Delays:
+    """Every input at the longest delay D_m."""
+    return Delays((delays.seconds[-1],) * delays.m, delays.dt)
+
+
 class EqualizedPredictor(Predictor):
     """Every input padded to the longest delay: one horizon D_m predicted exactly.
 
@@ -328,11 +238,16 @@ class EqualizedPredictor(Predictor):
 
     def __init__(self, system: System, controller: Controller, delays: Delays) -> None:
         super().__init__(system, controller, delays)
-        self.horizon = ExactPredictor(
-            system, controller, Delays((delays.seconds[-1],) * delays.m, delays.dt)
-        )
+        self.horizon = ExactPredictor(system, controller, _padded(delays))
         self._offsets = np.asarray(delays.steps)
         self._computed: CommandHistory | None = None
+
+    def retarget(self, delays: Delays) -> None:
+        """The new horizon D_m; computed commands not yet sent are dropped (as on ``reset``)."""
+        super().retarget(delays)
+        self.horizon.retarget(_padded(delays))
+        self._offsets = np.asarray(delays.steps)
+        self._computed = None
 
     def reset(self) -> None:
         self._computed = None

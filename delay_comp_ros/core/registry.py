@@ -14,11 +14,11 @@ from delay_comp_ros.core.controllers import (
 )
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.fixed_point import FixedPointPredictor
 from delay_comp_ros.core.invariance import SUFFIX, FramedController, FramePredictor, base_name
 from delay_comp_ros.core.predictors import (
     EqualizedPredictor,
     ExactPredictor,
-    FixedPointPredictor,
     NoPredictor,
     Predictor,
     PublishedPredictor,

@@ -21,13 +21,12 @@ from delay_comp_ros.core import defaults
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.metrics import prediction_errors, trajectory_l2, trajectory_l2_published
-from delay_comp_ros.core.neural.rollout import DIVERGED_NORM, BatchPredict, rollout_batch
+from delay_comp_ros.core.neural.rollout import BatchPredict, rollout_batch
 from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.registry import PREDICTORS, make_controller, make_predictor, make_system
 from delay_comp_ros.core.simulate import simulate_batch
+from delay_comp_ros.core.types import DIVERGED_NORM, FloatArray
 from delay_comp_ros.studies.paper import PAPER_TABLE_I
-
-FloatArray = NDArray[np.float64]
 
 
 def test_initial_states(

@@ -22,18 +22,17 @@ from typing import Any
 
 import numpy as np
 import torch
-from numpy.typing import NDArray
 
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural import grids
-from delay_comp_ros.core.neural.checkpoint import load_checkpoint
+from delay_comp_ros.core.neural.checkpoint import check_compatible, load_checkpoint
 from delay_comp_ros.core.neural.models import KINDS, FastInference, OperatorModel, fast_inference
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 #: delay-generic predictors: name -> model kind (checkpoints ``{name}_p{i}.pt``)
 GENERIC = {"fno_generic": "fno"}
@@ -104,15 +103,21 @@ class NeuralPredictor(Predictor):
         self.paths = paths
         self.nx = nx or self.models[0].nx
         self._setup()
+        self._fit_delays()
+
+    def retarget(self, delays: Delays, *, allow_other_delays: bool = False) -> None:
+        """Windows, phi and history rows at ``delays`` (the networks are kept); ConfigError for
+        delays the checkpoints do not cover (outside a delay-generic box, or other than the
+        training delays) unless ``allow_other_delays``."""
+        for path, ckpt in zip(self.paths, self.checkpoints, strict=False):
+            if not allow_other_delays and ("delays" in ckpt or ckpt.get("delay_box")):
+                check_compatible(ckpt, path, delays=delays.seconds)
+        super().retarget(delays)
+        self._fit_delays()
 
     def _setup(self) -> None:
-        steps, dt, nx = self.delays.steps, self.delays.dt, self.nx
+        nx = self.nx
         self.fast: list[FastInference] = [fast_inference(mdl, nx) for mdl in self.models]
-        self.rows = [grids.history_rows(steps, i, nx) for i in range(self.delays.m)]
-        self.cols = [np.arange(i, self.delays.m) for i in range(self.delays.m)]
-        self.bounds = [grids.window_bounds(steps, i) for i in range(self.delays.m)]
-        self.phi = [(hi - lo) * dt for lo, hi in self.bounds]
-        self.phi_t = [torch.tensor([p], dtype=torch.float32) for p in self.phi]
         self.s = np.linspace(0.0, 1.0, nx)
         self.n_tf = [int(c.get("time_features", 0)) for c in self.checkpoints]
         # reference channels (models trained in the frame with them; older checkpoints: none)
@@ -130,11 +135,6 @@ class NeuralPredictor(Predictor):
             grids.check_resampling(str(c.get("input_resampling", "point")))
             for c in self.checkpoints
         ]
-        self.avg = [
-            grids.average_matrix(lo, hi, nx).T if mode == "average" else None
-            for (lo, hi), mode in zip(self.bounds, self.resampling, strict=True)
-        ]
-        self.slices = [grids.history_slices(steps, i) for i in range(self.delays.m)]
         for i, mdl in enumerate(self.models):
             want = (self.delays.m - i) + self.n_tf[i] + self.n_rf[i]
             if mdl.c != want:
@@ -142,6 +142,19 @@ class NeuralPredictor(Predictor):
                     f"model: {str(self.paths[i])!r} reads {mdl.c} input channels, "
                     f"P_{i + 1} of this system gives {want}"
                 )
+
+    def _fit_delays(self) -> None:
+        steps, dt, nx, m = self.delays.steps, self.delays.dt, self.nx, self.delays.m
+        self.rows = [grids.history_rows(steps, i, nx) for i in range(m)]
+        self.cols = [np.arange(i, m) for i in range(m)]
+        self.bounds = [grids.window_bounds(steps, i) for i in range(m)]
+        self.phi = [(hi - lo) * dt for lo, hi in self.bounds]
+        self.phi_t = [torch.tensor([p], dtype=torch.float32) for p in self.phi]
+        self.avg = [
+            grids.average_matrix(lo, hi, nx).T if mode == "average" else None
+            for (lo, hi), mode in zip(self.bounds, self.resampling, strict=True)
+        ]
+        self.slices = [grids.history_slices(steps, i) for i in range(m)]
 
     @property
     def delay_box(self) -> list[list[float]] | None:

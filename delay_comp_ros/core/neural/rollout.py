@@ -12,17 +12,13 @@ from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.simulate import disturbance
 from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.types import DIVERGED_NORM as DIVERGED_NORM  # importers name it here too
+from delay_comp_ros.core.types import FloatArray
 
 if TYPE_CHECKING:
     from delay_comp_ros.core.neural.predictor import NeuralPredictor
 
-FloatArray = NDArray[np.float64]
-
-
 BatchPredict = Callable[[FloatArray, int, FloatArray], FloatArray]
-
-
-DIVERGED_NORM = 50.0
 
 
 def rollout_batch(
