@@ -106,3 +106,30 @@ def test_neural_retarget_inside_the_box_equals_built_there_and_refuses_outside()
         trained.retarget(Delays(OTHER, DT))
     trained.retarget(Delays(OTHER, DT), allow_other_delays=True)
     assert trained.phi == pytest.approx([0.12, 0.19])
+
+
+def test_supervised_retarget_moves_primary_and_fallback_and_restarts_its_errors():
+    from delay_comp_ros.core.supervisor import SupervisedPredictor
+
+    system = make_system("unicycle")
+    controller = make_controller(None, system)
+
+    def supervised(delays):
+        d = Delays(delays, DT)
+        return SupervisedPredictor(
+            make_predictor("exact", system, controller, d),
+            make_predictor("none", system, controller, d),
+        )
+
+    fresh, moved = supervised(OTHER), supervised(BUILT)
+    scen = Scenario(delays=BUILT, T=0.7, initial_history=(0.3, -0.2))
+    simulate(scen, predictor=moved)  # used at its first delays: errors measured there
+    assert np.isfinite(moved.errors).all()
+    moved.retarget(Delays(OTHER, DT))
+    assert moved.primary.delays == moved.fallback.delays == fresh.delays
+    assert np.isnan(moved.errors).all() and not moved.using_fallback
+    scen = Scenario(delays=OTHER, T=0.5, initial_history=(0.3, -0.2))
+    a, b = simulate(scen, predictor=fresh), simulate(scen, predictor=moved)
+    for got, want in ((b.x, a.x), (b.u, a.u), (b.P, a.P)):
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12)
+    assert not moved.using_fallback and np.abs(moved.errors).max() <= 1e-12

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from delay_comp_ros.core.delays import CommandHistory
+from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import RealisedErrors
@@ -192,6 +192,19 @@ class SupervisedPredictor(Predictor):
         count = (recent & np.isfinite(self._err)).sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(count > 0, values.sum(axis=1) / np.maximum(count, 1), np.nan)
+
+    def retarget(self, delays: Delays) -> None:
+        """Primary and fallback at the new delays (inside the primary's region, else refused);
+        the realised errors and their window start afresh, since they measure old predictions."""
+        if self.region is not None and (why := self.region.delays_outside(delays.seconds)):
+            raise ConfigError(f"supervisor: {self.primary.name}: {why}; give delays inside it")
+        self.primary.retarget(delays)
+        self.fallback.retarget(delays)
+        super().retarget(delays)
+        self._steps = self.delays.steps
+        self.realised = RealisedErrors(self.delays, self.system.n)
+        self._err.fill(np.nan)
+        self._err_k.fill(-1)
 
     def warmup(self) -> None:
         self.primary.warmup()
