@@ -676,8 +676,9 @@ def sstack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]
         logger.wait_for(r"recording \d+ topics", 30)
         sim = spawn(
             node(
-                "simulator_node", "mode:=lockstep", "T:=0.4", f"lockstep_timeout:={LOCKSTEP_TIMEOUT}",
-                "hold_policy:=hold_last", "diagnostics_period:=0.1", "wait_for_subscribers:=2",
+                "simulator_node", "mode:=lockstep", "T:=0.4",
+                f"lockstep_timeout:={LOCKSTEP_TIMEOUT}", "hold_policy:=hold_last",
+                "diagnostics_period:=0.1", "wait_for_subscribers:=2",
             ),
             "simulator",
         )  # fmt: skip
@@ -715,7 +716,9 @@ class TestLockstepSimulatorFaults:
             for _ in range(30):
                 side.step()
             wait_diag(probe, "simulator_node: plant", lambda v: int(v["misses"]) >= 2)
-            note["note"] = f"hold_last after {LOCKSTEP_TIMEOUT:g} s, miss counter 2, states = twin to 1e-9"
+            note["note"] = (
+                f"hold_last after {LOCKSTEP_TIMEOUT:g} s, miss counter 2, states = twin to 1e-9"
+            )
         assert "cmd_vel: non-finite command rejected" in sim.output()
         assert f"no command for step 100 within {LOCKSTEP_TIMEOUT:g} s; hold_last" in sim.output()
         while side.plant.k < 250:

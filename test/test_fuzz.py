@@ -173,14 +173,14 @@ def test_odometry_fuzz(odom_node: tuple[Any, Recorder], specs: list[dict[str, An
     from rclpy.serialization import serialize_message
 
     node, recorder = odom_node
-    node._init_state()  # a fresh episode per example (the same node)
+    node.new_episode()  # a fresh episode per example (the same node)
     node.fb.history = type(node.fb.history)(node.delays, node.initial_history)
     recorder.sent.clear()
     k = 0
     for spec in specs:
         k = max(k + spec["dk"], 0) if abs(spec["dk"]) < 10**6 else spec["dk"]
         msg = to_msg(spec, k)
-        node._on_odom(serialize_message(msg) if spec["raw"] else msg)
+        node.on_odom(serialize_message(msg) if spec["raw"] else msg)
     check_commands(node, recorder.sent, node.initial_history.copy())
     counted = sum(v for key, v in node.counters.items() if key.startswith("odom_"))
     assert node.counters["steps"] + counted == len(specs)
@@ -245,7 +245,7 @@ def test_parameter_fuzz(rclpy_ready: None, changes: list[tuple[str, Any]]) -> No
         for k in range(3):  # sane odometry under whatever was accepted
             msg.header.stamp.nanosec = k * 1_000_000
             msg.pose.pose.position.x = 1.0
-            node._on_odom(msg)
+            node.on_odom(msg)
         check_commands(node, recorder.sent, prev)
         assert node.predictor_name in ("exact", "published", "fixed_point", "fno", "deeponet",
                                        "deeponet_compact")  # fmt: skip

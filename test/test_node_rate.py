@@ -17,7 +17,7 @@ from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
 from delay_comp_ros.nodes.convert import fill_odometry, make_odometry, stamp_ns
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.timing]
 DT = 0.01
 DT_NS = 10_000_000
 STEPS = 60

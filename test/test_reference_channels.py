@@ -60,7 +60,7 @@ def test_dataset_and_runtime_build_the_same_reference_channels(tmp_path: Path) -
                 system, framed, delays, model_paths=[MODELS_DIR / "fno_p1.pt", p2_path], nx=33
             ),
         )
-        pred._enter(p2["x_k"][j])
+        pred.enter(p2["x_k"][j])
         k = int(p2["step"][j])
         inner = pred.inner
         assert isinstance(inner, NeuralPredictor)

@@ -106,9 +106,9 @@ def test_logger_matching_is_read_from_its_summary(
     )
     try:
         assert child.wait_summary(in_state("recording"), 30) is not None
-        cli_run._wait_logger_matched(child, cli_run.PREDICTOR_TOPICS, 30.0)
+        cli_run.wait_logger_matched(child, cli_run.PREDICTOR_TOPICS, 30.0)
         assert "warning" not in capsys.readouterr().err
-        cli_run._wait_logger_matched(child, ("cmd_vel", "elsewhere"), 0.2)
+        cli_run.wait_logger_matched(child, ("cmd_vel", "elsewhere"), 0.2)
         assert "warning" not in capsys.readouterr().err  # the logger does not record it
     finally:
         child.stop(5)
@@ -116,7 +116,7 @@ def test_logger_matching_is_read_from_its_summary(
         tmp_path / "stale", 0.0, {**recording, "matched": {"/cmd_vel": 1, "/predictor/status": 0}}
     )
     assert stale.wait_summary(in_state("recording"), 30) is not None
-    cli_run._wait_logger_matched(stale, cli_run.PREDICTOR_TOPICS, 0.2)
+    cli_run.wait_logger_matched(stale, cli_run.PREDICTOR_TOPICS, 0.2)
     err = capsys.readouterr().err
     assert "has not matched predictor/status" in err and "cmd_vel" not in err
     stale.stop(5)
@@ -132,7 +132,7 @@ def test_logger_matching_under_a_namespace(
         {"state": "recording", "topics": topics, "matched": dict.fromkeys(topics, 1)},
     )
     assert child.wait_summary(in_state("recording"), 30) is not None
-    cli_run._wait_logger_matched(child, cli_run.PREDICTOR_TOPICS, 5.0)
+    cli_run.wait_logger_matched(child, cli_run.PREDICTOR_TOPICS, 5.0)
     assert "warning" not in capsys.readouterr().err
     child.stop(5)
 

@@ -198,6 +198,8 @@ def _start(
 
 #: the predictor's topics the logger must have matched before step 0, or it misses the first steps
 PREDICTOR_TOPICS = (CMD_TOPIC, STATUS_TOPIC)
+#: s the run waits for the logger to match the predictor's topics (returns as soon as it has)
+LOGGER_MATCH_TIMEOUT = 30.0
 
 
 def _names(topic: str, names: Any) -> list[str]:
@@ -214,7 +216,7 @@ def _publishers(summary: dict[str, Any], topic: str) -> int:
     return max((int(c) for c in counts if isinstance(c, int | float)), default=0)
 
 
-def _wait_logger_matched(logger: NodeProcess, topics: tuple[str, ...], timeout: float) -> None:
+def wait_logger_matched(logger: NodeProcess, topics: tuple[str, ...], timeout: float) -> None:
     """Wait until the logger's summary counts a publisher on each of the topics it records."""
     recorded = (logger.summary() or {}).get("topics") or []
     wanted = [t for t in topics if not recorded or _names(t, recorded)]
@@ -258,7 +260,7 @@ def _run_stacks(stacks: list[Stack], env: dict[str, str], args: argparse.Namespa
             if exe in procs and procs[exe].wait_summary(in_state(*states), startup) is None:
                 return _fail(f"{_label(stack.plan)}{exe} did not start", procs[exe])
         if "logger_node" in procs:
-            _wait_logger_matched(procs["logger_node"], PREDICTOR_TOPICS, 10.0)
+            wait_logger_matched(procs["logger_node"], PREDICTOR_TOPICS, LOGGER_MATCH_TIMEOUT)
     if len(stacks) == 1:
         stack = stacks[0]
         return _run_nodes(stack.plan, env, stack.log_dir, stack.procs, args, stack.result)

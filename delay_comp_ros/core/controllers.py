@@ -8,12 +8,11 @@ from typing import Any
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
 from delay_comp_ros.core import references as refs
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 #: numba kernel signature: kappa_kernel(x (n,), t, out (m,)) writes kappa_1..kappa_m into out;
 #: a controller with ``kappa_params`` has kappa_kernel(x, t, params, out) instead.
 KappaKernel = Any

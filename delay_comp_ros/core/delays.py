@@ -9,8 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from delay_comp_ros.core.errors import ConfigError
-
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
 
 
 def validate_dt(dt: float) -> float:

@@ -162,7 +162,8 @@ class FramePredictor(Predictor):
         return self.system.to_frame(x, x), self.system.to_frame(x, p)
 
     # -- the Predictor interface --------------------------------------------------------------
-    def _enter(self, x: FloatArray) -> FloatArray:
+    def enter(self, x: FloatArray) -> FloatArray:
+        """X_k in its own frame (the origin), with the controller's reference set to that frame."""
         x = np.asarray(x, dtype=np.float64)
         self.framed.x_ref = x.copy()
         return np.asarray(self.system.to_frame(x, x), dtype=np.float64)
@@ -179,13 +180,13 @@ class FramePredictor(Predictor):
     def predict(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
     ) -> Prediction:
-        return self._back(self.inner.predict(self._enter(x), k, history, windows))
+        return self._back(self.inner.predict(self.enter(x), k, history, windows))
 
     def control(
         self, x: FloatArray, k: int, history: CommandHistory
     ) -> tuple[FloatArray, Prediction]:
         """The inner step in the frame; the commands are the same in every frame."""
-        u, prediction = self.inner.control(self._enter(x), k, history)
+        u, prediction = self.inner.control(self.enter(x), k, history)
         return u, self._back(prediction)
 
     def warmup(self) -> None:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
@@ -16,8 +16,7 @@ from delay_comp_ros.core.realised import RealisedErrors
 from delay_comp_ros.core.safety import CommandLimiter, CommandLimits
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.timing import carry, grid_step
-
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
 
 __all__ = ["DelayLine", "DelayedPlant", "Prediction", "PredictorFeedback", "Step"]
 

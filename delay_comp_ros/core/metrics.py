@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
 
 #: the published code integrates |X|^2 with dx = 0.01 in place of dt
 PUBLISHED_DX = 0.01

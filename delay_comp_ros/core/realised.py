@@ -5,11 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+
+from delay_comp_ros.core.types import FloatArray
 
 from .delays import Delays
-
-FloatArray = NDArray[np.float64]
 
 
 class RealisedErrors:

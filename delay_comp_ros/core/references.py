@@ -15,11 +15,10 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from delay_comp_ros.core.errors import ConfigError
-
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
 
 #: layout of the params array: the law, its gains, the reference kind, then the reference data
 IDX_LAW = 0

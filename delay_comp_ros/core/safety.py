@@ -7,11 +7,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from delay_comp_ros.core.types import FloatArray
 
 from .errors import ConfigError
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

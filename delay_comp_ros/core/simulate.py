@@ -21,8 +21,7 @@ from delay_comp_ros.core.registry import make_predictor, make_system
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.timing import MeasurementBuffer, OdomSchedule, OdomStream, lookback_steps
-
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
 
 
 @dataclass

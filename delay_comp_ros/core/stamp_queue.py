@@ -7,8 +7,9 @@ import heapq
 import numpy as np
 from numpy.typing import ArrayLike
 
-from delay_comp_ros.core.delays import Delays, FloatArray
+from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.loop import DelayLine
+from delay_comp_ros.core.types import FloatArray
 
 
 class StampQueue(DelayLine):

@@ -17,9 +17,9 @@ from typing import Any
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
+
 #: numba kernel signature: step_kernel(x (n,), u (m,), dt, out (n,)) writes the next state into out.
 StepKernel = Any
 #: rates(x, u, out): dX/dt in the kernels' layout (state along the first axis), written into out

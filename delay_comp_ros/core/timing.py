@@ -14,13 +14,12 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.systems import System
-
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
 
 TRIGGERS = ("odom", "timer")
 #: a stamp within this fraction of dt of a grid point is on the grid

@@ -11,11 +11,9 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from numpy.typing import NDArray
 
 from delay_comp_ros.conventions import CMD_FIELDS, NS, quaternion_yaw, unwrap, yaw_quaternion
-
-FloatArray = NDArray[np.float64]
+from delay_comp_ros.core.types import FloatArray
 
 
 def set_stamp(stamp: Time, ns: int) -> None:

@@ -102,7 +102,7 @@ class PredictorNode(Node):
         self.watchdog = OdomWatchdog(self, self.counters, timeout, self.dt_ns, shape)
         self.buffer = MeasurementBuffer()
         self._make_io()
-        self._init_state()
+        self.new_episode()
         self._jump_handle = None
         if not self.timer_mode and self._sim_time:  # a /clock that goes back: a new episode
             self._jump_handle = self.get_clock().create_jump_callback(
@@ -206,7 +206,7 @@ class PredictorNode(Node):
         self.predictor = self.fb.predictor
 
     # -- state and I/O ---------------------------------------------------------------------
-    def _init_state(self) -> None:
+    def new_episode(self) -> None:
         """A fresh episode: the initial history, no odometry or step yet, every counter zero."""
         self.fb.reset()
         self.gate.reset()
@@ -231,7 +231,7 @@ class PredictorNode(Node):
         status_pub = self.create_publisher(Float64MultiArray, STATUS_TOPIC, qos)
         self.status = StatusRows(status_pub, m, self.dt_ns, self.status_period)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self._on_odom, qos, raw=True)
+        self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self.on_odom, qos, raw=True)
         self.references.make_io(lambda: self.odom_frame, lambda: (self.gate.last_ns or 0) / 1e9)
         parts = (self.supervision, self.references, self.watchdog, self.status)
         self.tail = StepTail(self, self.fb, self.counters, parts, self._publish_step)
@@ -242,7 +242,7 @@ class PredictorNode(Node):
             self.timer = TimerTrigger(self, trigger, self.odom_sub, clock_qos, self.restart)
 
     # -- the control step (trigger odom; trigger timer: nodes/timer_trigger.py) ---------------
-    def _on_odom(self, msg: bytes | Odometry) -> None:
+    def on_odom(self, msg: bytes | Odometry) -> None:
         """One control step (raw CDR from the subscription, or a deserialised message)."""
         start = time.perf_counter()
         odom = odom_of(msg)
@@ -365,12 +365,12 @@ class PredictorNode(Node):
         try:
             if (t := self.timer) is not None:
                 on = (t.on_clock, t.on_wall, t.wall_due_s)
-                spin_timer(self, self.odom_sub, self._on_odom, t.clock_sub, *on)
+                spin_timer(self, self.odom_sub, self.on_odom, t.clock_sub, *on)
             else:
                 spin_waiting(
                     self,
                     self.odom_sub,
-                    self._on_odom,
+                    self.on_odom,
                     latest=lambda: self.odom_backlog == "latest",
                     dropped=self._dropped_odom,
                 )

@@ -7,16 +7,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from delay_comp_ros.conventions import quaternion_yaw, unwrap
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import DelayLine
+from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.physics.drive import DiffDrive, integrate_odometry
 from delay_comp_ros.physics.engine import World, model_path
-
-FloatArray = NDArray[np.float64]
 
 ODOMETRY = ("truth", "wheels")
 #: resolution of the wheel motors' rate setpoints, rad/s. The engine's contact solver turns

@@ -5,8 +5,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
-from numpy.typing import NDArray
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -14,9 +12,6 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 _OP_HEADER, _OP_FOOTER, _OP_CHUNK, _OP_DATA_END = 0x01, 0x02, 0x06, 0x0F
-
-
-FloatArray = NDArray[np.float64]
 
 
 class BagError(Exception):

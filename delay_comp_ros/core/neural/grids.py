@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
