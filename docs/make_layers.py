@@ -19,15 +19,15 @@ OUT = Path(__file__).resolve().parent / "layers.png"
 
 #: box centre (x, y) of each layer, importers above what they import
 POSITION: dict[str, tuple[float, float]] = {
-    "cli": (5.0, 7.4),
-    "studies": (2.6, 5.15),
-    "nodes": (7.4, 5.15),
-    "recording": (2.6, 2.95),
-    "physics": (7.4, 2.95),
-    "core": (2.6, 0.85),
-    "conventions": (7.4, 0.85),
+    "cli": (5.0, 8.6),
+    "studies": (2.6, 6.1),
+    "nodes": (7.4, 6.1),
+    "recording": (2.6, 3.6),
+    "physics": (7.4, 3.6),
+    "core": (2.6, 1.1),
+    "conventions": (7.4, 1.1),
 }
-WIDTH, HEIGHT = 4.3, 1.55
+WIDTH, HEIGHT = 4.3, 2.0
 #: what each layer is, one line
 ROLE: dict[str, str] = {
     "core": "the model: no rclpy, imports nothing else of ours",
@@ -99,9 +99,9 @@ def draw() -> None:
     missing = set(allowed) - set(POSITION)
     if missing:
         sys.exit(f"make_layers: layers {sorted(missing)} have no place; give them a POSITION")
-    fig, ax = plt.subplots(figsize=(10.0, 8.6))
+    fig, ax = plt.subplots(figsize=(10.0, 10.2))
     ax.set_xlim(0.0, 10.0)
-    ax.set_ylim(-0.35, 8.6)
+    ax.set_ylim(-0.35, 9.95)
     ax.axis("off")
     for layer, (x, y) in POSITION.items():
         box = FancyBboxPatch(
@@ -115,9 +115,9 @@ def draw() -> None:
         )
         ax.add_patch(box)
         title = f"{layer}/" if layer != "conventions" else "conventions.py"
-        ax.text(x, y + 0.52, title, ha="center", va="center", fontsize=12, weight="bold")
-        ax.text(x, y + 0.22, ROLE[layer], ha="center", va="center", fontsize=8.5, style="italic")
-        ax.text(x, y - 0.28, modules_of(layer), ha="center", va="center", fontsize=7.5)
+        ax.text(x, y + 0.75, title, ha="center", va="center", fontsize=12, weight="bold")
+        ax.text(x, y + 0.45, ROLE[layer], ha="center", va="center", fontsize=8.5, style="italic")
+        ax.text(x, y + 0.25, modules_of(layer), ha="center", va="top", fontsize=7.5)
     for a, b in sorted(reduced(allowed)):
         (xa, ya), (xb, yb) = POSITION[a], POSITION[b]
         start = (xa + 0.25 * (xb - xa) / 2.4, ya - HEIGHT / 2)
@@ -129,7 +129,7 @@ def draw() -> None:
         )
     ax.text(
         5.0,
-        8.45,
+        9.8,
         "delay_comp_ros layers: an arrow means 'may import', and so does a chain of arrows",
         ha="center",
         fontsize=11,

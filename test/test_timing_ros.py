@@ -68,10 +68,14 @@ def test_lockstep_timer_with_late_sparse_odometry_equals_offline(
     xs = odom_states(data["odom"])
     assert np.abs(xs - reference.x[[s // DT_NS for s in stamps]]).max() <= 1e-9
     # the predictor's steps: t_c = k dt for every k from the first sample's arrival on
+    # (the row of the last step may miss the bag: the predictor is stopped as soon as the
+    # simulator has that step's command, as in test_nodes_ros)
     status = np.array([m.data for m in data["predictor/status"]])
-    assert np.round(status[: n - 3, 0] / DT).astype(int).tolist() == list(range(3, n))
+    steps = np.round(status[: n - 3, 0] / DT).astype(int).tolist()
+    assert steps == list(range(3, n))[: len(steps)] and len(steps) >= n - 4
     u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"][: n - 3]])
-    difference = np.abs(u - reference.u[controlled]).max()
+    assert len(u) >= n - 4
+    difference = np.abs(u - reference.u[controlled][: len(u)]).max()
     applied = np.array([[m.twist.angular.z, m.twist.linear.x] for m in data["applied_cmd"]])
     assert difference <= 1e-9 and np.abs(applied - reference.applied).max() <= 1e-9
     realised = summary["max_prediction_error"]
