@@ -16,7 +16,7 @@ import math
 import sys
 from pathlib import Path
 
-from delay_comp_ros.cli.report import _floats
+from delay_comp_ros.cli.report import float_list
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.recording.identify import MAX_DELAY, MIN_FIT
 from delay_comp_ros.recording.identify_report import Identification, InputEstimate
@@ -71,7 +71,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument(
         "--initial-history",
-        type=_floats,
+        type=float_list,
         default=None,
         help="inputs applied before the first command, per input (default zeros)",
     )

@@ -24,7 +24,8 @@ from delay_comp_ros.recording.storage import BagError
 from delay_comp_ros.recording.topics import TopicNames
 
 
-def _floats(text: str) -> list[float]:
+def float_list(text: str) -> list[float]:
+    """Numbers separated by commas (or spaces), as a list (an argparse type)."""
     try:
         return [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
@@ -44,7 +45,7 @@ def _add_bag_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--delays",
-        type=_floats,
+        type=float_list,
         default=None,
         help="D_1..D_m in s (default: estimated from the recorded predictions)",
     )
@@ -95,7 +96,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument(
         "--initial-history",
-        type=_floats,
+        type=float_list,
         default=None,
         help="commands before the first step, per input (default zeros)",
     )

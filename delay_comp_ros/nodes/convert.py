@@ -13,7 +13,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 
 from delay_comp_ros.conventions import CMD_FIELDS, NS, quaternion_yaw, unwrap, yaw_quaternion
-from delay_comp_ros.core.types import FloatArray
+from delay_comp_ros.core.types import FloatArray, step_of_ns
 
 
 def set_stamp(stamp: Time, ns: int) -> None:
@@ -27,8 +27,8 @@ def stamp_ns(stamp: Time) -> int:
 
 
 def step_of(stamp: Time, dt_ns: int) -> int:
-    """The step index k = round(stamp / dt)."""
-    return (stamp_ns(stamp) + dt_ns // 2) // dt_ns
+    """The step index k = round(stamp / dt) (core.types.step_of_ns)."""
+    return step_of_ns(stamp_ns(stamp), dt_ns)
 
 
 def fill_odometry(msg: Odometry, ns: int, x: FloatArray, twist: FloatArray | None = None) -> None:

@@ -11,7 +11,7 @@ import numpy as np
 from delay_comp_ros.conventions import CMD_FIELDS, NS, quaternion_yaw
 from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.recording.series import YAW, unwrap_yaw
-from delay_comp_ros.recording.storage import BagError, _mcap_file, jazzy_typestore
+from delay_comp_ros.recording.storage import BagError, jazzy_typestore, mcap_file
 
 
 def iter_messages(
@@ -35,7 +35,7 @@ def _iter_mcap(path: Path, topics: Sequence[str]) -> Iterable[tuple[str, int, An
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    with _mcap_file(path).open("rb") as fh:
+    with mcap_file(path).open("rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for _, channel, message, decoded in reader.iter_decoded_messages(topics=list(topics)):
             yield channel.topic, message.log_time, decoded

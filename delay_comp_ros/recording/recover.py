@@ -22,8 +22,8 @@ from delay_comp_ros.recording.storage import (
     _OP_HEADER,
     MCAP_MAGIC,
     BagError,
-    _mcap_file,
     jazzy_typestore,
+    mcap_file,
 )
 
 
@@ -178,7 +178,7 @@ def recover_bag(path: Path | str) -> RecoverResult:
     path = Path(path)
     if not path.is_dir():
         raise BagError(f"bag {str(path)!r}: not a directory")
-    mcap = _mcap_file(path)
+    mcap = mcap_file(path)
     data = mcap.read_bytes()
     scan = _Scan()
     try:

@@ -52,7 +52,7 @@ def ensure_type(typestore: Typestore, msgtype: str, depth: int = 0) -> None:
     typestore.register(typs)
 
 
-def _mcap_file(path: Path) -> Path:
+def mcap_file(path: Path) -> Path:
     files = sorted(path.glob("*.mcap"))
     if not files:
         msg = f"bag {str(path)!r}: no .mcap file in it"
