@@ -10,7 +10,6 @@ realised errors. Pairs run in spawned worker processes, one torch thread each.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -21,6 +20,7 @@ import numpy as np
 
 from delay_comp_ros.core import defaults
 from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.environment import environment
 from delay_comp_ros.core.errors import ConfigError
 
 #: the grid of the shipped generic model's record: D_1 across its box, D_2 > max D_1
@@ -97,28 +97,21 @@ def run_grid(
 
     cfg.validate()
     pairs = cfg.pairs()
-    saved = {k: os.environ.get(k) for k in _THREADS}
-    os.environ.update(dict.fromkeys(_THREADS, "1"))
     results: dict[tuple[float, float], dict[str, Any]] = {}
-    try:
-        with ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(evaluate_pair, p, asdict(cfg)): p for p in pairs}
-            for future, pair in futures.items():
-                results[pair] = future.result()
-                if progress:
-                    progress(results[pair])
-    except BrokenProcessPool:
-        for pair in pairs:
-            if pair not in results:
-                results[pair] = evaluate_pair(pair, asdict(cfg))
-                if progress:
-                    progress(results[pair])
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
+    with environment(dict.fromkeys(_THREADS, "1")):  # one thread per worker process
+        try:
+            with ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn")) as pool:
+                futures = {pool.submit(evaluate_pair, p, asdict(cfg)): p for p in pairs}
+                for future, pair in futures.items():
+                    results[pair] = future.result()
+                    if progress:
+                        progress(results[pair])
+        except BrokenProcessPool:
+            for pair in pairs:
+                if pair not in results:
+                    results[pair] = evaluate_pair(pair, asdict(cfg))
+                    if progress:
+                        progress(results[pair])
     return [results[p] for p in pairs]
 
 

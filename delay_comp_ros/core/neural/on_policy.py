@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.environment import environment
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import make_controller, make_system
 from delay_comp_ros.core.systems import System
@@ -118,17 +119,31 @@ def neural_loops(
     """The loops closed by the neural predictor, in chunks over one process per core (one torch
     thread each: a second intra-op thread made a batched step several times slower here);
     ``bar`` counts the loops done."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
     n_traj = x0.shape[0]
     workers = max(1, min(n_traj, os.cpu_count() or 1))
     chunk = max(1, -(-n_traj // (2 * workers)))
     parts = [slice(a, a + chunk) for a in range(0, n_traj, chunk)]
-    saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
-    os.environ.update(dict.fromkeys(_BLAS_THREADS, "1"))  # read by the workers' BLAS at start
     results: list[tuple[FloatArray, FloatArray]] = []
+    # one BLAS thread per worker, read by the workers' BLAS at their start
+    with environment(dict.fromkeys(_BLAS_THREADS, "1")):
+        _pool_loops(cfg, x0, seeds, parts, workers, results, bar)
+    return np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results])
+
+
+def _pool_loops(
+    cfg: DatasetConfig,
+    x0: FloatArray,
+    seeds: NDArray[np.int64],
+    parts: list[slice],
+    workers: int,
+    results: list[tuple[FloatArray, FloatArray]],
+    bar: Any,
+) -> None:
+    """The loops of ``parts`` in spawned workers (in this process if they cannot start)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
     try:
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
             futures = [pool.submit(rollout_chunk, cfg, x0[p], seeds[p]) for p in parts]
@@ -146,13 +161,6 @@ def neural_loops(
         for p in parts[len(results) :]:
             results.append(rollout_chunk(cfg, x0[p], seeds[p]))
             bar.update(results[-1][0].shape[0])
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-    return np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results])
 
 
 _BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
