@@ -11,6 +11,8 @@ from numpy.typing import ArrayLike
 
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.limiter import DriveLimits
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import RealisedErrors
 from delay_comp_ros.core.safety import CommandLimiter, CommandLimits
@@ -139,7 +141,9 @@ class DelayLine:
 class DelayedPlant:
     """The plant behind its delay line, with an optional uniform disturbance (SPEC §4).
 
-    X_{k+1} = step(X_k, u_{., k-d}) + w_k dt, w_k ~ U(-noise, noise)^n (seeded).
+    X_{k+1} = step(X_k, u_{., k-d}) + w_k dt, w_k ~ U(-noise, noise)^n (seeded). ``limits``
+    (a unicycle's DriveLimits, off by default) act on the command that leaves the delay line,
+    against the previously applied one (zero before step 0: the robot at rest).
     """
 
     def __init__(
@@ -150,8 +154,15 @@ class DelayedPlant:
         initial_history: ArrayLike | None = None,
         noise: float = 0.0,
         seed: int = 0,
+        limits: DriveLimits | None = None,
     ) -> None:
         self.system, self.delays = system, delays
+        if limits is not None and system.m != 2:
+            raise ConfigError(
+                f"limits: the drive limits of a unicycle's (omega, v) not accepted for "
+                f"{system.name!r} with m = {system.m}; give no limits"
+            )
+        self.limits = limits if limits is not None and limits.active else None
         self.x = np.array(x0, dtype=np.float64)
         self.k = 0
         self.noise = float(noise)
@@ -164,9 +175,19 @@ class DelayedPlant:
         """Time of the current step."""
         return self.k * self.delays.dt
 
-    def step(self, u: FloatArray) -> FloatArray:
-        """Apply the current step's command (through the delays) and advance one step."""
-        self.applied = self.line.push(self.k, u)
+    @property
+    def twist(self) -> FloatArray:
+        """The body rates an odometry message carries: the command applied on the last step."""
+        return self.applied
+
+    def step(self, u: FloatArray, fresh: bool = True) -> FloatArray:
+        """Apply the current step's command (through the delays) and advance one step (fresh:
+        whether u is a new command; the kinematic plant holds either way)."""
+        del fresh
+        applied = self.line.push(self.k, u)
+        if self.limits is not None:
+            applied = self.limits.limit(applied, self.applied, self.delays.dt)
+        self.applied = applied
         x = self.system.step(self.x, self.applied, self.delays.dt)
         if self.noise > 0.0:
             x = x + self.rng.uniform(-self.noise, self.noise, size=self.system.n) * self.delays.dt

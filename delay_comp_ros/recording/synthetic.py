@@ -209,8 +209,9 @@ class LaggedPlant(DelayedPlant):
         self.a = np.where(tau > 0, np.exp(-dt / np.where(tau > 0, tau, 1.0)), 0.0)
         self.velocity = np.zeros_like(self.applied)
 
-    def step(self, u: FloatArray) -> FloatArray:
+    def step(self, u: FloatArray, fresh: bool = True) -> FloatArray:
         """Delays, then the lag, then one step of the plant with the lagged inputs."""
+        del fresh
         self.applied = self.line.push(self.k, u)
         self.velocity = self.a * self.velocity + (1.0 - self.a) * self.applied
         x = self.system.step(self.x, self.velocity, self.delays.dt)
