@@ -6,6 +6,7 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
+from delay_comp_ros.physics.diff_drive import DRIVE_OPTIONS, DRIVE_PRESETS
 from delay_comp_ros.physics.plant import ODOMETRY, PhysicsOptions
 from delay_comp_ros.physics.plants import PLANTS, plant_factory
 
@@ -45,6 +46,15 @@ def add_plant_arguments(p: argparse.ArgumentParser, plant: bool = True) -> None:
         default=0.0,
         help="physics: wheel-rate noise of wheel odometry, rad/s (0 = off; seeded by --seed)",
     )
+    p.add_argument(
+        "--drive",
+        default="none",
+        help=f"robot-side drive controller: {', '.join(DRIVE_PRESETS)} (none; the kinematic "
+        "plant takes its limits)",
+    )
+    for name, _, what in DRIVE_OPTIONS:
+        flag = "--" + name.replace("_", "-")
+        p.add_argument(flag, type=float, default=0.0, help=f"drive: {what} (0 = the drive's)")
 
 
 def options_from_args(args: argparse.Namespace) -> PhysicsOptions:
@@ -57,10 +67,15 @@ def options_from_args(args: argparse.Namespace) -> PhysicsOptions:
         physics_dt=args.physics_dt,
         odometry=args.odometry,
         wheel_noise=args.wheel_noise,
+        drive=args.drive,
+        **{name: getattr(args, name) for name, _, _ in DRIVE_OPTIONS},
     )
 
 
 def factory_from_args(args: argparse.Namespace) -> Callable[..., Any] | None:
-    """None for the kinematic plant (core's DelayedPlant), else the physics plant's factory."""
+    """None for the kinematic plant without drive limits (core's DelayedPlant), else the
+    plant's factory."""
     options = options_from_args(args)
-    return None if args.plant == "kinematic" else plant_factory(args.plant, options)
+    if args.plant == "kinematic" and not options.drive_settings().limits.active:
+        return None
+    return plant_factory(args.plant, options)

@@ -157,7 +157,7 @@ class DelayedPlant:
         limits: DriveLimits | None = None,
     ) -> None:
         self.system, self.delays = system, delays
-        if limits is not None and system.m != 2:
+        if limits is not None and limits.active and system.m != 2:
             raise ConfigError(
                 f"limits: the drive limits of a unicycle's (omega, v) not accepted for "
                 f"{system.name!r} with m = {system.m}; give no limits"

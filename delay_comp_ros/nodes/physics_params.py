@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from delay_comp_ros.nodes.params import Param
+from delay_comp_ros.physics.diff_drive import DRIVE_OPTIONS, DRIVE_PRESETS
 from delay_comp_ros.physics.plant import ODOMETRY, PhysicsOptions
 from delay_comp_ros.physics.plants import PLANTS
 
@@ -35,6 +36,13 @@ PLANT_PARAMS = (
         "physics: wheel-rate noise of wheel odometry, rad/s (seeded)",
         float_range=(0.0, 100.0),
     ),
+    Param(
+        "drive", "none", "physics: the robot-side drive controller", choices=tuple(DRIVE_PRESETS)
+    ),
+    *(
+        Param(name, 0.0, f"physics drive: {what} (0: the drive's)", float_range=(0.0, high))
+        for name, high, what in DRIVE_OPTIONS
+    ),
 )
 
 
@@ -48,4 +56,6 @@ def physics_options(p: dict[str, Any]) -> PhysicsOptions:
         physics_dt=p["physics_dt"],
         odometry=p["odometry"],
         wheel_noise=p["wheel_noise"],
+        drive=p["drive"],
+        **{name: p[name] for name, _, _ in DRIVE_OPTIONS},
     )

@@ -1,7 +1,8 @@
 """simulator_node: the plant behind one delay queue per input (core DelayedPlant), over ROS.
 
 Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``use_stamped_cmd``); publishes ``odom``
-(nav_msgs/Odometry at t_k, twist = the commands applied on the step that ended at t_k),
+(nav_msgs/Odometry at t_k, twist = the plant's twist on the step that ended at t_k: the
+commands applied, or the physics drive's wheel odometry),
 ``applied_cmd`` (TwistStamped stamped t_k: the commands applied on step k, after the delays),
 ``/clock`` and ``/diagnostics``.
 
@@ -124,7 +125,7 @@ class SimulatorNode(Node):
         self.link: DelayLink[tuple[int, tuple[float, ...]]] = DelayLink(
             self.link_delay, self.link_jitter, self.seed
         )
-        self._applied_prev = np.zeros(m)
+        self._twist_prev = np.zeros(m)
         self._make_io()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._start_wall = time.monotonic()
@@ -236,14 +237,14 @@ class SimulatorNode(Node):
         k = self.plant.k
         ns = k * self.dt_ns
         if self._odom_every_step:
-            raw = self._odom.write(ns, self.plant.x, self._applied_prev)
+            raw = self._odom.write(ns, self.plant.x, self._twist_prev)
             self.cmd_ready = False
             self._published_at = time.perf_counter()
             self.odom_pub.publish(raw)
         else:
             if k >= round(self._odom_samples * self._odom_period):
                 self._odom_samples += 1
-                raw = self._odom.write(ns, self.plant.x, self._applied_prev)
+                raw = self._odom.write(ns, self.plant.x, self._twist_prev)
                 self._odom_queue.append((k + self.odom_latency_steps, raw))
             self.cmd_ready = False
             self._published_at = time.perf_counter()
@@ -257,8 +258,9 @@ class SimulatorNode(Node):
         if not got_command and self.hold_policy == "zero":
             self.command[:] = 0.0
         k = self.plant.k
-        self.plant.step(self.command)
-        self._applied_prev = applied = self.plant.applied
+        self.plant.step(self.command, got_command)
+        applied = self.plant.applied
+        self._twist_prev = self.plant.twist
         if self.n_steps and self.plant.k >= self.n_steps:
             self.done = True
         self.publish_state()

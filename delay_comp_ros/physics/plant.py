@@ -14,6 +14,13 @@ from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import DelayLine
 from delay_comp_ros.core.types import FloatArray
+from delay_comp_ros.physics.diff_drive import (
+    DRIVE_OPTIONS,
+    DRIVE_PRESETS,
+    DriveController,
+    DriveSettings,
+    drive_settings,
+)
 from delay_comp_ros.physics.drive import DiffDrive, integrate_odometry
 from delay_comp_ros.physics.engine import World, model_path
 
@@ -32,7 +39,11 @@ def _in_range(name: str, value: float, low: float, high: float, give: str) -> fl
 
 @dataclass(frozen=True)
 class PhysicsOptions:
-    """The physics plant's settings; 0 for track_width / wheel_radius means: from the model."""
+    """The physics plant's settings; 0 for track_width / wheel_radius means: from the model.
+
+    ``drive`` names the robot-side drive controller (physics.diff_drive.DRIVE_PRESETS); its
+    multipliers, limits and cmd_vel_timeout, when not 0, replace the preset's.
+    """
 
     model: str = "husky"
     max_wheel_torque: float = 40.0
@@ -41,6 +52,14 @@ class PhysicsOptions:
     physics_dt: float = 1e-3
     odometry: str = "truth"
     wheel_noise: float = 0.0
+    drive: str = "none"
+    wheel_separation_multiplier: float = 0.0
+    wheel_radius_multiplier: float = 0.0
+    max_angular_velocity: float = 0.0
+    max_angular_acceleration: float = 0.0
+    max_linear_velocity: float = 0.0
+    max_linear_acceleration: float = 0.0
+    cmd_vel_timeout: float = 0.0
 
     def __post_init__(self) -> None:
         _in_range("max_wheel_torque", self.max_wheel_torque, 1e-3, 1e4, "N m in [0.001, 10000]")
@@ -52,6 +71,17 @@ class PhysicsOptions:
             raise ConfigError(
                 f"odometry: {self.odometry!r} not accepted; give {' or '.join(ODOMETRY)}"
             )
+        for name, high, _ in DRIVE_OPTIONS:
+            _in_range(name, getattr(self, name), 0.0, high, f"(0, {high:g}], or 0 (the drive's)")
+        if self.drive not in DRIVE_PRESETS:
+            raise ConfigError(
+                f"drive: {self.drive!r} not accepted; give one of {', '.join(DRIVE_PRESETS)}"
+            )
+
+    def drive_settings(self) -> DriveSettings:
+        """The drive controller: the preset with the options that are not 0."""
+        overrides = {name: getattr(self, name) for name, _, _ in DRIVE_OPTIONS}
+        return drive_settings(self.drive, **overrides)
 
 
 class PhysicsPlant:
@@ -61,6 +91,8 @@ class PhysicsPlant:
     drive's inverse kinematics, the wheel motors track them in velocity control with a torque
     limit, the engine steps (``physics_dt`` substeps) with ground contacts, and the state is the
     base pose (x, y, yaw unwrapped), or the wheels' dead reckoning with ``odometry: wheels``.
+    The drive controller (``options.drive``, physics.diff_drive) stands between the queues and
+    the motors; with one, ``twist`` is the forward kinematics of the measured wheel rates.
     ``noise`` displaces the base by w_k dt (w_k ~ U(-noise, noise)^3, seeded) as in DelayedPlant.
     """
 
@@ -90,7 +122,9 @@ class PhysicsPlant:
                 f"dt = {delays.dt:g} s"
             )
         self.world = World(model_path(options.model), options.physics_dt, (x0[0], x0[1], x0[2]))
-        self.drive = self._drive()
+        self.controller = DriveController(options.drive_settings(), self._drive(), delays)
+        self.drive = self.controller.kinematics
+        self.measured = np.zeros(delays.m)
         self.k = 0
         self.noise = float(noise)
         self.rng = np.random.default_rng(seed)
@@ -181,8 +215,16 @@ class PhysicsPlant:
             physicsClientId=w.client,
         )
 
+    @property
+    def twist(self) -> FloatArray:
+        """The body rates an odometry message carries: from the wheels with a drive controller,
+        else the command applied on the last step."""
+        return self.measured if self.controller.active else self.applied
+
     def advance(self, u: FloatArray) -> FloatArray:
-        """Hold u (not delayed) over one control step and return the new state."""
+        """Hold u (not delayed; through the drive controller) over one control step and return
+        the new state."""
+        self.applied = u = self.controller.command(u)
         self.drive_wheels(u)
         w = self.world
         for _ in range(self.substeps):
@@ -190,21 +232,26 @@ class PhysicsPlant:
         if self.noise > 0.0:
             self._displace(self.rng.uniform(-self.noise, self.noise, size=3) * self.delays.dt)
         self.truth = self.base_pose()
-        if self.options.odometry == "wheels":
+        wheels = self.options.odometry == "wheels"
+        if wheels or self.controller.active:
             left, right = self.wheel_rates()
-            if self.options.wheel_noise > 0.0:
+            if wheels and self.options.wheel_noise > 0.0:
                 left, right = (left, right) + self.rng.normal(0.0, self.options.wheel_noise, 2)
-            omega, v = self.drive.body_rates(left, right)
+            self.measured = np.array(self.drive.body_rates(left, right))
+        if wheels:
+            omega, v = self.measured
             self.x = integrate_odometry(self.x, omega, v, self.delays.dt)
         else:
             self.x = self.truth.copy()
         self.k += 1
         return self.x
 
-    def step(self, u: FloatArray) -> FloatArray:
-        """Apply the current step's command (through the delays) and advance one step."""
-        self.applied = self.line.push(self.k, u)
-        return self.advance(self.applied)
+    def step(self, u: FloatArray, fresh: bool = True) -> FloatArray:
+        """Apply the current step's command (through the delays) and advance one step (fresh:
+        whether u is a new command, for the drive's cmd_vel_timeout)."""
+        queued = self.line.push(self.k, u)
+        self.controller.receive(self.k, fresh)
+        return self.advance(queued)
 
     def _displace(self, dx: FloatArray) -> None:
         """Move the base by (dx, dy, dyaw), keeping its velocity."""

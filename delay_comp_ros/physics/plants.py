@@ -29,9 +29,11 @@ def make_plant(
     seed: int = 0,
     options: PhysicsOptions | None = None,
 ) -> Plant:
-    """The plant ``name`` behind the delays (options: the physics plant's settings)."""
+    """The plant ``name`` behind the delays (options: the physics plant's settings; the
+    kinematic plant takes only the drive's limits)."""
     if name == "kinematic":
-        return DelayedPlant(system, delays, x0, initial_history, noise, seed)
+        limits = options.drive_settings().limits if options is not None else None
+        return DelayedPlant(system, delays, x0, initial_history, noise, seed, limits)
     if name not in PLANTS:
         raise ConfigError(f"plant: {name!r} not accepted; give one of {', '.join(PLANTS)}")
     if system.n != 3 or system.m != 2:
