@@ -249,7 +249,8 @@ def test_odom_trigger_clock_back_restarts_the_history(
 
     first = episode(8)
     robot.publish_clock(0)  # a simulation reset: the same odometry stamps again
-    ros_probe.spin(0.3)  # the node's executor sees the clock go back
+    # the node has seen the clock go back (however long that takes beside load)
+    child.wait_for(r"clock jumped back to 0\.000000 s: command history restarted", 30)
     assert episode(8) == first  # from a new history: the very same commands
     assert child.stop(10) == 0, child.tail()
     output = child.output()
