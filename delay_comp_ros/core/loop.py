@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
@@ -141,9 +142,12 @@ class DelayLine:
 class DelayedPlant:
     """The plant behind its delay line, with an optional uniform disturbance (SPEC §4).
 
-    X_{k+1} = step(X_k, u_{., k-d}) + w_k dt, w_k ~ U(-noise, noise)^n (seeded). ``limits``
-    (a unicycle's DriveLimits, off by default) act on the command that leaves the delay line,
-    against the previously applied one (zero before step 0: the robot at rest).
+    X_{k+1} = step(X_k, u_{., k-d}) + w_k dt, w_k ~ U(-noise, noise)^n (seeded). ``actuators``
+    (core/actuators.py, none by default) filter the commands that leave the delay line: rate
+    limit, saturation, lag, gain; ``applied`` is what acts. ``limits`` (a unicycle's
+    DriveLimits) are the actuator model with only the rate limit and saturation: they act on
+    the command that leaves the delay line, against the previously applied one (zero before
+    step 0: the robot at rest). No model: the plain delay line, as before.
     """
 
     def __init__(
@@ -155,20 +159,35 @@ class DelayedPlant:
         noise: float = 0.0,
         seed: int = 0,
         limits: DriveLimits | None = None,
+        actuators: ActuatorModel | None = None,
     ) -> None:
         self.system, self.delays = system, delays
-        if limits is not None and limits.active and system.m != 2:
+        self.limits = limits if limits is not None and limits.active else None
+        if self.limits is not None and system.m != 2:
             raise ConfigError(
                 f"limits: the drive limits of a unicycle's (omega, v) not accepted for "
                 f"{system.name!r} with m = {system.m}; give no limits"
             )
-        self.limits = limits if limits is not None and limits.active else None
+        if self.limits is not None and actuators is not None and actuators.active:
+            raise ConfigError(
+                "limits: drive limits not accepted beside an actuator model; give the limits "
+                "in the model (max_rate, max_value)"
+            )
+        if actuators is not None:
+            actuators.check_inputs(system.m, f"system {system.name!r}")
+        if actuators is not None and actuators.active:
+            self.actuators: ActuatorModel | None = actuators
+        elif self.limits is not None:
+            self.actuators = ActuatorModel.from_limiters((self.limits.angular, self.limits.linear))
+        else:
+            self.actuators = None
         self.x = np.array(x0, dtype=np.float64)
         self.k = 0
         self.noise = float(noise)
         self.rng = np.random.default_rng(seed)
         self.line = DelayLine(delays, initial_history)
         self.applied = np.zeros(delays.m)
+        self.actuator_state = self.actuators.rest() if self.actuators is not None else None
 
     @property
     def t(self) -> float:
@@ -185,8 +204,8 @@ class DelayedPlant:
         whether u is a new command; the kinematic plant holds either way)."""
         del fresh
         applied = self.line.push(self.k, u)
-        if self.limits is not None:
-            applied = self.limits.limit(applied, self.applied, self.delays.dt)
+        if self.actuators is not None and self.actuator_state is not None:
+            applied = self.actuators.step(applied, self.actuator_state, self.delays.dt)
         self.applied = applied
         x = self.system.step(self.x, self.applied, self.delays.dt)
         if self.noise > 0.0:

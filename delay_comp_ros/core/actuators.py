@@ -1,0 +1,292 @@
+"""The actuators behind the delay queues: per input a rate limit, saturation, lag and gain.
+
+Discrete-time semantics on the control grid (normative; docs/timing.md, "Actuators"). Let w_i[s]
+be the command of input i that leaves its delay queue at plant step s (u_{i, s-d_i}). Then
+
+    r_i[s] = ratelimit_i(w_i[s], r_i[s-1]), then saturated to [min_value, max_value]
+    y_i[s] = a_i y_i[s-1] + (1 - a_i) r_i[s],   a_i = exp(-dt / tau_i)   (tau_i = 0: y_i = r_i)
+    applied_i[s] = k_i y_i[s]
+
+held over step s (the plant integrates a piecewise-constant input). The rate limit and the
+saturation are core/limiter.py's SpeedLimiter (max_rate is its acceleration bound, max_value its
+velocity bound). Before step 0 the actuators are at rest: r_i[-1] = y_i[-1] = 0. Each input is
+filtered on its own, independently of the state X, so the applied sequence is a filter of the
+delayed command sequence: whoever knows the commands knows what acts, exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.limiter import SpeedLimiter
+from delay_comp_ros.core.types import FloatArray
+
+__all__ = ["Actuator", "ActuatorModel", "ActuatorTrack", "INPUT_KEYS"]
+
+#: the keys of one input's entry in ``ActuatorModel.from_dict``
+INPUT_KEYS = ("name", "gain", "tau", "max_rate", "max_value", "min_rate", "min_value")
+
+
+def _finite(name: str, value: Any, give: str) -> float:
+    """value as a finite float; anything else refused."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{name}: {value!r} not accepted; give {give}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """One input after its delay queue: rate limit and saturation, a first-order lag, a gain."""
+
+    gain: float = 1.0
+    tau: float = 0.0
+    limiter: SpeedLimiter | None = None
+    name: str = "actuator"
+
+    def __post_init__(self) -> None:
+        gain = _finite(f"{self.name}.gain", self.gain, "a number > 0")
+        if gain <= 0.0:
+            raise ConfigError(f"{self.name}.gain: {gain!r} not accepted; give a number > 0")
+        tau = _finite(f"{self.name}.tau", self.tau, "a time constant >= 0 s (0 = no lag)")
+        if tau < 0.0:
+            raise ConfigError(
+                f"{self.name}.tau: {tau!r} not accepted; give a time constant >= 0 s (0 = no lag)"
+            )
+        object.__setattr__(self, "gain", gain)
+        object.__setattr__(self, "tau", tau)
+
+    @property
+    def active(self) -> bool:
+        """Whether the actuator changes anything (not unit gain, no lag and no limits)."""
+        return self.gain != 1.0 or self.tau > 0.0 or self.limiter is not None
+
+    def pole(self, dt: float) -> float:
+        """a = exp(-dt / tau), 0 without a lag."""
+        return math.exp(-dt / self.tau) if self.tau > 0.0 else 0.0
+
+    def step(self, w: float, limited: float, lag: float, dt: float) -> tuple[float, float, float]:
+        """(applied, limited, lag) after one step with the command w leaving the queue."""
+        if self.limiter is not None:
+            w = self.limiter.limit(w, limited, dt)
+        if self.tau > 0.0:
+            a = self.pole(dt)
+            y = a * lag + (1.0 - a) * w
+        else:
+            y = w
+        return (y if self.gain == 1.0 else self.gain * y), w, y
+
+    def filter(
+        self, w: ArrayLike, limited: float, lag: float, dt: float
+    ) -> tuple[FloatArray, float, float]:
+        """The applied values of the commands w leaving the queue on successive steps, from the
+        state (limited, lag), and the state after the last."""
+        values = np.asarray(w, dtype=np.float64).reshape(-1)
+        out = np.empty(values.size)
+        for s, value in enumerate(values):
+            out[s], limited, lag = self.step(float(value), limited, lag, dt)
+        return out, limited, lag
+
+
+def _limiter(where: str, entry: Mapping[str, Any]) -> SpeedLimiter | None:
+    """The rate limit and saturation of one entry, validated under its own key names."""
+    keys = ("max_rate", "max_value", "min_rate", "min_value")
+    if all(entry.get(key) is None for key in keys):
+        return None
+    bounds: dict[str, float | None] = {}
+    for key in ("max_rate", "max_value"):
+        value = entry.get(key)
+        bounds[key] = None if value is None else _finite(f"{where}.{key}", value, "a number > 0")
+        if (limit := bounds[key]) is not None and limit <= 0.0:
+            raise ConfigError(f"{where}.{key}: {limit!r} not accepted; give a number > 0")
+    for key, bound, give in (
+        ("min_rate", "max_rate", "a number < 0 (a deceleration)"),
+        ("min_value", "max_value", "a number <= max_value"),
+    ):
+        value, high = entry.get(key), bounds[bound]
+        bounds[key] = low = None if value is None else _finite(f"{where}.{key}", value, give)
+        if low is None:
+            continue
+        if high is None:
+            raise ConfigError(f"{where}.{key}: {low!r} not accepted; give {bound} too")
+        if (key == "min_rate" and low >= 0.0) or (key == "min_value" and low > high):
+            raise ConfigError(f"{where}.{key}: {low!r} not accepted; give {give}")
+    return SpeedLimiter(
+        max_velocity=bounds["max_value"],
+        max_acceleration=bounds["max_rate"],
+        min_velocity=bounds["min_value"],
+        min_acceleration=bounds["min_rate"],
+        name=where,
+    )
+
+
+def _actuator(where: str, entry: Any) -> Actuator:
+    """One input's Actuator from its plain dict."""
+    if not isinstance(entry, Mapping):
+        raise ConfigError(f"{where}: {entry!r} not accepted; give a mapping such as {{gain: 0.9}}")
+    unknown = sorted(str(key) for key in set(entry) - set(INPUT_KEYS))
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key(s) {unknown} not accepted; give {', '.join(INPUT_KEYS)}"
+        )
+    name = entry.get("name", where)
+    if not isinstance(name, str):
+        raise ConfigError(f"{where}.name: {name!r} not accepted; give a string")
+    return Actuator(
+        gain=entry.get("gain", 1.0),
+        tau=entry.get("tau", 0.0),
+        limiter=_limiter(where, entry),
+        name=where,
+    )
+
+
+@dataclass(frozen=True)
+class ActuatorModel:
+    """One Actuator per input; the state is (2, m): the previous limited values, the lags."""
+
+    inputs: tuple[Actuator, ...]
+
+    @property
+    def m(self) -> int:
+        """Number of inputs."""
+        return len(self.inputs)
+
+    @property
+    def active(self) -> bool:
+        """Whether any input's actuator changes anything."""
+        return any(a.active for a in self.inputs)
+
+    @classmethod
+    def identity(cls, m: int) -> ActuatorModel:
+        """m inputs with unit gain, no lag and no limits."""
+        return cls(tuple(Actuator(name=f"actuators.inputs[{i}]") for i in range(m)))
+
+    @classmethod
+    def from_limiters(cls, limiters: Sequence[SpeedLimiter | None]) -> ActuatorModel:
+        """Rate limit and saturation only, one limiter (or None) per input."""
+        return cls(
+            tuple(
+                Actuator(limiter=lim, name=f"actuators.inputs[{i}]")
+                for i, lim in enumerate(limiters)
+            )
+        )
+
+    @classmethod
+    def from_dict(cls, mapping: Any, m: int) -> ActuatorModel:
+        """From ``{inputs: [{name, gain, tau, max_rate, max_value, min_rate, min_value}, ...]}``,
+        one entry per input (validated; a ConfigError names the key)."""
+        if not isinstance(mapping, Mapping):
+            raise ConfigError(
+                f"actuators: {mapping!r} not accepted; give a mapping with the key inputs"
+            )
+        unknown = sorted(str(key) for key in set(mapping) - {"inputs"})
+        if unknown:
+            raise ConfigError(f"actuators: unknown key(s) {unknown} not accepted; give inputs")
+        entries = mapping.get("inputs")
+        if not isinstance(entries, list | tuple):
+            raise ConfigError(
+                f"actuators.inputs: {entries!r} not accepted; give a list of {m} entries"
+            )
+        if len(entries) != m:
+            raise ConfigError(
+                f"actuators.inputs: {len(entries)} entries not accepted for a system with "
+                f"{m} inputs; give one entry per input"
+            )
+        return cls(tuple(_actuator(f"actuators.inputs[{i}]", e) for i, e in enumerate(entries)))
+
+    def check_inputs(self, m: int, where: str) -> None:
+        """Refuse a model for another number of inputs than m."""
+        if self.m != m:
+            raise ConfigError(
+                f"actuators: a model of {self.m} inputs not accepted for {where} with {m} "
+                "inputs; give one actuator per input"
+            )
+
+    def rest(self) -> FloatArray:
+        """The state before step 0: at rest (previous limited values and lags zero)."""
+        return np.zeros((2, self.m))
+
+    def step(self, w: ArrayLike, state: FloatArray, dt: float) -> FloatArray:
+        """The applied inputs of one step with the commands w leaving the queues; ``state`` (2, m)
+        is advanced in place."""
+        values = np.asarray(w, dtype=np.float64)
+        out = np.empty(self.m)
+        for i, actuator in enumerate(self.inputs):
+            out[i], state[0, i], state[1, i] = actuator.step(
+                float(values[i]), float(state[0, i]), float(state[1, i]), dt
+            )
+        return out
+
+    def filter(self, commands: ArrayLike, state: FloatArray, dt: float) -> FloatArray:
+        """(N, m) applied inputs of N successive steps' commands; ``state`` advanced in place."""
+        rows = np.asarray(commands, dtype=np.float64).reshape(-1, self.m)
+        out = np.empty(rows.shape)
+        for i, actuator in enumerate(self.inputs):
+            out[:, i], state[0, i], state[1, i] = actuator.filter(
+                rows[:, i], float(state[0, i]), float(state[1, i]), dt
+            )
+        return out
+
+
+class ActuatorTrack:
+    """The actuator state at plant step k, kept in step with the command history it is shown.
+
+    Input i's state at step k is the filter over the commands of steps -d_i .. k-1-d_i from
+    rest. Each call filters the commands it has not seen yet (up to step k-1, all in flight) and
+    keeps the states of the steps still ahead. Commands before the history's window that were
+    never seen are taken as held (the window's first row). A call for an earlier step than the
+    last starts over from rest (a new episode).
+    """
+
+    def __init__(self, model: ActuatorModel, delays: Delays) -> None:
+        model.check_inputs(delays.m, "delays")
+        self.model, self.delays = model, delays
+        self.reset()
+
+    def reset(self) -> None:
+        """At rest before step 0, no command seen."""
+        self._next = [-d for d in self.delays.steps]  # next command step to filter, per input
+        self._base = 0  # the plant step of each input's first kept state
+        self._states: list[deque[tuple[float, float]]] = [
+            deque([(0.0, 0.0)]) for _ in range(self.delays.m)
+        ]
+
+    def _command(self, history: CommandHistory, window: FloatArray, c: int, i: int) -> float:
+        """Input i's command of step c."""
+        first = history.next_step - self.delays.max_steps
+        if c >= first:
+            return float(window[c - first, i])
+        try:
+            return float(history.span(c, c + 1)[0, i])
+        except ValueError:
+            return float(window[0, i])
+
+    def at(self, k: int, history: CommandHistory) -> FloatArray:
+        """The (2, m) state at plant step k (a new array)."""
+        if k < self._base:
+            self.reset()
+        window = history.window(k)
+        dt = self.delays.dt
+        out = np.empty((2, self.delays.m))
+        for i, actuator in enumerate(self.model.inputs):
+            states = self._states[i]
+            limited, lag = states[-1]
+            for c in range(self._next[i], k):
+                _, limited, lag = actuator.step(
+                    self._command(history, window, c, i), limited, lag, dt
+                )
+                states.append((limited, lag))
+            self._next[i] = max(self._next[i], k)
+            for _ in range(k - self._base):
+                states.popleft()
+            out[:, i] = states[0]
+        self._base = k
+        return out
