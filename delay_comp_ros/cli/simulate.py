@@ -99,7 +99,28 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         goal=tuple(args.goal) if getattr(args, "goal", None) else None,
         reference=getattr(args, "reference", None),
         goal_law=getattr(args, "goal_law", "polar"),
+        actuators=read_actuators(getattr(args, "actuators", None)),
     )
+
+
+def read_actuators(path: Path | None) -> dict[str, Any] | None:
+    """The actuator model's mapping from a YAML file (core validates it), or None."""
+    if path is None:
+        return None
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        reason = " ".join(str(err).split())
+        raise ConfigError(
+            f"actuators: {str(path)!r} not accepted ({reason}); give a readable YAML file"
+        ) from None
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"actuators: {str(path)!r} holds {data!r}, not accepted; give a mapping with inputs"
+        )
+    return data
 
 
 def add_reference_arguments(p: argparse.ArgumentParser) -> None:
@@ -127,6 +148,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_scenario_arguments(p)
     add_plant_arguments(p)
     add_reference_arguments(p)
+    p.add_argument(
+        "--actuators",
+        type=Path,
+        default=None,
+        help="YAML actuator model of the plant, known to the exact predictor (docs/timing.md)",
+    )
     p.add_argument("--csv", type=Path, help="write one row per step")
     p.add_argument("--json", type=Path, help="write the summary")
     p.add_argument(

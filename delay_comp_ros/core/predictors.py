@@ -1,6 +1,7 @@
 """Predictors P_i(t) = X(t + D_i) of the cascade (SPEC §3), behind one interface.
 
-* ``exact``: the discrete-time cascade; reproduces the plant step by step (round-off).
+* ``exact``: the discrete-time cascade; reproduces the plant step by step (round-off), with the
+  plant's actuator model (core/actuators.py) when it is given one.
 * ``fixed_point`` (core/fixed_point.py): the paper's numerical baseline, successive
   approximation of the implicit integral equation on a grid of spacing dx over each window
   (trapezoidal quadrature).
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from delay_comp_ros.core import kernels
+from delay_comp_ros.core.actuators import ActuatorModel, ActuatorTrack
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
@@ -92,26 +94,50 @@ def _split_windows(traj: FloatArray, steps: tuple[int, ...]) -> list[FloatArray]
 
 
 class ExactPredictor(Predictor):
-    """The exact discrete-time cascade; compiled when the system and controller give kernels."""
+    """The exact discrete-time cascade; compiled when the system and controller give kernels.
+
+    ``actuators`` (the plant's actuator model, core/actuators.py): every input's values over the
+    horizon, the commands in flight and the future kappa_j along the prediction alike, pass the
+    model's filter from the actuator state at step k, which an ActuatorTrack keeps from the
+    command history. With an active model the cascade runs in numpy (not the compiled kernel).
+    """
 
     name = "exact"
     mode = kernels.FUTURE_KAPPA
 
-    def __init__(self, system: System, controller: Controller, delays: Delays) -> None:
+    def __init__(
+        self,
+        system: System,
+        controller: Controller,
+        delays: Delays,
+        actuators: ActuatorModel | None = None,
+    ) -> None:
         super().__init__(system, controller, delays)
+        if actuators is not None:
+            actuators.check_inputs(system.m, f"system {system.name!r}")
+        self.actuators = actuators if actuators is not None and actuators.active else None
         step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
-        self.compiled = step_fn is not None and kappa_fn is not None
+        self.compiled = step_fn is not None and kappa_fn is not None and self.actuators is None
         self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
         self._fit_delays()
 
     def retarget(self, delays: Delays) -> None:
-        """New window ends and trajectory buffer; the compiled kernels do not depend on delays."""
+        """New window ends and trajectory buffer; the compiled kernels do not depend on delays;
+        the actuator state starts over from rest (as in a predictor built at ``delays``)."""
         super().retarget(delays)
         self._fit_delays()
+
+    def reset(self) -> None:
+        """The actuator state at rest again."""
+        if self._track is not None:
+            self._track.reset()
 
     def _fit_delays(self) -> None:
         self._steps = self.delays.steps_array()
         self._traj = np.empty((self.delays.max_steps + 1, self.system.n))
+        self._track = (
+            ActuatorTrack(self.actuators, self.delays) if self.actuators is not None else None
+        )
 
     def predict(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
@@ -134,7 +160,8 @@ class ExactPredictor(Predictor):
                 kernels.params_of(self.controller),
             )
         else:
-            self._cascade_numpy(x, t0, hist, p, windows)
+            state = self._track.at(k, history) if self._track is not None else None
+            self._cascade_numpy(x, t0, hist, p, windows, state)
         wins = _split_windows(self._traj, self.delays.steps) if windows else None
         return Prediction(p, wins)
 
@@ -162,8 +189,15 @@ class ExactPredictor(Predictor):
         return u, Prediction(p)
 
     def _cascade_numpy(
-        self, x0: FloatArray, t0: float, hist: FloatArray, p: FloatArray, windows: bool
+        self,
+        x0: FloatArray,
+        t0: float,
+        hist: FloatArray,
+        p: FloatArray,
+        windows: bool,
+        state: FloatArray | None = None,
     ) -> None:
+        """The cascade; ``state`` (2, m): the actuator state at step k (advanced in place)."""
         m, dt, steps = self.system.m, self.delays.dt, self.delays.steps
         length = hist.shape[0]
         x = np.array(x0, dtype=np.float64)
@@ -182,7 +216,10 @@ class ExactPredictor(Predictor):
                         )
                     else:
                         u[ll] = hist[length + j - steps[ll], ll]
-                x = self.system.step(x, u, dt)
+                if self.actuators is not None and state is not None:
+                    x = self.system.step(x, self.actuators.step(u, state, dt), dt)
+                else:
+                    x = self.system.step(x, u, dt)
                 self._traj[j + 1] = x
             p[i] = x
             start = steps[i]

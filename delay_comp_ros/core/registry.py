@@ -6,6 +6,7 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import (
     Chain3Controller,
     Controller,
@@ -103,12 +104,19 @@ def make_controller(name: str | None, system: System | None = None) -> Controlle
 
 
 def make_predictor(
-    name: str, system: System, controller: Controller, delays: Delays, **options: Any
+    name: str,
+    system: System,
+    controller: Controller,
+    delays: Delays,
+    actuators: ActuatorModel | None = None,
+    **options: Any,
 ) -> Predictor:
     """A predictor by name.
 
     Options: ``dx``, ``tol``, ``max_iter`` (fixed_point); the neural predictors take theirs.
     ``<name>_frame`` (FRAME_PREDICTORS) is ``<name>`` run in the measured state's frame.
+    ``actuators``: the plant's actuator model, known to ``exact`` and ``published`` (the other
+    predictors do not use it yet).
     """
     if name in FRAME_PREDICTORS and (inner := base_name(name)) is not None:
         tracking = _tracking_paths(name, inner, delays.m, options)
@@ -124,9 +132,9 @@ def make_predictor(
             system, controller, delays, goal_inner, tracking_inner if tracking else None
         )
     if name == "exact":
-        return ExactPredictor(system, controller, delays)
+        return ExactPredictor(system, controller, delays, actuators)
     if name == "published":
-        return PublishedPredictor(system, controller, delays)
+        return PublishedPredictor(system, controller, delays, actuators)
     if name == "none":
         return NoPredictor(system, controller, delays)
     if name == "equalized":

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from delay_comp_ros.core import references as refs
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.defaults import DT, DX
 from delay_comp_ros.core.defaults import T as T_END
@@ -54,6 +55,7 @@ class Scenario:
     odom_latency: float = 0.0  # s from a sample to its arrival at the predictor
     trigger: str = "odom"  # odom: one step per sample at its stamp; timer: a step every dt
     max_odom_age: float = 0.5  # timer: samples older than this at a step are not used (s)
+    actuators: dict[str, Any] | None = None  # the plant's actuator model (core/actuators.py)
 
     def __post_init__(self) -> None:
         sys_ = make_system(self.system)
@@ -85,6 +87,7 @@ class Scenario:
         if self.goal is not None or self.reference is not None:
             self.make_controller()  # validates the reference, the law and the system
         self._check_timing()
+        self.make_actuators(sys_.m)  # validates the actuator model
 
     def _check_timing(self) -> None:
         if self.trigger not in TRIGGERS:
@@ -118,6 +121,12 @@ class Scenario:
         if reference is None:
             return make_controller(self.controller, system)
         return make_guided(self.controller, system, reference, self.goal_law)
+
+    def make_actuators(self, m: int | None = None) -> ActuatorModel | None:
+        """The plant's actuator model (known to the exact predictor), or None."""
+        if self.actuators is None:
+            return None
+        return ActuatorModel.from_dict(self.actuators, m or make_system(self.system).m)
 
     def make_delays(self) -> Delays:
         """The validated delays."""

@@ -70,11 +70,12 @@ def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
     controller = scenario.make_controller()
     delays = scenario.make_delays()
     options = {"dx": scenario.dx, **scenario.options}
+    actuators = scenario.make_actuators(system.m)
     return (
         system,
         controller,
         delays,
-        make_predictor(scenario.predictor, system, controller, delays, **options),
+        make_predictor(scenario.predictor, system, controller, delays, actuators, **options),
     )
 
 
@@ -84,8 +85,25 @@ def make_plant(
     delays: Delays,
     plant_factory: Callable[..., Any] | None = None,
 ) -> Any:
-    """The scenario's plant (DelayedPlant, or what ``plant_factory`` builds) behind ``delays``."""
-    return (plant_factory or DelayedPlant)(
+    """The scenario's plant (DelayedPlant, or what ``plant_factory`` builds) behind ``delays``;
+    the scenario's actuator model acts in DelayedPlant only."""
+    actuators = scenario.make_actuators(system.m)
+    if plant_factory is None:
+        return DelayedPlant(
+            system,
+            delays,
+            scenario.x0 or (),
+            scenario.initial_history,
+            scenario.noise,
+            scenario.seed,
+            actuators=actuators,
+        )
+    if actuators is not None and actuators.active:
+        raise ConfigError(
+            "actuators: not accepted with another plant than the kinematic one without drive "
+            "limits; give the limits in the actuator model, or no actuator model"
+        )
+    return plant_factory(
         system, delays, scenario.x0 or (), scenario.initial_history, scenario.noise, scenario.seed
     )
 
