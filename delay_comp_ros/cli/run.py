@@ -200,6 +200,8 @@ def _start(
 PREDICTOR_TOPICS = (CMD_TOPIC, STATUS_TOPIC)
 #: s the run waits for the logger to match the predictor's topics (returns as soon as it has)
 LOGGER_MATCH_TIMEOUT = 30.0
+#: s between the end of the episode and stopping the predictor (below any odometry timeout)
+END_GRACE_S = 0.05
 
 
 def _names(topic: str, names: Any) -> list[str]:
@@ -301,8 +303,11 @@ def _run_nodes(
     done = sim.wait_summary(in_state("done"), episode_timeout(plan, args.timeout))
     if done is None:
         return _fail("the episode did not end in time (or the simulator failed)", sim)
-    # Stop the predictor at once (before its odometry timeout sends a zero command), let the
-    # simulator finish its linger and exit, then stop the logger.
+    # Stop the predictor soon (before its odometry timeout sends a zero command), let the
+    # simulator finish its linger and exit, then stop the logger. The grace first lets the
+    # predictor publish what follows the last command (its status row, predictions): a SIGINT
+    # between the two would lose them.
+    time.sleep(END_GRACE_S)
     predictor.stop()
     try:
         sim_rc = sim.proc.wait(30)
