@@ -50,7 +50,7 @@ from delay_comp_ros.cli.processes import cleanup_shm, shm_files
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 #: domains some tests name themselves (test_robot_side, test_robots, test_netns) and the one the
-#: caller set (make test's, which test_timing_ros joins): never handed out by next_domain_id
+#: caller set (make test's): never handed out by next_domain_id
 _RESERVED_DOMAINS = {31, 32, 40, int(os.environ.get("ROS_DOMAIN_ID") or 0)}
 #: under pytest-xdist each worker draws from its own share (every n-th id), so that two workers
 #: never meet in one domain; the base is common to the run (its testrunuid) or random per run

@@ -5,14 +5,14 @@ from __future__ import annotations
 import ast
 import json
 import math
-import os
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Child, RosProbe, ros_environment
+from conftest import Child, RosProbe
 
 from delay_comp_ros.conventions import FLAG_RESUMED
 from delay_comp_ros.core.delays import Delays
@@ -29,13 +29,6 @@ DT = 0.01
 DT_NS = 10_000_000
 
 
-@pytest.fixture
-def ros_env(tmp_path: Path) -> dict[str, str]:
-    """The conftest environment, on the caller's ROS_DOMAIN_ID when one is set."""
-    domain = os.environ.get("ROS_DOMAIN_ID")
-    return ros_environment(tmp_path / "ros_log", int(domain) if domain else None)
-
-
 def test_lockstep_timer_with_late_sparse_odometry_equals_offline(
     spawn: Callable[..., Child], tmp_path: Path
 ) -> None:
@@ -50,11 +43,17 @@ def test_lockstep_timer_with_late_sparse_odometry_equals_offline(
         "predictor_node:odom_timeout:=5.0",
     ]
     args = ["run", "--T", "2", "--bag-dir", str(tmp_path / "bags"), "--json", str(out)]
+    args += ["--keep-logs"]  # the nodes' own output, for the message of a failed check
     child = spawn([*DELAY_COMP, *args, *(f"--param={p}" for p in params)], name="run")
     assert child.wait(240) == 0, child.tail(60)
     summary = json.loads(out.read_text())
     reference = simulate(
         Scenario(dt=DT, T=2.0, odom_period=0.02, odom_latency=0.03, trigger="timer")
+    )
+    node_logs = re.search(r"node output in (\S+)\)", child.output())
+    node_tails = "".join(
+        f"\n--- {log.name}:\n" + "\n".join(log.read_text().splitlines()[-25:])
+        for log in sorted(Path(node_logs.group(1)).glob("*.log") if node_logs else [])
     )
     n = reference.u.shape[0]
     controlled = np.flatnonzero(reference.extra["controlled"])
@@ -72,7 +71,9 @@ def test_lockstep_timer_with_late_sparse_odometry_equals_offline(
     # simulator has that step's command, as in test_nodes_ros)
     status = np.array([m.data for m in data["predictor/status"]])
     steps = np.round(status[: n - 3, 0] / DT).astype(int).tolist()
-    assert steps == list(range(3, n))[: len(steps)] and len(steps) >= n - 4
+    counts = {topic: len(messages) for topic, messages in data.items()}
+    why = f"bag counts {counts}, summary {summary}\n{child.tail(30)}{node_tails}"
+    assert steps == list(range(3, n))[: len(steps)] and len(steps) >= n - 4, why
     u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"][: n - 3]])
     assert len(u) >= n - 4
     difference = np.abs(u - reference.u[controlled][: len(u)]).max()

@@ -79,6 +79,10 @@ class SubscriptionWaiter:
             self.executor.spin_once(timeout_sec=0.0)
 
     def destroy(self) -> None:
+        """Release the wait set and the guard condition (before the node and its context)."""
+        if self._ws is not None:
+            self._ws.clear_entities()
+            self._ws.destroy_when_not_in_use()
         if self._gc is not None:
             self._gc.destroy()
 

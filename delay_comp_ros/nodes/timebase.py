@@ -77,6 +77,9 @@ class TimerWaiter:
         return None if info is None else info[0]
 
     def destroy(self) -> None:
+        """Release the wait set and the guard condition (before the node and its context)."""
+        self._ws.clear_entities()
+        self._ws.destroy_when_not_in_use()
         self._gc.destroy()
 
 
