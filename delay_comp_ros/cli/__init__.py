@@ -20,6 +20,7 @@ SUBCOMMAND_MODULES = (
     "run",
     "report",
     "identify",
+    "excite",
     "neural",
     "reproduce",
     "study",

@@ -3,7 +3,8 @@
 Reads cmd_vel (Twist or TwistStamped) and odom from a bag of the logger or of ``ros2 bag
 record`` (MCAP or SQLite 3), estimates per input the dead time (and with ``--lag`` a first-order
 lag), prints the fit and the uncertainty, and writes a parameter file for the simulator and
-predictor nodes (``--yaml``), a plot of the cost against the delay (``--plot``) and the figures
+predictor nodes (``--yaml``), the whole actuator model as a robot-model file
+(``--robot-model-out``), a plot of the cost against the delay (``--plot``) and the figures
 as JSON (``--json``). A recording that does not excite an input, a bag that lacks a topic or a
 bad option: one line, exit code 2.
 """
@@ -19,6 +20,7 @@ from pathlib import Path
 from delay_comp_ros.cli.report import float_list
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.recording.identify import MAX_DELAY, MIN_FIT
+from delay_comp_ros.recording.identify_model import RATE_UNITS, UNITS, ModelEstimate, Parameter
 from delay_comp_ros.recording.identify_report import Identification, InputEstimate
 from delay_comp_ros.recording.run import read_run
 from delay_comp_ros.recording.storage import BagError
@@ -83,6 +85,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="parameter file the --yaml output starts from (default: the paper scenario, "
         "config/paper_scenario.yaml); its delays are replaced",
     )
+    p.add_argument(
+        "--robot-model-out",
+        type=Path,
+        default=None,
+        metavar="FILE.yaml",
+        help="also identify each input's actuator (gain, lag and, where the commands were "
+        "clipped, rate limit and saturation) and write the robot model here (docs/timing.md, "
+        "'Robot model'; read by simulate --robot-model)",
+    )
     p.add_argument("--plot", type=Path, help="write a PNG of the cost against the delay")
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
@@ -107,6 +118,56 @@ def describe(e: InputEstimate, h: float) -> str:
     )
 
 
+def _interval(p: Parameter, unit: str) -> str:
+    lo, hi = p.interval
+    return f"{p.value:.4g}{unit} (95 %: {lo:.4g} .. {hi:.4g})"
+
+
+def describe_model(e: ModelEstimate) -> str:
+    """One line of an input's actuator model."""
+    units = {
+        "delay": " s",
+        "tau": " s",
+        "max_value": f" {UNITS.get(e.name, 'units')}",
+        "max_rate": f" {RATE_UNITS.get(e.name, 'units/s')}",
+    }
+    parts = [f"{key} {_interval(p, units.get(key, ''))}" for key, p in e.params.items()]
+    return f"  input {e.index + 1} ({e.name}) model: {', '.join(parts)}, fit R^2 {e.fit:.6f}"
+
+
+def _write_model(args: argparse.Namespace, result: Identification, system: str) -> int:
+    """Print the models and what was not excited; write the robot-model file."""
+    from delay_comp_ros.cli.provenance import command_line
+
+    if not args.quiet:
+        for e in result.models:
+            print(describe_model(e))
+        for note in result.notes:
+            print(f"  not identified: {note}")
+    try:
+        model = result.robot_model(system, {"command": command_line()})
+    except ConfigError as err:
+        return _error(f"the identified model is not a robot model: {err}")
+    model.dump(
+        args.robot_model_out,
+        header=[f"Robot model identified by `delay-comp identify` from {result.path}"],
+    )
+    if not args.quiet:
+        print(f"robot model: {args.robot_model_out}")
+    return 0
+
+
+def _system(run_system: str | None, m: int) -> str | None:
+    """The recorded system's name where it has m inputs (the unicycle when the bag names none)."""
+    from delay_comp_ros.core.registry import make_system
+
+    name = run_system or "unicycle"
+    try:
+        return name if make_system(name).m == m else None
+    except (ConfigError, ImportError, ValueError):
+        return None
+
+
 def run_identify(args: argparse.Namespace) -> int:
     """Read, identify, print and write; exit code 2 on bad input or missing excitation."""
     from delay_comp_ros.recording.identify import identify
@@ -119,6 +180,12 @@ def run_identify(args: argparse.Namespace) -> int:
         run = read_run(args.bag, names, require=("odom", "cmd"), backend=args.backend)
     except BagError as err:
         return _error(str(err))
+    system = _system(run.system, run.m)
+    if args.robot_model_out is not None and system is None:
+        return _error(
+            f"--robot-model-out: the bag's system {run.system!r} with {run.m} inputs not "
+            "accepted; give a bag of a known system (custom data 'system')"
+        )
     result: Identification = identify(
         run,
         source=args.source,
@@ -127,6 +194,8 @@ def run_identify(args: argparse.Namespace) -> int:
         initial=args.initial_history or (),
         min_fit=args.min_fit,
         seed=args.seed,
+        model=args.robot_model_out is not None,
+        progress=not args.quiet,
     )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -159,6 +228,10 @@ def run_identify(args: argparse.Namespace) -> int:
         args.yaml.write_text(text)
         if not args.quiet:
             print(f"yaml: {args.yaml} (delays {list(delays)})")
+    if args.robot_model_out is not None and system is not None:
+        code = _write_model(args, result, system)
+        if code:
+            return code
     if args.plot and not args.quiet:
         print(f"plot: {args.plot}")
     return 0

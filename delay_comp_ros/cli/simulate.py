@@ -80,11 +80,12 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """Scenario from parsed arguments (raises ConfigError)."""
+    delays, actuators = robot_model_parts(args)
     return Scenario(
         system=args.system,
         controller=args.controller,
         predictor=args.predictor,
-        delays=tuple(args.delays) if args.delays else None,
+        delays=delays,
         dt=args.dt,
         T=args.T,
         x0=tuple(args.x0) if args.x0 else None,
@@ -99,8 +100,35 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         goal=tuple(args.goal) if getattr(args, "goal", None) else None,
         reference=getattr(args, "reference", None),
         goal_law=getattr(args, "goal_law", "polar"),
-        actuators=read_actuators(getattr(args, "actuators", None)),
+        actuators=actuators,
     )
+
+
+def robot_model_parts(
+    args: argparse.Namespace,
+) -> tuple[tuple[float, ...] | None, dict[str, Any] | None]:
+    """The delays and the actuator mapping: from ``--robot-model`` where given (with neither
+    --delays nor --actuators), else from those two."""
+    path = getattr(args, "robot_model", None)
+    actuators = getattr(args, "actuators", None)
+    if path is None:
+        return (tuple(args.delays) if args.delays else None), read_actuators(actuators)
+    if args.delays or actuators is not None:
+        given = "--delays" if args.delays else "--actuators"
+        raise ConfigError(
+            f"{given}: not accepted with --robot-model (the file holds the delays and the "
+            "actuators); give one of them"
+        )
+    from delay_comp_ros.core.registry import make_system
+    from delay_comp_ros.core.robot_model import RobotModel
+
+    model = RobotModel.load(path, make_system(args.system).m)
+    if model.system != args.system:
+        raise ConfigError(
+            f"--robot-model: a model of system {model.system!r} not accepted with --system "
+            f"{args.system}; give --system {model.system}"
+        )
+    return model.delays, model.actuator_mapping()
 
 
 def read_actuators(path: Path | None) -> dict[str, Any] | None:
@@ -153,6 +181,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         type=Path,
         default=None,
         help="YAML actuator model of the plant, known to the exact predictor (docs/timing.md)",
+    )
+    p.add_argument(
+        "--robot-model",
+        type=Path,
+        default=None,
+        help="YAML robot model (delays and actuators, e.g. from identify --robot-model-out); "
+        "not with --delays or --actuators",
     )
     p.add_argument("--csv", type=Path, help="write one row per step")
     p.add_argument("--json", type=Path, help="write the summary")

@@ -69,6 +69,25 @@ class Actuator:
         """Whether the actuator changes anything (not unit gain, no lag and no limits)."""
         return self.gain != 1.0 or self.tau > 0.0 or self.limiter is not None
 
+    def to_entry(self) -> dict[str, float]:
+        """The keys of its entry in ``ActuatorModel.from_dict`` that differ from the defaults."""
+        out: dict[str, float] = {}
+        if self.gain != 1.0:
+            out["gain"] = self.gain
+        if self.tau > 0.0:
+            out["tau"] = self.tau
+        lim = self.limiter
+        if lim is not None:
+            for key, high, low in (
+                ("rate", lim.max_acceleration, lim.min_acceleration),
+                ("value", lim.max_velocity, lim.min_velocity),
+            ):
+                if high is not None:
+                    out[f"max_{key}"] = high
+                    if low is not None and low != -high:
+                        out[f"min_{key}"] = low
+        return out
+
     def pole(self, dt: float) -> float:
         """a = exp(-dt / tau), 0 without a lag."""
         return math.exp(-dt / self.tau) if self.tau > 0.0 else 0.0
@@ -180,27 +199,37 @@ class ActuatorModel:
         )
 
     @classmethod
-    def from_dict(cls, mapping: Any, m: int) -> ActuatorModel:
+    def from_dict(cls, mapping: Any, m: int, where: str = "actuators") -> ActuatorModel:
         """From ``{inputs: [{name, gain, tau, max_rate, max_value, min_rate, min_value}, ...]}``,
-        one entry per input (validated; a ConfigError names the key)."""
+        one entry per input (validated; a ConfigError names the key, under ``where``)."""
         if not isinstance(mapping, Mapping):
             raise ConfigError(
-                f"actuators: {mapping!r} not accepted; give a mapping with the key inputs"
+                f"{where}: {mapping!r} not accepted; give a mapping with the key inputs"
             )
         unknown = sorted(str(key) for key in set(mapping) - {"inputs"})
         if unknown:
-            raise ConfigError(f"actuators: unknown key(s) {unknown} not accepted; give inputs")
-        entries = mapping.get("inputs")
+            raise ConfigError(f"{where}: unknown key(s) {unknown} not accepted; give inputs")
+        return cls.from_entries(mapping.get("inputs"), m, f"{where}.inputs")
+
+    @classmethod
+    def from_entries(cls, entries: Any, m: int, where: str = "actuators.inputs") -> ActuatorModel:
+        """From the list of one entry per input (the value of ``inputs``), validated."""
         if not isinstance(entries, list | tuple):
-            raise ConfigError(
-                f"actuators.inputs: {entries!r} not accepted; give a list of {m} entries"
-            )
+            raise ConfigError(f"{where}: {entries!r} not accepted; give a list of {m} entries")
         if len(entries) != m:
             raise ConfigError(
-                f"actuators.inputs: {len(entries)} entries not accepted for a system with "
+                f"{where}: {len(entries)} entries not accepted for a system with "
                 f"{m} inputs; give one entry per input"
             )
-        return cls(tuple(_actuator(f"actuators.inputs[{i}]", e) for i, e in enumerate(entries)))
+        return cls(tuple(_actuator(f"{where}[{i}]", e) for i, e in enumerate(entries)))
+
+    def to_dict(self, names: Sequence[str] = ()) -> dict[str, Any]:
+        """The mapping ``from_dict`` reads back (``names``: the entries' labels, optional)."""
+        entries = []
+        for i, actuator in enumerate(self.inputs):
+            entry: dict[str, Any] = {"name": names[i]} if i < len(names) and names[i] else {}
+            entries.append({**entry, **actuator.to_entry()})
+        return {"inputs": entries}
 
     def check_inputs(self, m: int, where: str) -> None:
         """Refuse a model for another number of inputs than m."""

@@ -13,14 +13,16 @@ the residual sum of squares over the total (1 - R^2); the minimum is refined off
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 
 from delay_comp_ros.conventions import CMD_FIELDS
 from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.recording.identify_cost import DelayCost
 from delay_comp_ros.recording.identify_report import Identification, InputEstimate
+from delay_comp_ros.recording.identify_search import golden, segment_counts
 from delay_comp_ros.recording.identify_signals import (
     POSE_INPUTS,
     Signals,
@@ -37,26 +39,6 @@ MAX_LAG = 1.0
 MAX_SAMPLES = 4000
 #: a fit below this R^2 is reported as 'the odometry does not follow the commands'
 MIN_FIT = 0.5
-#: bootstrap: contiguous segments and draws
-SEGMENTS, DRAWS = 20, 200
-
-
-def _golden(f: Callable[[float], float], lo: float, hi: float, tol: float) -> float:
-    """The minimiser of a unimodal f on [lo, hi] to within tol (golden-section search)."""
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-    a, b = lo, hi
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = f(c), f(d)
-    while b - a > tol:
-        if fc <= fd:
-            b, d, fd = d, c, fc
-            c = b - g * (b - a)
-            fc = f(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + g * (b - a)
-            fd = f(d)
-    return c if fc <= fd else d
 
 
 def _constant(v: FloatArray) -> bool:
@@ -83,6 +65,16 @@ def _excitation(sig: Signals, i: int, name: str) -> str | None:
     return None
 
 
+def samples(sig: Signals, i: int, max_samples: int = MAX_SAMPLES) -> NDArray[np.bool_]:
+    """The measurements of input i used: the finite ones, evenly decimated to max_samples."""
+    finite = np.isfinite(sig.y[:, i])
+    idx = np.nonzero(finite)[0]
+    stride = max(1, math.ceil(idx.size / max_samples))
+    keep = np.zeros(finite.size, dtype=bool)
+    keep[idx[::stride]] = True
+    return keep
+
+
 def identify_input(
     sig: Signals,
     i: int,
@@ -99,12 +91,7 @@ def identify_input(
     est.reason = _excitation(sig, i, name)
     if est.reason:
         return est
-    finite = np.isfinite(sig.y[:, i])
-    idx = np.nonzero(finite)[0]
-    stride = max(1, math.ceil(idx.size / max_samples))
-    keep = np.zeros(finite.size, dtype=bool)
-    keep[idx[::stride]] = True
-    model = DelayCost(sig, i, keep)
+    model = DelayCost(sig, i, samples(sig, i, max_samples))
     h = sig.h
     length = float(sig.end[-1] - sig.t0)
     k_max = max(1, int(min(max_delay, 0.5 * length) / h + 1e-9))
@@ -124,7 +111,7 @@ def identify_input(
         return float(model.cost(one)[0])
 
     lo, hi = max(0.0, grid[k] - h), min(grid[-1], grid[k] + h)
-    fine = _golden(at, lo, hi, 1e-4 * h)
+    fine = golden(at, lo, hi, 1e-4 * h)
     est.delay_fine = float(fine) if at(fine) < cost[k] else est.delay
     est.fit = 1.0 - min(float(cost[k]), at(est.delay_fine))
     est.std, est.interval = _bootstrap(model, grid, seed)
@@ -157,7 +144,7 @@ def _fit_lag(
     tau = float(taus[j])
     if j > 0:
         lo, hi = math.log(float(taus[j - 1]) or h / 2), math.log(float(taus[min(j + 1, 24)]))
-        tau = math.exp(_golden(lambda s: best(math.exp(s)), lo, hi, 1e-3))
+        tau = math.exp(golden(lambda s: best(math.exp(s)), lo, hi, 1e-3))
         if best(tau) > scores[j]:
             tau = float(taus[j])
     if tau <= h / 2 or best(tau) >= best(0.0):
@@ -186,17 +173,15 @@ def _refine_lag(model: DelayCost, grid: FloatArray, near: FloatArray, tau: float
         def at_d(v: float, d: float = d) -> float:
             return at(v, d)
 
-        s = _golden(at_d, math.log(tau / 2), math.log(tau * 2), 1e-4)
+        s = golden(at_d, math.log(tau / 2), math.log(tau * 2), 1e-4)
         found.append((at(s, d), math.exp(s)))
     return min(found)[1]
 
 
 def _bootstrap(model: DelayCost, grid: FloatArray, seed: int) -> tuple[float, tuple[float, float]]:
     """Std and 95 % interval of the dead time over resampled contiguous segments."""
-    parts = np.array_split(np.arange(model.y.size), min(SEGMENTS, model.y.size))
+    parts, counts = segment_counts(model.y.size, seed)
     per_segment = model.sse(grid, parts)  # (S, K)
-    rng = np.random.default_rng(seed)
-    counts = rng.multinomial(len(parts), np.full(len(parts), 1.0 / len(parts)), size=DRAWS)
     best = grid[np.argmin(counts @ per_segment, axis=1)]
     lo, hi = np.percentile(best, [2.5, 97.5])
     return float(np.std(best)), (float(lo), float(hi))
@@ -212,8 +197,11 @@ def identify(
     max_samples: int = MAX_SAMPLES,
     min_fit: float = MIN_FIT,
     seed: int = 0,
+    model: bool = False,
+    progress: bool = False,
 ) -> Identification:
-    """Every input's dead time (and lag) from a recorded run's commands and odometry."""
+    """Every input's dead time (and lag) from a recorded run's commands and odometry; with
+    ``model`` also its actuator model (gain, lag, limits; the lag is then always fitted)."""
     if source not in ("auto", "twist", "pose"):
         msg = f"source: {source!r} not accepted; give auto, twist or pose"
         raise ValueError(msg)
@@ -225,11 +213,21 @@ def identify(
             i,
             names[i],
             max_delay=max_delay,
-            lag=lag,
+            lag=lag or model,
             max_samples=max_samples,
             min_fit=min_fit,
             seed=seed,
         )
         for i in range(run.m)
     ]
-    return Identification(run.path, sig.h, sig.cmd_times, int(sig.end.size), inputs)
+    result = Identification(run.path, sig.h, sig.cmd_times, int(sig.end.size), inputs)
+    if model and not result.reasons:
+        from tqdm import tqdm
+
+        from delay_comp_ros.recording.identify_model import fit_model
+
+        for e in tqdm(inputs, desc="actuator models", unit="input", disable=not progress):
+            keep = samples(sig, e.index, max_samples)
+            start = (e.delay_fine, e.lag)
+            result.models.append(fit_model(sig, e.index, e.name, keep, start, seed))
+    return result

@@ -67,8 +67,11 @@ class DelayCost:
 
     def prepare(self, tau: float) -> None:
         """The knots of the integral of the (lagged) held commands."""
+        self.use(lagged(self.sig.u[:, self.i], self.sig.h, tau, self.initial))
+
+    def use(self, z: FloatArray) -> None:
+        """The knots of the integral of the held values z (the commands after a model)."""
         sig = self.sig
-        z = lagged(sig.u[:, self.i], sig.h, tau, self.initial)
         n = z.size
         far = 1e6
         t = sig.t0 + sig.h * np.arange(n + 1)

@@ -10,7 +10,9 @@ from typing import Any
 
 import numpy as np
 
+from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.core.types import FloatArray
+from delay_comp_ros.recording.identify_model import ModelEstimate
 
 
 @dataclass
@@ -64,6 +66,7 @@ class Identification:
     cmd_times: str
     samples: int
     inputs: list[InputEstimate]
+    models: list[ModelEstimate] = field(default_factory=list)  # with identify(model=True)
 
     @property
     def reasons(self) -> list[str]:
@@ -83,7 +86,44 @@ class Identification:
             "command_times": self.cmd_times,
             "samples": self.samples,
             "inputs": [e.to_dict() for e in self.inputs],
+            **({"models": [e.to_dict() for e in self.models]} if self.models else {}),
         }
+
+    @property
+    def notes(self) -> list[str]:
+        """What the recording did not excite, one sentence per parameter."""
+        return [note for e in self.models for note in e.notes]
+
+    def robot_model(self, system: str, provenance: dict[str, Any] | None = None) -> RobotModel:
+        """The robot model of the identified actuators (requires ``models``)."""
+        identified: dict[str, Any] = {
+            **(provenance or {}),
+            "bag": str(self.path),
+            "command_period_s": self.h,
+            "command_times": self.cmd_times,
+            "odometry_samples": self.samples,
+            "inputs": {e.name: e.to_dict() for e in self.models},
+        }
+        mapping = {
+            "system": system,
+            "delays": [float(f"{e.params['delay'].value:.9g}") for e in self.models],
+            "inputs": [e.entry() for e in self.models],
+            "identified": _plain(identified),
+        }
+        return RobotModel.from_dict(mapping, len(self.models))
+
+
+def _plain(value: Any) -> Any:
+    """Plain YAML types: floats, lists, mappings (numpy scalars and tuples converted)."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.floating | float):
+        return float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
 
 
 def parameter_file(

@@ -1,0 +1,146 @@
+"""``delay-comp excite``: an excitation experiment for ``identify``, offline on the kinematic plant.
+
+Drives the simulated robot open loop with steps and chirps per input, within the given bounds
+(seeded), through its delays and an optional actuator model as the truth (``--robot-model`` or
+``--actuators``), and writes the bag ``delay-comp identify`` reads: stamped commands on cmd_vel
+and the odometry on odom. Bad input: one line, exit code 2, nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from delay_comp_ros.cli.report import float_list
+from delay_comp_ros.core.errors import ConfigError
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``excite``."""
+    p = sub.add_parser(
+        "excite",
+        help="an open-loop excitation experiment (steps and chirps) recorded for identify",
+        description="Drive the kinematic plant open loop with seeded steps and chirps per input "
+        "within the given bounds, and write the bag that 'delay-comp identify' reads. The "
+        "plant stands in for the robot: its delays and an actuator model (--robot-model or "
+        "--actuators) are the truth to identify. This runs offline only; sending the same "
+        "commands over ROS to a real robot's cmd_vel is not part of this command yet (record "
+        "a real drive with 'ros2 bag record /cmd_vel /odom' instead).",
+    )
+    p.add_argument("--out", type=Path, required=True, help="bag folder to write (must not exist)")
+    p.add_argument("--system", default="unicycle", help="plant (default unicycle)")
+    p.add_argument("--T", type=float, default=30.0, help="duration, s (default 30)")
+    p.add_argument("--dt", type=float, default=0.01, help="command and plant step, s (0.01)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the levels and holds (0)")
+    p.add_argument("--max-omega", type=float, default=1.0, help="unicycle: |omega| bound (1)")
+    p.add_argument("--max-v", type=float, default=0.5, help="unicycle: |v| bound, m/s (0.5)")
+    p.add_argument(
+        "--max-alpha", type=float, default=None, help="unicycle: |d omega/dt| bound (off)"
+    )
+    p.add_argument(
+        "--max-accel", type=float, default=None, help="unicycle: |dv/dt| bound, m/s^2 (off)"
+    )
+    p.add_argument("--max-input", type=float_list, default=None, help="|u_i| bounds, one per input")
+    p.add_argument(
+        "--max-input-rate", type=float_list, default=None, help="|du_i/dt| bounds, per input"
+    )
+    p.add_argument("--delays", type=float_list, default=None, help="plant dead times D_i, s")
+    p.add_argument("--robot-model", type=Path, default=None, help="truth: a robot-model YAML")
+    p.add_argument("--actuators", type=Path, default=None, help="truth: an actuator-model YAML")
+    p.add_argument("--noise", type=float, default=0.0, help="plant disturbance amplitude (0)")
+    p.add_argument("--odom-every", type=int, default=1, help="odometry every N steps (1)")
+    p.add_argument(
+        "--pose-only", action="store_true", help="leave the odometry's twist zero (pose only)"
+    )
+    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run_excite)
+
+
+def _bounds(args: argparse.Namespace, m: int, unicycle: bool) -> tuple[Any, Any]:
+    """Per input: the command bound and the rate bound (None: steps)."""
+    if args.max_input is not None:
+        amplitude = tuple(args.max_input)
+    elif unicycle:
+        amplitude = (args.max_omega, args.max_v)
+    else:
+        raise ConfigError(f"--max-input: missing; give {m} bounds for a system with {m} inputs")
+    if args.max_input_rate is not None:
+        rate: tuple[float | None, ...] = tuple(args.max_input_rate)
+    else:
+        rate = (args.max_alpha, args.max_accel) if unicycle else ()
+    if len(amplitude) != m:
+        raise ConfigError(f"--max-input: {len(amplitude)} bounds not accepted; give {m}")
+    return amplitude, rate
+
+
+def _truth(args: argparse.Namespace, m: int, dt: float) -> tuple[Any, Any, str]:
+    """The plant's Delays and ActuatorModel, and a description."""
+    from delay_comp_ros.cli.simulate import read_actuators
+    from delay_comp_ros.core.actuators import ActuatorModel
+    from delay_comp_ros.core.delays import Delays
+    from delay_comp_ros.core.registry import make_system
+    from delay_comp_ros.core.robot_model import RobotModel
+
+    if args.robot_model is not None:
+        if args.delays is not None or args.actuators is not None:
+            given = "--delays" if args.delays is not None else "--actuators"
+            raise ConfigError(
+                f"{given}: not accepted with --robot-model (the file holds the delays and the "
+                "actuators); give one of them"
+            )
+        model = RobotModel.load(args.robot_model, m)
+        return Delays(model.delays, dt), model.actuators, f"robot model {args.robot_model}"
+    system = make_system(args.system)
+    delays = Delays(tuple(args.delays) if args.delays else system.default_delays, dt)
+    mapping = read_actuators(args.actuators)
+    actuators = ActuatorModel.from_dict(mapping, m) if mapping is not None else None
+    what = f"actuators {args.actuators}" if actuators is not None else "no actuator model"
+    return delays, actuators, what
+
+
+def run_excite(args: argparse.Namespace) -> int:
+    """Validate, drive, write the bag."""
+    from delay_comp_ros.conventions import STATUS_TOPIC, prediction_topic
+    from delay_comp_ros.core.excitation import Excitation, drive_open_loop
+    from delay_comp_ros.core.registry import make_system
+    from delay_comp_ros.recording.synthetic import write_simulation_bag
+    from delay_comp_ros.recording.topics import bag_topic
+
+    system = make_system(args.system)
+    unicycle = tuple(system.input_names) == ("omega", "v")
+    if args.out.exists():
+        raise ConfigError(f"--out: {str(args.out)!r} exists, not accepted; give a new folder")
+    if args.odom_every < 1:
+        raise ConfigError(f"--odom-every: {args.odom_every!r} not accepted; give an integer >= 1")
+    if not math.isfinite(args.noise) or args.noise < 0:
+        raise ConfigError(f"--noise: {args.noise!r} not accepted; give an amplitude >= 0")
+    amplitude, rate = _bounds(args, system.m, unicycle)
+    plan = Excitation(amplitude, rate, T=args.T, dt=args.dt, seed=args.seed)
+    delays, actuators, truth = _truth(args, system.m, plan.dt)
+    result = drive_open_loop(
+        system, delays, plan.commands(), actuators, noise=args.noise, seed=args.seed
+    )
+    skip = [bag_topic(STATUS_TOPIC)] + [bag_topic(prediction_topic(i)) for i in range(system.m)]
+    write_simulation_bag(
+        args.out,
+        result,
+        stamped_cmd=True,
+        skip=skip,
+        system=args.system,
+        odom_every=args.odom_every,
+        twist=not args.pose_only,
+        storage=args.storage,
+    )
+    if not args.quiet:
+        bounds = ", ".join(
+            f"|{name}| <= {a:g}" + (f", rate <= {r:g}" if r is not None else "")
+            for name, a, r in zip(system.input_names, plan.amplitude, plan.rate, strict=True)
+        )
+        print(
+            f"excite: {args.out}: {plan.n_steps} steps of {plan.dt:g} s, steps and chirps "
+            f"({bounds}), delays {list(delays.seconds)} s, {truth}"
+        )
+    return 0
