@@ -23,7 +23,6 @@ def test_delays_are_integer_steps():
 @pytest.mark.parametrize(
     ("seconds", "dt", "needle"),
     [
-        ((0.2505, 0.6), 1e-3, "not a multiple"),
         ((0.6, 0.25), 1e-3, "sorted"),
         ((0.25, -1.0), 1e-3, "positive"),
         ((0.25, 0.6), 0.0, "dt"),

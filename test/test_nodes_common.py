@@ -90,8 +90,8 @@ def test_unwrap() -> None:
 def test_config_call_names_parameter() -> None:
     from delay_comp_ros.core.delays import Delays
 
-    with pytest.raises(NodeConfigError, match=r"^parameter 'delays': .*multiple of dt"):
-        config_call(lambda: Delays((0.25, 0.6005), 1e-3), "delays")
+    with pytest.raises(NodeConfigError, match=r"^parameter 'delays': .*must be sorted"):
+        config_call(lambda: Delays((0.6005, 0.25), 1e-3), "delays")
 
 
 @settings(max_examples=100, deadline=None)

@@ -66,6 +66,59 @@ def cascade(
 
 
 @numba.njit(cache=CACHE)
+def cascade_pieces(
+    x0: Any,
+    k: int,
+    hist: Any,
+    steps: Any,
+    seconds: Any,
+    offsets: Any,
+    starts: Any,
+    ends: Any,
+    lags: Any,
+    dt: float,
+    mode: int,
+    p_out: Any,
+    params: Any,
+) -> None:
+    """The cascade off the dt grid (core/off_grid.py): the plant step's pieces [starts, ends)
+    with lags (pieces, m); a future command of input i is kappa_i where it starts to act."""
+    m = steps.size
+    length = hist.shape[0]
+    x = x0.copy()
+    u = np.empty(m)
+    kap = np.zeros(m)
+    cur_q = np.full(m, k - 1)
+    cur_v = np.zeros(m)
+    found = 0
+    for j in range(length):
+        for pc in range(starts.size):
+            for i in range(m):
+                if offsets[i] > 0.0 and starts[pc] == offsets[i] and steps[i] - 1 == j:
+                    p_out[i] = x
+                    found += 1
+            for i in range(m):
+                q = k + j - lags[pc, i]
+                if q < k:
+                    u[i] = hist[length - (k - q), i]
+                    continue
+                if q != cur_q[i]:
+                    cur_v[i] = 0.0
+                    if mode == FUTURE_KAPPA:
+                        kappa_p(x, q * dt + seconds[i], params, kap)
+                        cur_v[i] = kap[i]
+                    cur_q[i] = q
+                u[i] = cur_v[i]
+            step_fn(x, u, ends[pc] - starts[pc], x)
+        for i in range(m):
+            if offsets[i] == 0.0 and steps[i] - 1 == j:
+                p_out[i] = x
+                found += 1
+        if found >= m:
+            break
+
+
+@numba.njit(cache=CACHE)
 def commands(p: Any, t0: float, delays_s: Any, u_out: Any, params: Any) -> None:
     """u_i = kappa_i(P_i, t0 + D_i)."""
     m = delays_s.size

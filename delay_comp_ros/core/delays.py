@@ -21,43 +21,81 @@ def validate_dt(dt: float) -> float:
     return float(dt)
 
 
-def delay_steps(delay: float, dt: float, name: str = "delays") -> int:
-    """Return D / dt as an integer, or raise ConfigError if D is not a positive multiple of dt."""
-    if not math.isfinite(delay) or delay <= 0:
+#: a delay within this relative distance (on a 1 s scale at least) of a multiple of dt is on it
+GRID_RTOL = 1e-9
+
+
+def dead_time_steps(delay: float, dt: float, name: str = "delays") -> tuple[int, float]:
+    """(s, offset) of a dead time D: D = s dt on the dt grid (offset 0), else D = (s - 1) dt +
+    offset with 0 < offset < dt; s >= 1 commands are in flight. ConfigError unless D > 0."""
+    if not isinstance(delay, int | float) or not math.isfinite(delay) or delay <= 0:
         raise ConfigError(
             f"{name}: {delay!r} s is not accepted; each delay must be a positive number"
         )
     steps = round(delay / dt)
-    if steps < 1 or abs(steps * dt - delay) > 1e-9 * max(1.0, delay):
+    if steps >= 1 and abs(steps * dt - delay) <= GRID_RTOL * max(1.0, delay):
+        return steps, 0.0
+    steps = math.floor(delay / dt) + 1
+    return steps, float(delay - (steps - 1) * dt)
+
+
+def delay_steps(delay: float, dt: float, name: str = "delays") -> int:
+    """Return D / dt as an integer, or raise ConfigError if D is not a positive multiple of dt."""
+    steps, offset = dead_time_steps(delay, dt, name)
+    if offset:
         raise ConfigError(
             f"{name}: {delay!r} s is not a multiple of dt = {dt!r} s; "
-            f"use a multiple such as {max(steps, 1) * dt:.6g}"
+            f"use a multiple such as {max(round(delay / dt), 1) * dt:.6g}"
         )
     return steps
 
 
 @dataclass(frozen=True)
+class Piece:
+    """Part [start, end) of a plant step on which input i applies the command sent
+    ``lags[i]`` steps before the step's own."""
+
+    start: float
+    end: float
+    lags: tuple[int, ...]
+
+    @property
+    def h(self) -> float:
+        """The piece's length."""
+        return self.end - self.start
+
+
+@dataclass(frozen=True)
 class Delays:
-    """Input delays D_1 <= ... <= D_m in seconds and their step counts d_i = D_i / dt."""
+    """Input delays D_1 <= ... <= D_m in seconds and their step counts d_i.
+
+    On the dt grid D_i = d_i dt. Off it (a dead time such as 0.137 s at dt 10 ms) D_i =
+    (d_i - 1) dt + offsets[i]: the command of step j acts from inside step j + d_i - 1, at
+    ``offsets[i]`` into it, and a plant step is split into ``pieces()`` at those offsets.
+    """
 
     seconds: tuple[float, ...]
     dt: float
     steps: tuple[int, ...] = field(init=False)
+    offsets: tuple[float, ...] = field(init=False)
 
     def __post_init__(self) -> None:
         dt = validate_dt(self.dt)
         seconds = tuple(float(d) for d in self.seconds)
         if not seconds:
             raise ConfigError("delays: empty; give one delay per input, e.g. [0.25, 0.6]")
-        steps = tuple(delay_steps(d, dt) for d in seconds)
-        if any(b < a for a, b in zip(steps, steps[1:], strict=False)):
+        split = [dead_time_steps(d, dt) for d in seconds]
+        steps, offsets = tuple(s for s, _ in split), tuple(o for _, o in split)
+        exact = tuple(s * dt if not o else d for (s, o), d in zip(split, seconds, strict=True))
+        if any(b < a for a, b in zip(exact, exact[1:], strict=False)):
             raise ConfigError(
                 f"delays: {list(seconds)} must be sorted, D_1 <= ... <= D_m "
                 "(order the inputs by delay)"
             )
-        object.__setattr__(self, "seconds", tuple(s * dt for s in steps))
+        object.__setattr__(self, "seconds", exact)
         object.__setattr__(self, "dt", dt)
         object.__setattr__(self, "steps", steps)
+        object.__setattr__(self, "offsets", offsets)
 
     @property
     def m(self) -> int:
@@ -65,9 +103,14 @@ class Delays:
         return len(self.steps)
 
     @property
+    def on_grid(self) -> bool:
+        """Whether every delay is a multiple of dt (one piece per plant step)."""
+        return not any(self.offsets)
+
+    @property
     def max_steps(self) -> int:
         """d_m, the longest delay in steps (the length of the command history)."""
-        return self.steps[-1]
+        return max(self.steps)
 
     def steps_array(self) -> NDArray[np.int64]:
         """d_i as an int64 array."""
@@ -76,6 +119,30 @@ class Delays:
     def seconds_array(self) -> FloatArray:
         """D_i as a float array."""
         return np.asarray(self.seconds, dtype=np.float64)
+
+    def pieces(self) -> tuple[Piece, ...]:
+        """A plant step cut at every offset: on each piece input i applies the command of step
+        j - lags[i] (on the grid: one piece, lags d_i)."""
+        cuts = sorted({o for o in self.offsets if o})
+        starts = [0.0, *cuts]
+        ends = [*cuts, self.dt]
+        out = []
+        for a, b in zip(starts, ends, strict=True):
+            lags = tuple(
+                s - 1 if o and a >= o else s for s, o in zip(self.steps, self.offsets, strict=True)
+            )
+            out.append(Piece(a, b, lags))
+        return tuple(out)
+
+
+def require_grid(delays: Delays, what: str) -> None:
+    """Refuse delays off the dt grid where ``what`` does not handle them yet."""
+    if not delays.on_grid:
+        raise ConfigError(
+            f"delays: {list(delays.seconds)} s (not all multiples of dt = {delays.dt:g} s) not "
+            f"accepted by {what}; give multiples of dt, or the predictor exact, published or none "
+            "on the kinematic plant"
+        )
 
 
 def initial_history_array(initial: ArrayLike | None, delays: Delays) -> FloatArray:

@@ -161,6 +161,7 @@ class Kernels:
         self.cascade: Callable[..., None] = module.cascade
         self.commands: Callable[..., None] = module.commands
         self.control_step: Callable[..., None] = module.control_step
+        self.cascade_pieces: Callable[..., None] = module.cascade_pieces
         self.closed_loop: Callable[..., None] = module.closed_loop
         self.pairs: Callable[..., None] = module.pairs
 

@@ -11,14 +11,14 @@ from numpy.typing import ArrayLike
 
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
-from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.limiter import DriveLimits
 from delay_comp_ros.core.predictors import Prediction, Predictor
-from delay_comp_ros.core.realised import RealisedErrors
+from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimiter, CommandLimits
 from delay_comp_ros.core.systems import System
-from delay_comp_ros.core.timing import carry, grid_step
+from delay_comp_ros.core.timing import carry, carry_from, grid_step
 from delay_comp_ros.core.types import FloatArray
 
 __all__ = ["DelayLine", "DelayedPlant", "Prediction", "PredictorFeedback", "Step"]
@@ -72,7 +72,8 @@ class PredictorFeedback:
 
     def reset(self) -> None:
         """Start a new episode: the initial command history, no predictions, no pending command."""
-        self.history = CommandHistory(self.delays, self.initial_history, keep=self.lookback)
+        keep = self.lookback + (0 if self.delays.on_grid else 1)  # off the grid: see _forward
+        self.history = CommandHistory(self.delays, self.initial_history, keep=keep)
         self.limiter.reset(self.history.last())
         self.predictor.reset()  # a predictor's own state (equalized: commands not yet sent)
         self.realised = RealisedErrors(self.delays, self.system.n, self.lookback)
@@ -82,8 +83,17 @@ class PredictorFeedback:
     def step(self, x: FloatArray, k: int) -> Step:
         """Predict from the state measured at step k, compute the safe u_k and record it."""
         resumed = self._resume(k)
-        errors = self.realised.measure(x, k).copy()
+        if self.delays.on_grid:
+            errors = self.realised.measure(x, k).copy()
+        else:
+            self.history.window(k)  # the held commands of skipped steps, as the plant holds them
+            errors = self.realised.measure(x, k, self._forward(k)).copy()
         return self._control(x, k, errors, resumed)
+
+    def _forward(self, k: int) -> Forward:
+        """Off the grid: a prediction of X(j dt + rest) carried to t_k with the commands that
+        acted in between, all in the history by step k (its last d_m + 1 steps)."""
+        return lambda p, j, rest: carry_from(self.system, self.delays, self.history, p, j, rest, k)
 
     def step_measured(self, x_m: FloatArray, t_m: float, k: int, new: bool = True) -> Step:
         """The step at t_k from X(t_m), t_m <= t_k: carried to t_k, then as ``step``. The
@@ -93,7 +103,9 @@ class PredictorFeedback:
         x = carry(self.system, self.delays, self.history, x_m, t_m, k)
         j_m, rest = grid_step(t_m, self.delays.dt)
         if new and rest == 0.0 and j_m <= k:
-            errors = self.realised.measure(np.asarray(x_m, dtype=np.float64), j_m).copy()
+            forward = None if self.delays.on_grid else self._forward(j_m)
+            x_meas = np.asarray(x_m, dtype=np.float64)
+            errors = self.realised.measure(x_meas, j_m, forward).copy()
         else:
             errors = np.full(self.delays.m, np.nan)
         return self._control(x, k, errors, resumed)
@@ -124,19 +136,39 @@ class PredictorFeedback:
 
 
 class DelayLine:
-    """One FIFO per input: a command pushed at step k comes out at step k + d_i."""
+    """One FIFO per input: a command pushed at step k comes out at step k + d_i (off the dt
+    grid: from inside step k + d_i - 1, on the pieces of ``Delays.pieces``)."""
 
     def __init__(self, delays: Delays, initial_history: ArrayLike | None = None) -> None:
         self.delays = delays
         self._queue = CommandHistory(delays, initial_history)
         self._offsets = delays.max_steps - delays.steps_array()
         self._columns = np.arange(delays.m)
+        self._pieces = delays.pieces()
 
     def push(self, k: int, u: FloatArray) -> FloatArray:
-        """Enqueue the command of step k and return what each input applies on step k."""
+        """Enqueue the command of step k and return what each input applies on step k (off the
+        grid: on its last piece)."""
+        if not self.delays.on_grid:
+            return self.pieces(k, u)[-1][1]
         applied = self._queue.window(k)[self._offsets, self._columns].copy()
         self._queue.record(k, u)
         return applied
+
+    def pieces(self, k: int, u: FloatArray) -> list[tuple[float, FloatArray]]:
+        """Enqueue the command of step k; (h, applied) for each piece of step k in order."""
+        if self.delays.on_grid:
+            return [(self.delays.dt, self.push(k, u))]
+        window, d_m = self._queue.window(k), self.delays.max_steps
+        out = []
+        for piece in self._pieces:
+            applied = np.array(
+                [u[i] if lag == 0 else window[d_m - lag, i] for i, lag in enumerate(piece.lags)],
+                dtype=np.float64,
+            )
+            out.append((piece.h, applied))
+        self._queue.record(k, u)
+        return out
 
 
 class DelayedPlant:
@@ -175,6 +207,8 @@ class DelayedPlant:
             )
         if actuators is not None:
             actuators.check_inputs(system.m, f"system {system.name!r}")
+        if self.limits is not None or (actuators is not None and actuators.active):
+            require_grid(delays, "an actuator model or drive limits")
         if actuators is not None and actuators.active:
             self.actuators: ActuatorModel | None = actuators
         elif self.limits is not None:
@@ -188,6 +222,9 @@ class DelayedPlant:
         self.line = DelayLine(delays, initial_history)
         self.applied = np.zeros(delays.m)
         self.actuator_state = self.actuators.rest() if self.actuators is not None else None
+        #: off the dt grid: X(t_k + offsets[i]) inside the last step, per input (NaN on the grid)
+        self.within = np.full((delays.m, system.n), np.nan)
+        self._cuts = [p.start for p in delays.pieces()]
 
     @property
     def t(self) -> float:
@@ -203,13 +240,27 @@ class DelayedPlant:
         """Apply the current step's command (through the delays) and advance one step (fresh:
         whether u is a new command; the kinematic plant holds either way)."""
         del fresh
-        applied = self.line.push(self.k, u)
-        if self.actuators is not None and self.actuator_state is not None:
-            applied = self.actuators.step(applied, self.actuator_state, self.delays.dt)
-        self.applied = applied
-        x = self.system.step(self.x, self.applied, self.delays.dt)
+        if not self.delays.on_grid:
+            x = self._step_pieces(u)
+        else:
+            applied = self.line.push(self.k, u)
+            if self.actuators is not None and self.actuator_state is not None:
+                applied = self.actuators.step(applied, self.actuator_state, self.delays.dt)
+            self.applied = applied
+            x = self.system.step(self.x, self.applied, self.delays.dt)
         if self.noise > 0.0:
             x = x + self.rng.uniform(-self.noise, self.noise, size=self.system.n) * self.delays.dt
         self.x = np.asarray(x, dtype=np.float64)
         self.k += 1
         return self.x
+
+    def _step_pieces(self, u: FloatArray) -> FloatArray:
+        """Off the dt grid: the step integrated piece by piece; ``within`` kept at the cuts."""
+        x = self.x
+        for start, (h, applied) in zip(self._cuts, self.line.pieces(self.k, u), strict=True):
+            for i, offset in enumerate(self.delays.offsets):
+                if offset and offset == start:
+                    self.within[i] = x
+            x = np.asarray(self.system.step(x, applied, h), dtype=np.float64)
+            self.applied = applied
+        return x

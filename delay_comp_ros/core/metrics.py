@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.types import FloatArray
 
 #: the published code integrates |X|^2 with dx = 0.01 in place of dt
@@ -35,4 +36,18 @@ def prediction_errors(xs: FloatArray, ps: FloatArray, steps: tuple[int, ...]) ->
     for i, d in enumerate(steps):
         count = max(min(n_steps, xs.shape[0] - d), 0)
         errors.append(np.linalg.norm(ps[:count, i] - xs[d : d + count], axis=-1))
+    return errors
+
+
+def prediction_errors_within(
+    xs: FloatArray, within: FloatArray, ps: FloatArray, delays: Delays
+) -> list[FloatArray]:
+    """``prediction_errors`` off the dt grid: P_i,k against X(t_k + D_i), the plant's state
+    ``within`` (N, m, n) step k + d_i - 1 where the offset is not zero, else X_{k+d_i}."""
+    n_steps = ps.shape[0]
+    errors = []
+    for i, (d, offset) in enumerate(zip(delays.steps, delays.offsets, strict=True)):
+        target = within[d - 1 :, i] if offset else xs[d:]
+        count = max(min(n_steps, target.shape[0]), 0)
+        errors.append(np.linalg.norm(ps[:count, i] - target[:count], axis=-1))
     return errors

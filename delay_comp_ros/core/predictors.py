@@ -22,8 +22,9 @@ import numpy as np
 from delay_comp_ros.core import kernels
 from delay_comp_ros.core.actuators import ActuatorModel, ActuatorTrack
 from delay_comp_ros.core.controllers import Controller
-from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.off_grid import cascade_off_grid, split_samples
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.types import FloatArray
 
@@ -116,6 +117,8 @@ class ExactPredictor(Predictor):
         if actuators is not None:
             actuators.check_inputs(system.m, f"system {system.name!r}")
         self.actuators = actuators if actuators is not None and actuators.active else None
+        if self.actuators is not None:
+            require_grid(delays, "the exact predictor with an actuator model")
         step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
         self.compiled = step_fn is not None and kappa_fn is not None and self.actuators is None
         self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
@@ -124,6 +127,8 @@ class ExactPredictor(Predictor):
     def retarget(self, delays: Delays) -> None:
         """New window ends and trajectory buffer; the compiled kernels do not depend on delays;
         the actuator state starts over from rest (as in a predictor built at ``delays``)."""
+        if self.actuators is not None:
+            require_grid(delays, "the exact predictor with an actuator model")
         super().retarget(delays)
         self._fit_delays()
 
@@ -133,6 +138,17 @@ class ExactPredictor(Predictor):
             self._track.reset()
 
     def _fit_delays(self) -> None:
+        d, pieces = self.delays, self.delays.pieces()
+        self._pieces = (
+            d.steps_array(),
+            d.seconds_array(),
+            np.asarray(d.offsets, dtype=np.float64),
+            np.array([p.start for p in pieces]),
+            np.array([p.end for p in pieces]),
+            np.array([p.lags for p in pieces], dtype=np.int64),
+            d.dt,
+        )
+        self._params = kernels.params_of(self.controller)
         self._steps = self.delays.steps_array()
         self._traj = np.empty((self.delays.max_steps + 1, self.system.n))
         self._track = (
@@ -144,6 +160,8 @@ class ExactPredictor(Predictor):
     ) -> Prediction:
         hist = history.window(k)
         t0 = k * self.delays.dt
+        if not self.delays.on_grid:
+            return self._predict_off_grid(x, k, hist, windows)
         p = np.empty((self.system.m, self.system.n))
         if self._k is not None:
             x = np.ascontiguousarray(x, dtype=np.float64)
@@ -165,11 +183,32 @@ class ExactPredictor(Predictor):
         wins = _split_windows(self._traj, self.delays.steps) if windows else None
         return Prediction(p, wins)
 
+    def _predict_off_grid(
+        self, x: FloatArray, k: int, hist: FloatArray, windows: bool
+    ) -> Prediction:
+        """Delays off the dt grid (core/off_grid.py): compiled unless windows are asked."""
+        if self._k is not None and not windows:
+            p = np.empty((self.system.m, self.system.n))
+            x = np.ascontiguousarray(x, dtype=np.float64)
+            self._k.cascade_pieces(x, k, hist, *self._pieces, self.mode, p, self._params)
+            return Prediction(p)
+        future = self.mode == kernels.FUTURE_KAPPA
+        args = (self.system, self.controller, self.delays, x, k, hist, future)
+        p, samples = cascade_off_grid(*args)
+        t0 = k * self.delays.dt
+        return Prediction(p, split_samples(samples, self.delays, t0) if windows else None)
+
     def control(
         self, x: FloatArray, k: int, history: CommandHistory
     ) -> tuple[FloatArray, Prediction]:
         if self._k is None:
             return super().control(x, k, history)
+        if not self.delays.on_grid:
+            prediction = self._predict_off_grid(x, k, history.window(k), False)
+            u = np.empty(self.system.m)
+            t0, params = k * self.delays.dt, self._params
+            self._k.commands(prediction.P, t0, self._delays_s, u, params)
+            return u, prediction
         hist = history.window(k)
         p = np.empty((self.system.m, self.system.n))
         u = np.empty(self.system.m)
@@ -274,6 +313,7 @@ class EqualizedPredictor(Predictor):
     name = "equalized"
 
     def __init__(self, system: System, controller: Controller, delays: Delays) -> None:
+        require_grid(delays, "the equalized predictor")
         super().__init__(system, controller, delays)
         self.horizon = ExactPredictor(system, controller, _padded(delays))
         self._offsets = np.asarray(delays.steps)
@@ -281,6 +321,7 @@ class EqualizedPredictor(Predictor):
 
     def retarget(self, delays: Delays) -> None:
         """The new horizon D_m; computed commands not yet sent are dropped (as on ``reset``)."""
+        require_grid(delays, "the equalized predictor")
         super().retarget(delays)
         self.horizon.retarget(_padded(delays))
         self._offsets = np.asarray(delays.steps)

@@ -13,7 +13,7 @@ from delay_comp_ros.core.controllers import (
     GuidedController,
     Pomet,
 )
-from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.delays import Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.fixed_point import FixedPointPredictor
 from delay_comp_ros.core.invariance import SUFFIX, FramedController, FramePredictor, base_name
@@ -118,6 +118,8 @@ def make_predictor(
     ``actuators``: the plant's actuator model, known to ``exact`` and ``published`` (the other
     predictors do not use it yet).
     """
+    if name not in ("exact", "published", "none"):
+        require_grid(delays, f"the predictor {name!r}")
     if name in FRAME_PREDICTORS and (inner := base_name(name)) is not None:
         tracking = _tracking_paths(name, inner, delays.m, options)
         track_options = {**options, "model_paths": tracking}

@@ -12,10 +12,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from delay_comp_ros.core import kernels
 from delay_comp_ros.core.controllers import Controller
-from delay_comp_ros.core.delays import Delays, initial_history_array
+from delay_comp_ros.core.delays import Delays, initial_history_array, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
-from delay_comp_ros.core.metrics import prediction_errors, trajectory_l2, trajectory_l2_published
+from delay_comp_ros.core.metrics import (
+    prediction_errors,
+    prediction_errors_within,
+    trajectory_l2,
+    trajectory_l2_published,
+)
 from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.registry import make_predictor, make_system
 from delay_comp_ros.core.scenario import Scenario
@@ -39,8 +44,12 @@ class SimResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def prediction_errors(self) -> list[FloatArray]:
-        """e_i,k = |P_i,k - X_{k+d_i}| per predictor."""
-        return prediction_errors(self.x, self.P, self.delays.steps)
+        """e_i,k = |P_i,k - X(t_k + D_i)| per predictor (off the grid: against the plant's
+        state inside the step, ``extra['within']``)."""
+        within = self.extra.get("within")
+        if self.delays.on_grid or within is None:
+            return prediction_errors(self.x, self.P, self.delays.steps)
+        return prediction_errors_within(self.x, within, self.P, self.delays)
 
     def summary(self) -> dict[str, Any]:
         """SPEC §5 figures of the run."""
@@ -143,13 +152,24 @@ def simulate(
 
         steps = tqdm(steps, desc=f"simulate {scenario.predictor}", unit="step", mininterval=0.5)
     start = time.perf_counter()
+    within = _within(plant, n_steps)
     for k in steps:
         u, prediction = fb.step(plant.x, k)
         xs[k + 1] = plant.step(u)
         us[k], applied[k], ps[k], iters[k] = u, plant.applied, prediction.P, prediction.iterations
+        if within is not None:
+            within[k] = plant.within
     wall = time.perf_counter() - start
     t = np.arange(n_steps + 1, dtype=np.float64) * delays.dt
-    return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None)
+    extra = {} if within is None else {"within": within}
+    return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None, extra)
+
+
+def _within(plant: Any, n_steps: int) -> FloatArray | None:
+    """Off the dt grid: room for the plant's states inside each step (``DelayedPlant.within``)."""
+    if plant.delays.on_grid or not hasattr(plant, "within"):
+        return None
+    return np.full((n_steps, *plant.within.shape), np.nan)
 
 
 def simulate_timed(
@@ -182,6 +202,7 @@ def simulate_timed(
     controlled = np.zeros(n_steps, dtype=bool)
     xs[0] = plant.x
     stream, buffer = OdomStream(schedule), MeasurementBuffer()
+    within = _within(plant, n_steps)
     predictor.warmup()
     steps: Any = range(n_steps)
     if progress:
@@ -209,9 +230,16 @@ def simulate_timed(
             ps[k], iters[k] = step.prediction.P, step.prediction.iterations
         xs[k + 1] = plant.step(u)
         us[k], applied[k] = u, plant.applied
+        if within is not None:
+            within[k] = plant.within
     wall = time.perf_counter() - start
     t = np.arange(n_steps + 1, dtype=np.float64) * dt
-    extra = {"controlled": controlled, "max_realised_error": fb.realised.max.tolist()}
+    extra: dict[str, Any] = {
+        "controlled": controlled,
+        "max_realised_error": fb.realised.max.tolist(),
+    }
+    if within is not None:
+        extra["within"] = within
     return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None, extra)
 
 
@@ -265,6 +293,8 @@ def simulate_batch(
     n_traj = x0.shape[0]
     seeds = np.arange(n_traj) if seeds is None else np.asarray(seeds)
     plant_delays = plant_delays or delays
+    require_grid(delays, "the batched closed loop")
+    require_grid(plant_delays, "the batched closed loop")
     longest = Delays((max(delays.seconds[-1], plant_delays.seconds[-1]),) * delays.m, delays.dt)
     hist0 = np.broadcast_to(
         initial_history_array(initial_history, longest), (n_traj, longest.max_steps, delays.m)

@@ -21,7 +21,8 @@ class StampQueue(DelayLine):
     is too late: it acts at once (from the step being applied next) unless a newer command
     already acts on that input, in which case it is dropped. :meth:`push` (called by the plant)
     returns what each input applies on step k; its argument is ignored, since the commands
-    arrive through :meth:`receive`.
+    arrive through :meth:`receive`. Off the dt grid (D_i = (d_i - 1) dt + offset) input i acts
+    from ``offset`` into step j + d_i - 1: :meth:`pieces` gives each piece of a step its values.
     """
 
     def __init__(self, delays: Delays, initial_history: ArrayLike | None = None) -> None:
@@ -33,6 +34,7 @@ class StampQueue(DelayLine):
         self._queues: list[list[tuple[int, int, int, float]]] = [[] for _ in range(m)]
         self._seq = 0
         self._next_k = 0
+        self._at = [d - (1 if o else 0) for d, o in zip(delays.steps, delays.offsets, strict=True)]
         self.too_late = 0
         self.dropped = 0
 
@@ -40,7 +42,7 @@ class StampQueue(DelayLine):
         """Take a command stamped at step j; True if it came too late for some input."""
         late = False
         self._seq += 1
-        for i, d in enumerate(self.delays.steps):
+        for i, d in enumerate(self._at):
             at = j + d
             if at < self._next_k:
                 late = True
@@ -56,15 +58,34 @@ class StampQueue(DelayLine):
         return late
 
     def push(self, k: int, u: FloatArray) -> FloatArray:
-        """What each input applies on step k (the argument u is not used)."""
+        """What each input applies on step k (off the grid: on its last piece; the argument u
+        is not used)."""
+        if not self.delays.on_grid:
+            return self.pieces(k, u)[-1][1]
+        self._take(k, 0.0)
+        self._next_k = k + 1
+        return self.current.copy()
+
+    def pieces(self, k: int, u: FloatArray) -> list[tuple[float, FloatArray]]:
+        """(h, applied) for each piece of step k in order (the argument u is not used)."""
+        if self.delays.on_grid:
+            return [(self.delays.dt, self.push(k, u))]
+        out = []
+        for piece in self._pieces:
+            self._take(k, piece.start)
+            out.append((piece.h, self.current.copy()))
+        self._next_k = k + 1
+        return out
+
+    def _take(self, k: int, start: float) -> None:
+        """Apply the queued commands that act by ``start`` into step k."""
         for i, queue in enumerate(self._queues):
-            while queue and queue[0][0] <= k:
+            offset = self.delays.offsets[i]
+            while queue and (queue[0][0] < k or (queue[0][0] == k and start >= offset)):
                 _, _, j, value = heapq.heappop(queue)
                 if j >= self._current_step[i]:
                     self.current[i] = value
                     self._current_step[i] = j
-        self._next_k = k + 1
-        return self.current.copy()
 
     def pending(self) -> int:
         """Queued entries (all inputs)."""

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import RealisedErrors
@@ -139,6 +139,7 @@ class SupervisedPredictor(Predictor):
         config: SupervisorConfig | None = None,
         region: TrainingRegion | None = None,
     ) -> None:
+        require_grid(primary.delays, "the supervisor")
         super().__init__(primary.system, primary.controller, primary.delays)
         if fallback.delays.steps != primary.delays.steps or fallback.system.n != self.system.n:
             raise ConfigError(

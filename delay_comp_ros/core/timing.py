@@ -53,19 +53,42 @@ def carry(
     On plant step j input i applies the command of step j - d_i; ``history`` must hold the
     steps up to k - 1 (``history.window(k)`` fills it) and d_m + (k - j_m) steps back.
     """
+    j_m, rest = grid_step(t_m, delays.dt)
+    return carry_from(system, delays, history, x_m, j_m, rest, k)
+
+
+def carry_from(
+    system: System,
+    delays: Delays,
+    history: CommandHistory,
+    x_m: ArrayLike,
+    j_m: int,
+    rest: float,
+    k: int,
+) -> FloatArray:
+    """``carry`` from t_m = j_m dt + rest (0 <= rest < dt), on the pieces of every plant step
+    when the delays are off the dt grid (``Delays.pieces``)."""
     dt = delays.dt
     x = np.array(x_m, dtype=np.float64)
-    j_m, rest = grid_step(t_m, dt)
     if j_m >= k:  # t_m = t_k (or ahead of it, within a tolerance): nothing to carry
         return x
-    d = delays.steps_array()
     commands = history.span(j_m - delays.max_steps, k)  # steps j_m - d_m .. k-1
     columns = np.arange(delays.m)
-    offset = delays.max_steps - d
+    if delays.on_grid:
+        offset = delays.max_steps - delays.steps_array()
+        for j in range(j_m, k):
+            u = commands[j - j_m + offset, columns]
+            h = dt - rest if j == j_m and rest > 0.0 else dt
+            x = np.asarray(system.step(x, u, h), dtype=np.float64)
+        return x
+    pieces = [(p.start, p.end, delays.max_steps - np.asarray(p.lags)) for p in delays.pieces()]
     for j in range(j_m, k):
-        u = commands[j - j_m + offset, columns]
-        h = dt - rest if j == j_m and rest > 0.0 else dt
-        x = np.asarray(system.step(x, u, h), dtype=np.float64)
+        for start, end, offset in pieces:
+            if j == j_m and end <= rest:
+                continue
+            h = end - (max(start, rest) if j == j_m else start)
+            u = commands[j - j_m + offset, columns]
+            x = np.asarray(system.step(x, u, h), dtype=np.float64)
     return x
 
 

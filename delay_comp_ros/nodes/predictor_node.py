@@ -91,7 +91,7 @@ class PredictorNode(Node):
             lookback_steps(self.max_odom_age, self.delays.dt) if self.timer_mode else 0,
         )
         self.dt_ns = dt_to_ns(self.delays.dt)
-        self.delay_ns = [self.dt_ns * d for d in self.delays.steps]
+        self.delay_ns = [round(d * 1e9) for d in self.delays.seconds]
         self.counters = initial_counters(self.odom_backlog, self.timer_mode, self._sim_time)
         self.counters.update(self.references.counters)
         self.references.counters = self.counters

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from delay_comp_ros.conventions import quaternion_yaw, unwrap
-from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.delays import Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import DelayLine
 from delay_comp_ros.core.types import FloatArray
@@ -106,6 +106,7 @@ class PhysicsPlant:
         options: PhysicsOptions | None = None,
     ) -> None:
         self.options = options = options or PhysicsOptions()
+        require_grid(delays, "the physics plant")
         if delays.m != 2:
             raise ConfigError(
                 f"plant: a wheeled robot takes 2 inputs (omega, v), not {delays.m}; "

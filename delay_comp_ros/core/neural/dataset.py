@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.defaults import DT
-from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.delays import Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural import grids, on_policy
 from delay_comp_ros.core.neural.data_files import save
@@ -113,6 +113,7 @@ def generate(cfg: DatasetConfig, progress: bool = True) -> list[dict[str, Any]]:
     system = make_system(cfg.system)
     controller = make_controller(cfg.controller, system)
     delays = Delays(tuple(cfg.delays), cfg.dt)
+    require_grid(delays, "dataset generation")
     if system.step_kernel is None or controller.kappa_kernel is None:
         raise ConfigError(
             f"system: {cfg.system!r} has no numba kernels; dataset generation needs them"

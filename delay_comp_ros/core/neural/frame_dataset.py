@@ -27,7 +27,7 @@ import numpy as np
 from delay_comp_ros.core import references as refs
 from delay_comp_ros.core.controllers import GuidedController
 from delay_comp_ros.core.defaults import DT
-from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.delays import Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.invariance import N_REFERENCE, reference_channels, reference_params
 from delay_comp_ros.core.neural import dataset
@@ -143,6 +143,7 @@ def generate(cfg: FrameDatasetConfig, log: Any = None) -> list[dict[str, Any]]:
     cfg.validate()
     system = make_system("unicycle")
     delays = Delays(tuple(cfg.delays), cfg.dt)
+    require_grid(delays, "dataset generation")
     rng = np.random.default_rng(cfg.seed)
     loops = references(cfg, rng)
     n_steps = round(cfg.T / cfg.dt)

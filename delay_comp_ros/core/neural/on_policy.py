@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from delay_comp_ros.core.controllers import Controller
-from delay_comp_ros.core.delays import Delays
+from delay_comp_ros.core.delays import Delays, require_grid
 from delay_comp_ros.core.environment import environment
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import make_controller, make_system
@@ -177,6 +177,7 @@ def rollout_chunk(
     system = make_system(cfg.system)
     controller = make_controller(cfg.controller, system)
     delays = Delays(tuple(cfg.delays), cfg.dt)
+    require_grid(delays, "dataset generation")
     paths = default_model_paths(cfg.rollout, delays.m)
     if cfg.rollout_models:
         paths = [Path(cfg.rollout_models) / p.name for p in paths]

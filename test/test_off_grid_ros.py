@@ -1,0 +1,59 @@
+"""Dead times off the dt grid over ROS: lockstep equals the offline loop; realtime stamped."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import Child
+
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import simulate
+from delay_comp_ros.recording.messages import read_bag_topics
+
+pytestmark = [pytest.mark.ros, pytest.mark.timing]
+DELAY_COMP = [sys.executable, "-m", "delay_comp_ros.cli"]
+OFF = "[0.137,0.514]"
+COMMON = [
+    "simulator_node:dt:=0.01",
+    "predictor_node:dt:=0.01",
+    f"simulator_node:delays:={OFF}",
+    f"predictor_node:delays:={OFF}",
+    "predictor_node:odom_timeout:=5.0",
+]
+
+
+def _run(spawn: Callable[..., Child], tmp_path: Path, mode: str, extra: list[str]) -> dict:
+    out = tmp_path / "summary.json"
+    args = ["run", "--mode", mode, "--T", "2", "--bag-dir", str(tmp_path / "bags")]
+    args += ["--json", str(out), *(f"--param={p}" for p in [*COMMON, *extra])]
+    child = spawn([*DELAY_COMP, *args], name="run")
+    assert child.wait(240) == 0, child.tail(60)
+    summary: dict = json.loads(out.read_text())
+    return summary
+
+
+def test_lockstep_off_the_grid_equals_offline(spawn: Callable[..., Child], tmp_path: Path) -> None:
+    summary = _run(spawn, tmp_path, "lockstep", [])
+    reference = simulate(Scenario(delays=(0.137, 0.514), dt=0.01, T=2.0))
+    n = reference.u.shape[0]
+    assert summary["steps"] == n == 200
+    data = read_bag_topics(Path(summary["bag"]), ["cmd_vel"])
+    u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"]])[: n - 1]
+    assert len(u) >= n - 2  # the last step's command may miss the bag
+    assert np.abs(u - reference.u[: len(u)]).max() <= 1e-9
+    assert abs(summary["l2"] - reference.summary()["l2"]) <= 1e-9
+    assert max(summary["max_prediction_error"]) <= 1e-12, summary
+
+
+def test_realtime_stamped_off_the_grid_is_exact(
+    spawn: Callable[..., Child], tmp_path: Path
+) -> None:
+    stamped = ["simulator_node:use_stamped_cmd:=true", "predictor_node:use_stamped_cmd:=true"]
+    summary = _run(spawn, tmp_path, "realtime", stamped)
+    assert summary["steps"] == 200 and summary["simulator_counters"]["too_late"] == 0, summary
+    assert max(summary["max_prediction_error"]) <= 1e-12, summary
