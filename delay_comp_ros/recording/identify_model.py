@@ -15,9 +15,11 @@ Gauss-Newton step per draw).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -48,20 +50,15 @@ class Shape:
     max_value: float | None = None
 
 
-def actuator_filter(u: list[float], shape: Shape, h: float, initial: float = 0.0) -> FloatArray:
-    """Rate limit, saturation and lag of the held commands u (core Actuator.step, unit gain),
-    from the state (initial, initial)."""
-    a = math.exp(-h / shape.tau) if shape.tau > 0.0 else 0.0
+def _limited_lag(
+    u: FloatArray, a: float, step: float, limit: float, initial: float
+) -> FloatArray:  # compiled by numba below
+    out = np.empty(u.size)
+    r = initial
+    y = initial
     b = 1.0 - a
-    step = shape.max_rate * h if shape.max_rate is not None else math.inf
-    limit = shape.max_value if shape.max_value is not None else math.inf
-    limited = shape.max_rate is not None or shape.max_value is not None
-    r = y = float(initial)
-    if not limited:
-        return np.asarray(u) if not a else lagged(np.asarray(u), h, shape.tau, initial)
-    out = [0.0] * len(u)
-    for k, w in enumerate(u):
-        dv = w - r
+    for k in range(u.size):
+        dv = u[k] - r
         if dv > step:
             dv = step
         elif dv < -step:
@@ -73,7 +70,23 @@ def actuator_filter(u: list[float], shape: Shape, h: float, initial: float = 0.0
             r = -limit
         y = a * y + b * r
         out[k] = y
-    return np.asarray(out)
+    return out
+
+
+_compiled: Callable[[FloatArray, float, float, float, float], FloatArray] = numba.njit(cache=True)(
+    _limited_lag
+)
+
+
+def actuator_filter(u: FloatArray, shape: Shape, h: float, initial: float = 0.0) -> FloatArray:
+    """Rate limit, saturation and lag of the held commands u (core Actuator.step, unit gain),
+    from the state (initial, initial)."""
+    a = math.exp(-h / shape.tau) if shape.tau > 0.0 else 0.0
+    if shape.max_rate is None and shape.max_value is None:
+        return u if not a else lagged(u, h, shape.tau, initial)
+    step = shape.max_rate * h if shape.max_rate is not None else math.inf
+    limit = shape.max_value if shape.max_value is not None else math.inf
+    return _compiled(u, a, step, limit, float(initial))
 
 
 class ModelCost:
@@ -81,7 +94,7 @@ class ModelCost:
 
     def __init__(self, sig: Signals, i: int, keep: NDArray[np.bool_]) -> None:
         self.delay_cost = DelayCost(sig, i, keep)
-        self.u = sig.u[:, i].tolist()
+        self.u = np.ascontiguousarray(sig.u[:, i], dtype=np.float64)
         self.h = sig.h
         self.initial = self.delay_cost.initial
         self.y = self.delay_cost.y
@@ -246,7 +259,8 @@ def fit_model(
         with_it = model.cost(shape)[0]
         without = model.cost(_with(shape, key, None))[0]
         if value is None or without - with_it <= max(KEEP_RELATIVE * with_it, KEEP_ABSOLUTE):
-            notes.append(_not_excited(key, name, tops[key], h))
+            binding = value is not None and without != with_it
+            notes.append(_not_excited(key, name, tops[key], h, value if binding else None))
             if value is not None:
                 shape = _refine(model, _with(shape, key, None))
     shape = _tidy(model, shape)
@@ -266,8 +280,17 @@ def fit_model(
     return est
 
 
-def _not_excited(key: str, name: str, top: float, h: float) -> str:
+def _not_excited(key: str, name: str, top: float, h: float, weak: float | None) -> str:
+    """What the recording does not show of a limit, and what to record; ``weak``: a limit that
+    clips some commands but fits no better than none."""
     unit = UNITS.get(name, "units")
+    if weak is not None:
+        what = "steps, larger and more of them" if key == "max_rate" else "more large commands"
+        unit = RATE_UNITS.get(name, "units/s") if key == "max_rate" else unit
+        return (
+            f"{key} of {name}: not identified: a limit near {weak:.3g} {unit} fits no better "
+            f"than none (within the noise of the measurements); record {what}, or a longer run"
+        )
     if key == "max_rate":
         return (
             f"max_rate of {name}: not excited: the commands never changed faster than "
