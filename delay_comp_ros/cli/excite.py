@@ -77,28 +77,21 @@ def _bounds(args: argparse.Namespace, m: int, unicycle: bool) -> tuple[Any, Any]
 
 
 def _truth(args: argparse.Namespace, m: int, dt: float) -> tuple[Any, Any, str]:
-    """The plant's Delays and ActuatorModel, and a description."""
-    from delay_comp_ros.cli.simulate import read_actuators
+    """The plant's Delays and ActuatorModel (simulate's --robot-model or --delays and
+    --actuators), and a description."""
+    from delay_comp_ros.cli.simulate import robot_model_parts
     from delay_comp_ros.core.actuators import ActuatorModel
     from delay_comp_ros.core.delays import Delays
     from delay_comp_ros.core.registry import make_system
-    from delay_comp_ros.core.robot_model import RobotModel
 
-    if args.robot_model is not None:
-        if args.delays is not None or args.actuators is not None:
-            given = "--delays" if args.delays is not None else "--actuators"
-            raise ConfigError(
-                f"{given}: not accepted with --robot-model (the file holds the delays and the "
-                "actuators); give one of them"
-            )
-        model = RobotModel.load(args.robot_model, m)
-        return Delays(model.delays, dt), model.actuators, f"robot model {args.robot_model}"
-    system = make_system(args.system)
-    delays = Delays(tuple(args.delays) if args.delays else system.default_delays, dt)
-    mapping = read_actuators(args.actuators)
+    delays, mapping = robot_model_parts(args)
     actuators = ActuatorModel.from_dict(mapping, m) if mapping is not None else None
-    what = f"actuators {args.actuators}" if actuators is not None else "no actuator model"
-    return delays, actuators, what
+    if args.robot_model is not None:
+        what = f"robot model {args.robot_model}"
+    else:
+        what = f"actuators {args.actuators}" if actuators is not None else "no actuator model"
+    seconds = delays if delays is not None else make_system(args.system).default_delays
+    return Delays(seconds, dt), actuators, what
 
 
 def run_excite(args: argparse.Namespace) -> int:
