@@ -9,8 +9,8 @@ import numpy as np
 from delay_comp_ros.core import defaults
 from delay_comp_ros.core.registry import make_predictor
 from delay_comp_ros.core.scenario import Scenario
-from delay_comp_ros.core.simulate import build, simulate_batch
-from delay_comp_ros.studies.bench import sample_states, time_predictor
+from delay_comp_ros.core.simulate import build, simulate, simulate_batch
+from delay_comp_ros.studies.bench import consecutive_states, sample_states, time_predictor
 from delay_comp_ros.studies.paper import PAPER_DX, PAPER_TABLE_II
 
 
@@ -69,6 +69,8 @@ def run_predictors(args: argparse.Namespace) -> int:
     )
     print("|---|---|---|---|---|---|---|")
     print(f"| exact | dt = {delays.dt} | {ms_exact:.4f} | — | 1 | 0 | — |")
+    for label, ms in variant_rows(args.system, args.samples):
+        print(f"| {label} | dt = {delays.dt} | {ms:.4f} | — | {ms / ms_exact:.2f} | — | — |")
     for j, dx in enumerate(PAPER_DX):
         fp = make_predictor("fixed_point", system, controller, delays, dx=dx)
         ms, p_fp, iters = time_predictor(fp, fp_samples)
@@ -78,6 +80,41 @@ def run_predictors(args: argparse.Namespace) -> int:
             f"| {ms / ms_exact:.0f} | {err:.3e} | {iters:.1f} |"
         )
     return 0
+
+
+#: the actuator model of the bench's row (every stage active)
+BENCH_ACTUATORS = {
+    "inputs": [
+        {"gain": 0.9, "tau": 0.05, "max_rate": 20.0, "max_value": 10.0},
+        {"gain": 1.1, "tau": 0.1, "max_rate": 20.0, "max_value": 10.0},
+    ]
+}
+
+
+def variant_rows(system: str, samples: int) -> list[tuple[str, float]]:
+    """ms per control step of exact with an actuator model (consecutive steps, as in a loop)
+    and with dead times off the dt grid; the last column divides by plain exact's."""
+    if system != "unicycle":
+        return []
+    rows = []
+    acting = Scenario(actuators=BENCH_ACTUATORS, T=max(samples, 1) * defaults.DT + 1.0)
+    system_, controller, delays, predictor = build(acting)
+    run = simulate(acting, predictor=predictor)
+    every = consecutive_states(run, delays, samples)
+    fresh = make_predictor("exact", system_, controller, delays, acting.make_actuators(2))
+    rows.append(
+        ("exact + actuators (gain, lag, rate limit, saturation)", time_predictor(fresh, every)[0])
+    )
+    off = Scenario(delays=(0.2505, 0.6005))
+    system_, controller, delays, _ = build(off)
+    exact_off = make_predictor("exact", system_, controller, delays)
+    rows.append(
+        (
+            "exact, dead times 0.2505 / 0.6005 s (off the grid)",
+            time_predictor(exact_off, sample_states(off, samples))[0],
+        )
+    )
+    return rows
 
 
 def run_batch(args: argparse.Namespace) -> int:

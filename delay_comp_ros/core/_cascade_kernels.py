@@ -66,6 +66,62 @@ def cascade(
 
 
 @numba.njit(cache=CACHE)
+def actuate(w: Any, state: Any, prm: Any, dt: float, out: Any) -> None:
+    """The actuator model of core/actuators.py on one step (its arithmetic, in its order):
+    rate limit, saturation, lag, gain; state (2, m) advanced in place; prm: actuator_params."""
+    for i in range(w.size):
+        v = w[i]
+        if prm[i, 3] > 0.0:
+            v0 = state[0, i]
+            v = v0 + min(max(v - v0, prm[i, 4] * dt), prm[i, 5] * dt)
+        if prm[i, 6] > 0.0:
+            v = min(max(v, prm[i, 7]), prm[i, 8])
+        y = v
+        if prm[i, 1] > 0.0:
+            y = prm[i, 2] * state[1, i] + (1.0 - prm[i, 2]) * v
+        state[0, i] = v
+        state[1, i] = y
+        out[i] = y if prm[i, 0] == 1.0 else prm[i, 0] * y
+
+
+@numba.njit(cache=CACHE)
+def cascade_actuated(
+    x0: Any,
+    t0: float,
+    hist: Any,
+    steps: Any,
+    dt: float,
+    mode: int,
+    p_out: Any,
+    params: Any,
+    state0: Any,
+    prm: Any,
+) -> None:
+    """``cascade`` with every input through the actuator model from its state at step k."""
+    m = steps.size
+    length = hist.shape[0]
+    x = x0.copy()
+    state = state0.copy()
+    u = np.empty(m)
+    applied = np.empty(m)
+    kap = np.zeros(m)
+    start = 0
+    for i in range(m):
+        for j in range(start, steps[i]):
+            if i > 0 and mode == FUTURE_KAPPA:
+                kappa_p(x, t0 + j * dt, params, kap)
+            for ll in range(m):
+                if ll < i:
+                    u[ll] = kap[ll] if mode == FUTURE_KAPPA else 0.0
+                else:
+                    u[ll] = hist[length + j - steps[ll], ll]
+            actuate(u, state, prm, dt, applied)
+            step_fn(x, applied, dt, x)
+        p_out[i] = x
+        start = steps[i]
+
+
+@numba.njit(cache=CACHE)
 def cascade_pieces(
     x0: Any,
     k: int,

@@ -17,7 +17,6 @@ delayed command sequence: whoever knows the commands knows what acts, exactly.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -269,10 +268,10 @@ class ActuatorTrack:
     """The actuator state at plant step k, kept in step with the command history it is shown.
 
     Input i's state at step k is the filter over the commands of steps -d_i .. k-1-d_i from
-    rest. Each call filters the commands it has not seen yet (up to step k-1, all in flight) and
-    keeps the states of the steps still ahead. Commands before the history's window that were
-    never seen are taken as held (the window's first row). A call for an earlier step than the
-    last starts over from rest (a new episode).
+    rest (those that left its queue before step k). Each call filters the commands that left
+    since the last call. Commands before the history's window that were never seen are taken
+    as held (the window's first row). A call for an earlier step than the last starts over from
+    rest (a new episode).
     """
 
     def __init__(self, model: ActuatorModel, delays: Delays) -> None:
@@ -282,11 +281,8 @@ class ActuatorTrack:
 
     def reset(self) -> None:
         """At rest before step 0, no command seen."""
-        self._next = [-d for d in self.delays.steps]  # next command step to filter, per input
-        self._base = 0  # the plant step of each input's first kept state
-        self._states: list[deque[tuple[float, float]]] = [
-            deque([(0.0, 0.0)]) for _ in range(self.delays.m)
-        ]
+        self._next = 0  # the next plant step whose commands are to be filtered
+        self._state = self.model.rest()
 
     def _command(self, history: CommandHistory, window: FloatArray, c: int, i: int) -> float:
         """Input i's command of step c."""
@@ -300,22 +296,16 @@ class ActuatorTrack:
 
     def at(self, k: int, history: CommandHistory) -> FloatArray:
         """The (2, m) state at plant step k (a new array)."""
-        if k < self._base:
+        if k < self._next:
             self.reset()
         window = history.window(k)
-        dt = self.delays.dt
-        out = np.empty((2, self.delays.m))
-        for i, actuator in enumerate(self.model.inputs):
-            states = self._states[i]
-            limited, lag = states[-1]
-            for c in range(self._next[i], k):
+        dt, state = self.delays.dt, self._state
+        for i, (actuator, d) in enumerate(zip(self.model.inputs, self.delays.steps, strict=True)):
+            limited, lag = float(state[0, i]), float(state[1, i])
+            for s in range(self._next, k):
                 _, limited, lag = actuator.step(
-                    self._command(history, window, c, i), limited, lag, dt
+                    self._command(history, window, s - d, i), limited, lag, dt
                 )
-                states.append((limited, lag))
-            self._next[i] = max(self._next[i], k)
-            for _ in range(k - self._base):
-                states.popleft()
-            out[:, i] = states[0]
-        self._base = k
-        return out
+            state[0, i], state[1, i] = limited, lag
+        self._next = max(self._next, k)
+        return state.copy()

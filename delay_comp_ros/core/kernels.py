@@ -162,6 +162,7 @@ class Kernels:
         self.commands: Callable[..., None] = module.commands
         self.control_step: Callable[..., None] = module.control_step
         self.cascade_pieces: Callable[..., None] = module.cascade_pieces
+        self.cascade_actuated: Callable[..., None] = module.cascade_actuated
         self.closed_loop: Callable[..., None] = module.closed_loop
         self.pairs: Callable[..., None] = module.pairs
 

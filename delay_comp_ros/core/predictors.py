@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from delay_comp_ros.core import kernels
+from delay_comp_ros.core.actuator_params import actuator_params
 from delay_comp_ros.core.actuators import ActuatorModel, ActuatorTrack
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
@@ -100,7 +101,7 @@ class ExactPredictor(Predictor):
     ``actuators`` (the plant's actuator model, core/actuators.py): every input's values over the
     horizon, the commands in flight and the future kappa_j along the prediction alike, pass the
     model's filter from the actuator state at step k, which an ActuatorTrack keeps from the
-    command history. With an active model the cascade runs in numpy (not the compiled kernel).
+    command history (compiled: ``cascade_actuated``; numpy where windows are asked).
     """
 
     name = "exact"
@@ -120,7 +121,7 @@ class ExactPredictor(Predictor):
         if self.actuators is not None:
             require_grid(delays, "the exact predictor with an actuator model")
         step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
-        self.compiled = step_fn is not None and kappa_fn is not None and self.actuators is None
+        self.compiled = step_fn is not None and kappa_fn is not None
         self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
         self._fit_delays()
 
@@ -154,6 +155,9 @@ class ExactPredictor(Predictor):
         self._track = (
             ActuatorTrack(self.actuators, self.delays) if self.actuators is not None else None
         )
+        self._act = (
+            actuator_params(self.actuators, self.delays.dt) if self.actuators is not None else None
+        )
 
     def predict(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
@@ -163,7 +167,9 @@ class ExactPredictor(Predictor):
         if not self.delays.on_grid:
             return self._predict_off_grid(x, k, hist, windows)
         p = np.empty((self.system.m, self.system.n))
-        if self._k is not None:
+        if self._k is not None and self._track is not None and not windows:
+            self._cascade_actuated(x, k, history, hist, p)
+        elif self._k is not None and self._track is None:
             x = np.ascontiguousarray(x, dtype=np.float64)
             self._k.cascade(
                 x,
@@ -182,6 +188,17 @@ class ExactPredictor(Predictor):
             self._cascade_numpy(x, t0, hist, p, windows, state)
         wins = _split_windows(self._traj, self.delays.steps) if windows else None
         return Prediction(p, wins)
+
+    def _cascade_actuated(
+        self, x: FloatArray, k: int, history: CommandHistory, hist: FloatArray, p: FloatArray
+    ) -> None:
+        """The compiled cascade through the actuator model from its state at step k."""
+        assert self._k is not None and self._track is not None and self._act is not None
+        state = self._track.at(k, history)
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        dt = self.delays.dt
+        args = (self._steps, dt, self.mode, p, self._params, state, self._act)
+        self._k.cascade_actuated(x, k * dt, hist, *args)
 
     def _predict_off_grid(
         self, x: FloatArray, k: int, hist: FloatArray, windows: bool
@@ -203,6 +220,13 @@ class ExactPredictor(Predictor):
     ) -> tuple[FloatArray, Prediction]:
         if self._k is None:
             return super().control(x, k, history)
+        if self._track is not None:
+            hist = history.window(k)
+            p = np.empty((self.system.m, self.system.n))
+            self._cascade_actuated(x, k, history, hist, p)
+            u = np.empty(self.system.m)
+            self._k.commands(p, k * self.delays.dt, self._delays_s, u, self._params)
+            return u, Prediction(p)
         if not self.delays.on_grid:
             prediction = self._predict_off_grid(x, k, history.window(k), False)
             u = np.empty(self.system.m)

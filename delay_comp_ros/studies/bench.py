@@ -26,6 +26,27 @@ def sample_states(scenario: Scenario, count: int) -> list[tuple[int, np.ndarray,
     return samples
 
 
+def consecutive_states(result: Any, delays: Any, count: int) -> list[Any]:
+    """The states of ``count`` consecutive steps of a run with one growing command history
+    (what a predictor that keeps state, such as an actuator track, meets in a loop)."""
+    first = delays.max_steps
+    hist = CommandHistory(delays, result.u[:first], capacity=count + 8)
+    hist.next_step = first
+    out = []
+    for k in range(first, min(first + count, result.u.shape[0])):
+        out.append((k, result.x[k], hist))
+        hist = _advanced(hist, k, result.u[k])
+    return out
+
+
+def _advanced(hist: CommandHistory, k: int, u: np.ndarray) -> CommandHistory:
+    """A copy of the history with step k's command recorded."""
+    nxt = CommandHistory(hist.delays, hist.window(k).copy(), capacity=4)
+    nxt.next_step = k
+    nxt.record(k, u)
+    return nxt
+
+
 def time_predictor(predictor: Predictor, samples: list[Any]) -> tuple[float, np.ndarray, float]:
     """Median ms per control step, the predictions, and mean iterations."""
     predictor.warmup()
