@@ -254,7 +254,8 @@ def test_excite_then_identify_writes_the_model(tmp_path: Path, capsys: Any) -> N
     assert v["tau"] == pytest.approx(0.15, rel=0.1) and set(v) == {"name", "gain", "tau"}
     notes = found.identified["inputs"]["omega"]["not_identified"]
     assert len(notes) == 1 and notes[0].startswith("max_rate of omega: not excited")
-    assert "identify" in found.identified["command"]
+    assert found.identified["command"].startswith("delay-comp ")
+    assert found.identified["bag"] == str(bag) and found.identified["command_period_s"] == DT
     assert json.loads((tmp_path / "i.json").read_text())["models"][0]["fit_r2"] > 0.999
 
 

@@ -34,10 +34,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--T", type=float, default=30.0, help="duration, s (default 30)")
     p.add_argument("--dt", type=float, default=0.01, help="command and plant step, s (0.01)")
     p.add_argument("--seed", type=int, default=0, help="seed of the levels and holds (0)")
-    p.add_argument("--max-omega", type=float, default=1.0, help="unicycle: |omega| bound (1)")
+    p.add_argument(
+        "--max-omega", type=float, default=1.0, help="unicycle: |omega| bound, rad/s (1)"
+    )
     p.add_argument("--max-v", type=float, default=0.5, help="unicycle: |v| bound, m/s (0.5)")
     p.add_argument(
-        "--max-alpha", type=float, default=None, help="unicycle: |d omega/dt| bound (off)"
+        "--max-alpha", type=float, default=None, help="unicycle: |d omega/dt| bound, rad/s^2 (off)"
     )
     p.add_argument(
         "--max-accel", type=float, default=None, help="unicycle: |dv/dt| bound, m/s^2 (off)"

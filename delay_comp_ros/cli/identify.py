@@ -148,10 +148,13 @@ def _write_model(args: argparse.Namespace, result: Identification, system: str) 
         model = result.robot_model(system, {"command": command_line()})
     except ConfigError as err:
         return _error(f"the identified model is not a robot model: {err}")
-    model.dump(
-        args.robot_model_out,
-        header=[f"Robot model identified by `delay-comp identify` from {result.path}"],
-    )
+    try:
+        model.dump(
+            args.robot_model_out,
+            header=[f"Robot model identified by `delay-comp identify` from {result.path}"],
+        )
+    except OSError as err:
+        return _error(f"--robot-model-out: {args.robot_model_out} cannot be written: {err}")
     if not args.quiet:
         print(f"robot model: {args.robot_model_out}")
     return 0

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from delay_comp_ros.core.types import FloatArray
-from delay_comp_ros.recording.identify_cost import DelayCost, lagged
+from delay_comp_ros.recording.identify_cost import DelayCost
 from delay_comp_ros.recording.identify_search import golden, nelder_mead, segment_weights
 from delay_comp_ros.recording.identify_signals import Signals
 
@@ -51,42 +51,45 @@ class Shape:
 
 
 def _limited_lag(
-    u: FloatArray, a: float, step: float, limit: float, initial: float
+    u: FloatArray, a: float, limited: bool, step: float, limit: float, initial: float
 ) -> FloatArray:  # compiled by numba below
     out = np.empty(u.size)
     r = initial
     y = initial
     b = 1.0 - a
     for k in range(u.size):
-        dv = u[k] - r
-        if dv > step:
-            dv = step
-        elif dv < -step:
-            dv = -step
-        r = r + dv
-        if r > limit:
-            r = limit
-        elif r < -limit:
-            r = -limit
+        if limited:
+            dv = u[k] - r
+            if dv > step:
+                dv = step
+            elif dv < -step:
+                dv = -step
+            r = r + dv
+            if r > limit:
+                r = limit
+            elif r < -limit:
+                r = -limit
+        else:
+            r = u[k]
         y = a * y + b * r
         out[k] = y
     return out
 
 
-_compiled: Callable[[FloatArray, float, float, float, float], FloatArray] = numba.njit(cache=True)(
-    _limited_lag
-)
+_Kernel = Callable[[FloatArray, float, bool, float, float, float], FloatArray]
+_compiled: _Kernel = numba.njit(cache=True)(_limited_lag)
 
 
 def actuator_filter(u: FloatArray, shape: Shape, h: float, initial: float = 0.0) -> FloatArray:
     """Rate limit, saturation and lag of the held commands u (core Actuator.step, unit gain),
     from the state (initial, initial)."""
     a = math.exp(-h / shape.tau) if shape.tau > 0.0 else 0.0
-    if shape.max_rate is None and shape.max_value is None:
-        return u if not a else lagged(u, h, shape.tau, initial)
+    limited = shape.max_rate is not None or shape.max_value is not None
+    if not limited and not a:
+        return u
     step = shape.max_rate * h if shape.max_rate is not None else math.inf
     limit = shape.max_value if shape.max_value is not None else math.inf
-    return _compiled(u, a, step, limit, float(initial))
+    return _compiled(u, a, limited, step, limit, float(initial))
 
 
 class ModelCost:
