@@ -190,7 +190,7 @@ SLOW_TESTS = frozenset(
 #: each CPU kernel set and thread count)
 NEURAL_FILES = frozenset(
     {
-        "test_device.py", "test_fit.py", "test_generic.py", "test_invariance.py",
+        "test_device.py", "test_fit.py", "test_fno_fast.py", "test_generic.py", "test_invariance.py",
         "test_mismatch.py", "test_neural_models.py", "test_neural_pipeline.py",
         "test_neural_resampling.py", "test_neural_shipped.py", "test_reference_channels.py",
         "test_reproduce.py", "test_retarget.py", "test_supervisor.py", "test_train_schedule.py",

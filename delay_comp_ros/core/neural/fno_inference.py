@@ -1,5 +1,6 @@
-"""FNO1d folded for inference: normalisation in the first layer, real DFT matrices on any grid,
-one forward for a batch (matmul, then add) and for one sample's endpoint (fused addmm)."""
+"""FNO1d folded for inference: normalisation in the first layer, real DFT matrices on any grid;
+the compiled kernel of :mod:`.fno_fast` by default, the torch forward (one for a batch, matmul
+then add; one for a sample's endpoint, fused addmm) as the reference and the fallback."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from torch import Tensor
 from torch.nn import functional as F  # noqa: N812
 
 from delay_comp_ros.core.neural.fno import FNO1d, FNOBlock, dft_matrices, fno_output, phi_factor
+from delay_comp_ros.core.neural.fno_fast import FNOFast, sgemm_address
 from delay_comp_ros.core.neural.operator_model import FastInference, grid
 
 
@@ -45,9 +47,10 @@ Ops = type[BatchedOps] | type[FusedOps]
 
 
 class FNOInference(FastInference):
-    """FNO1d with real DFT matrices on ``nx`` points (any nx: the weights are per mode)."""
+    """FNO1d with real DFT matrices on ``nx`` points (any nx: the weights are per mode); calls
+    run the compiled kernel (``compiled``, where torch exports its sgemm), else ``reference``."""
 
-    def __init__(self, model: FNO1d, nx: int) -> None:
+    def __init__(self, model: FNO1d, nx: int, compiled: bool = True) -> None:
         super().__init__(model, nx)
         with torch.no_grad():
             n, c = model.n, model.c
@@ -94,8 +97,16 @@ class FNOInference(FastInference):
             w = torch.full((1, nx), 1.0 / (nx - 1))
             w[0, 0] = w[0, -1] = 0.5 / (nx - 1)
             self.trapezoid_weights = w
+        address = sgemm_address() if compiled else None
+        self.kernel = FNOFast(self, address) if address is not None else None
 
     def __call__(self, q: Tensor, fields: Tensor, phi: Tensor, endpoint: bool) -> Tensor:
+        if self.kernel is not None:
+            return self.kernel(q, fields, phi, endpoint)
+        return self.reference(q, fields, phi, endpoint)
+
+    def reference(self, q: Tensor, fields: Tensor, phi: Tensor, endpoint: bool) -> Tensor:
+        """The torch forward of the folded weights (the path the kernel is checked against)."""
         if q.shape[0] == 1 and endpoint:
             return self.single(q, fields[0], phi)
         h = self.hidden(BatchedOps, q, fields, phi, endpoint and not self.integral)
