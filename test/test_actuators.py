@@ -269,3 +269,28 @@ def test_the_cli_runs_a_model_and_refuses_a_missing_file(tmp_path) -> None:
     )
     assert out.returncode == 2 and out.stderr.count("\n") == 1
     assert "Traceback" not in out.stderr and "actuators:" in out.stderr
+
+
+@pytest.mark.parametrize("reference", [None, "figure8"])
+def test_timer_trigger_carries_through_the_actuators(reference: str | None) -> None:
+    """Odometry 50 Hz, 30 ms late, a step every dt: the carry to t_k passes the model too."""
+    model = {
+        "inputs": [
+            {"gain": 0.9, "tau": 0.08, "max_rate": 3.0, "max_value": 1.2},
+            {"gain": 1.1, "tau": 0.15, "max_rate": 1.0, "max_value": 1.0},
+        ]
+    }
+    x0 = (0.0, 0.0, 0.785) if reference else None
+    scenario = Scenario(
+        dt=0.01,
+        T=6.0,
+        actuators=model,
+        trigger="timer",
+        odom_period=0.02,
+        odom_latency=0.03,
+        reference=reference,
+        x0=x0,
+    )
+    summary = simulate(scenario).summary()
+    assert max(summary["max_prediction_error"]) <= 1e-12, summary
+    assert max(summary["max_realised_error"]) <= 1e-12, summary

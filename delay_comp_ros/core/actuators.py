@@ -298,7 +298,7 @@ class ActuatorTrack:
         """The (2, m) state at plant step k (a new array)."""
         if k < self._next:
             self.reset()
-        window = history.window(k)
+        window = history.window(max(k, history.next_step))
         dt, state = self.delays.dt, self._state
         for i, (actuator, d) in enumerate(zip(self.model.inputs, self.delays.steps, strict=True)):
             limited, lag = float(state[0, i]), float(state[1, i])

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from delay_comp_ros.core.actuators import ActuatorModel
+from delay_comp_ros.core.actuators import ActuatorModel, ActuatorTrack
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
@@ -18,7 +18,7 @@ from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimiter, CommandLimits
 from delay_comp_ros.core.systems import System
-from delay_comp_ros.core.timing import carry, carry_from, grid_step
+from delay_comp_ros.core.timing import carry, carry_actuated, carry_from, grid_step
 from delay_comp_ros.core.types import FloatArray
 
 __all__ = ["DelayLine", "DelayedPlant", "Prediction", "PredictorFeedback", "Step"]
@@ -60,8 +60,11 @@ class PredictorFeedback:
         initial_history: ArrayLike | None = None,
         limits: CommandLimits | None = None,
         lookback: int = 0,
+        actuators: ActuatorModel | None = None,
     ) -> None:
         self.system, self.controller, self.delays = system, controller, delays
+        active = actuators is not None and actuators.active
+        self.actuators = actuators if active else None  # the carry's model of the robot
         self.lookback = max(int(lookback), 0)
         self.predictor = predictor
         self.initial_history = initial_history
@@ -73,12 +76,21 @@ class PredictorFeedback:
     def reset(self) -> None:
         """Start a new episode: the initial command history, no predictions, no pending command."""
         keep = self.lookback + (0 if self.delays.on_grid else 1)  # off the grid: see _forward
+        keep += getattr(self.predictor, "history_keep", 0)  # varying_exact: its longer history
         self.history = CommandHistory(self.delays, self.initial_history, keep=keep)
         self.limiter.reset(self.history.last())
         self.predictor.reset()  # a predictor's own state (equalized: commands not yet sent)
-        self.realised = RealisedErrors(self.delays, self.system.n, self.lookback)
+        own = getattr(self.predictor, "realised_errors", None)  # varying_exact: its arrivals
+        self.realised = (
+            own(self.history)
+            if own is not None
+            else RealisedErrors(self.delays, self.system.n, self.lookback)
+        )
         self._sent_between: FloatArray | None = None
         self._sent_at = -1
+        self._track = (
+            ActuatorTrack(self.actuators, self.delays) if self.actuators is not None else None
+        )
 
     def step(self, x: FloatArray, k: int) -> Step:
         """Predict from the state measured at step k, compute the safe u_k and record it."""
@@ -100,7 +112,13 @@ class PredictorFeedback:
         realised errors are measured at the sample when it is ``new`` and on the grid."""
         resumed = self._resume(k)
         self.history.window(k)  # the held commands of skipped steps, as the plant holds them
-        x = carry(self.system, self.delays, self.history, x_m, t_m, k)
+        if self._track is not None and self.actuators is not None:
+            j_m = grid_step(t_m, self.delays.dt)[0]
+            state = self._track.at(min(j_m, k), self.history)
+            args = (self.system, self.delays, self.history, x_m, t_m, k)
+            x = carry_actuated(*args, (self.actuators, state))
+        else:
+            x = carry(self.system, self.delays, self.history, x_m, t_m, k)
         j_m, rest = grid_step(t_m, self.delays.dt)
         if new and rest == 0.0 and j_m <= k:
             forward = None if self.delays.on_grid else self._forward(j_m)

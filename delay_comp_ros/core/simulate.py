@@ -22,11 +22,12 @@ from delay_comp_ros.core.metrics import (
     trajectory_l2_published,
 )
 from delay_comp_ros.core.predictors import Predictor
-from delay_comp_ros.core.registry import make_predictor, make_system
+from delay_comp_ros.core.registry import SCHEDULE_PREDICTORS, make_predictor, make_system
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.timing import MeasurementBuffer, OdomSchedule, OdomStream, lookback_steps
 from delay_comp_ros.core.types import FloatArray
+from delay_comp_ros.core.varying import VaryingDelayedPlant, arrival_errors
 
 
 @dataclass
@@ -45,7 +46,11 @@ class SimResult:
 
     def prediction_errors(self) -> list[FloatArray]:
         """e_i,k = |P_i,k - X(t_k + D_i)| per predictor (off the grid: against the plant's
-        state inside the step, ``extra['within']``)."""
+        state inside the step, ``extra['within']``; under a delay schedule against
+        X(t_k + D_i(t_k)), ``extra['arrived']``)."""
+        arrived = self.extra.get("arrived")
+        if arrived is not None:
+            return arrival_errors(self.P, arrived)
         within = self.extra.get("within")
         if self.delays.on_grid or within is None:
             return prediction_errors(self.x, self.P, self.delays.steps)
@@ -79,6 +84,8 @@ def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
     controller = scenario.make_controller()
     delays = scenario.make_delays()
     options = {"dx": scenario.dx, **scenario.options}
+    if scenario.predictor in SCHEDULE_PREDICTORS:
+        options["delay_schedule"] = scenario.make_schedule(system.m)
     actuators = scenario.make_actuators(system.m)
     return (
         system,
@@ -95,8 +102,18 @@ def make_plant(
     plant_factory: Callable[..., Any] | None = None,
 ) -> Any:
     """The scenario's plant (DelayedPlant, or what ``plant_factory`` builds) behind ``delays``;
-    the scenario's actuator model acts in DelayedPlant only."""
+    the scenario's actuator model acts in DelayedPlant only. A delay schedule: the plant
+    follows it (VaryingDelayedPlant, in place of ``delays``)."""
     actuators = scenario.make_actuators(system.m)
+    schedule = scenario.make_schedule(system.m)
+    if schedule is not None:
+        if plant_factory is not None:
+            raise ConfigError(
+                "delay_schedule: not accepted with another plant than the kinematic one without "
+                "drive limits; give the kinematic plant"
+            )
+        x0, history = scenario.x0 or (), scenario.initial_history
+        return VaryingDelayedPlant(system, schedule, x0, history, scenario.noise, scenario.seed)
     if plant_factory is None:
         return DelayedPlant(
             system,
@@ -153,15 +170,22 @@ def simulate(
         steps = tqdm(steps, desc=f"simulate {scenario.predictor}", unit="step", mininterval=0.5)
     start = time.perf_counter()
     within = _within(plant, n_steps)
+    arrived = np.full((n_steps, system.m, system.n), np.nan) if scenario.delay_schedule else None
     for k in steps:
         u, prediction = fb.step(plant.x, k)
         xs[k + 1] = plant.step(u)
         us[k], applied[k], ps[k], iters[k] = u, plant.applied, prediction.P, prediction.iterations
         if within is not None:
             within[k] = plant.within
+        if arrived is not None:
+            for i, q, x in plant.arrived:
+                if q >= 0:  # not the initial history's
+                    arrived[q, i] = x
     wall = time.perf_counter() - start
     t = np.arange(n_steps + 1, dtype=np.float64) * delays.dt
-    extra = {} if within is None else {"within": within}
+    extra: dict[str, Any] = {} if within is None else {"within": within}
+    if arrived is not None:
+        extra["arrived"] = arrived
     return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None, extra)
 
 
@@ -190,8 +214,15 @@ def simulate_timed(
     """
     system, controller, delays, _ = build(scenario)
     lookback = lookback_steps(scenario.max_odom_age, delays.dt)
+    actuators = scenario.make_actuators(system.m)
     fb = PredictorFeedback(
-        system, controller, delays, predictor, scenario.initial_history, lookback=lookback
+        system,
+        controller,
+        delays,
+        predictor,
+        scenario.initial_history,
+        lookback=lookback,
+        actuators=actuators,
     )
     plant = make_plant(scenario, system, plant_delays or delays, plant_factory)
     n_steps = scenario.n_steps

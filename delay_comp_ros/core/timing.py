@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.actuators import ActuatorModel
+from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.types import FloatArray
@@ -55,6 +56,35 @@ def carry(
     """
     j_m, rest = grid_step(t_m, delays.dt)
     return carry_from(system, delays, history, x_m, j_m, rest, k)
+
+
+def carry_actuated(
+    system: System,
+    delays: Delays,
+    history: CommandHistory,
+    x_m: ArrayLike,
+    t_m: float,
+    k: int,
+    actuated: tuple[ActuatorModel, FloatArray],
+) -> FloatArray:
+    """``carry`` through an actuator model from its (2, m) state at step j_m (on the dt grid):
+    on plant step j the commands leaving the queues pass the model over the whole step, and
+    the part of it after t_m is integrated."""
+    require_grid(delays, "the carry through an actuator model")
+    model, state = actuated[0], actuated[1].copy()
+    dt = delays.dt
+    x = np.array(x_m, dtype=np.float64)
+    j_m, rest = grid_step(t_m, dt)
+    if j_m >= k:
+        return x
+    commands = history.span(j_m - delays.max_steps, k)
+    columns = np.arange(delays.m)
+    offset = delays.max_steps - delays.steps_array()
+    for j in range(j_m, k):
+        applied = model.step(commands[j - j_m + offset, columns], state, dt)
+        h = dt - rest if j == j_m and rest > 0.0 else dt
+        x = np.asarray(system.step(x, applied, h), dtype=np.float64)
+    return x
 
 
 def carry_from(
