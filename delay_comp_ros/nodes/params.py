@@ -100,8 +100,17 @@ STARTUP_TIMEOUT_PARAM = Param(
 def delays_param(system: System) -> Param:
     """``delays``: the input delays, by default the system's."""
     return Param(
-        "delays", list(system.default_delays), "input delays D_i, s (multiples of dt, sorted)"
+        "delays", list(system.default_delays), "input delays D_i, s (sorted; any positive)"
     )
+
+
+#: ``robot_model``: a robot-model YAML whose delays and actuators replace ``delays``
+ROBOT_MODEL_PARAM = Param(
+    "robot_model",
+    "",
+    "robot-model YAML (delays, actuators; identify --robot-model-out); empty: the delays "
+    "parameter and no actuator model",
+)
 
 
 def initial_history_param(system: System, description: str) -> Param:

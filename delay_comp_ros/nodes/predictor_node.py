@@ -43,7 +43,6 @@ from delay_comp_ros.conventions import (
     dt_to_ns,
     prediction_topic,
 )
-from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import PredictorFeedback
 from delay_comp_ros.core.predictors import Predictor
@@ -64,6 +63,7 @@ from delay_comp_ros.nodes.predictor_params import (
 from delay_comp_ros.nodes.predictor_status import StatusRows, report_stop
 from delay_comp_ros.nodes.predictor_step import StepTail
 from delay_comp_ros.nodes.references import NodeReferences
+from delay_comp_ros.nodes.robot_model_param import node_robot_model
 from delay_comp_ros.nodes.spin import run_node, spin_waiting
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.supervision import Supervision
@@ -89,6 +89,7 @@ class PredictorNode(Node):
             self.initial_history,
             command_limits(self.system, self.limit_values),
             lookback_steps(self.max_odom_age, self.delays.dt) if self.timer_mode else 0,
+            self.actuators,
         )
         self.dt_ns = dt_to_ns(self.delays.dt)
         self.delay_ns = [round(d * 1e9) for d in self.delays.seconds]
@@ -119,7 +120,7 @@ class PredictorNode(Node):
         write_summary(self.summary_file, {"node": self.get_name(), "state": "ready"})
         self.get_logger().info(
             f"predictor_node ready: predictor={self.predictor_name}, system={self.system.name}, "
-            f"dt={self.delays.dt:g} s, delays={list(self.delays.seconds)} s"
+            f"dt={self.delays.dt:g} s, delays={list(self.delays.seconds)} s ({self.model_source})"
         )
 
     # -- parameters ------------------------------------------------------------------------
@@ -134,7 +135,7 @@ class PredictorNode(Node):
         )
         self.references = NodeReferences(self, values, self.system, str(values["controller"]))
         self.controller = self.references.controller or self.controller  # goals, references
-        self.delays = config_call(lambda: Delays(tuple(values["delays"]), values["dt"]), "delays")
+        self.delays, self.actuators, self.model_source = node_robot_model(values, self.system)
         self.initial_history = np.array(values["initial_history"], dtype=np.float64)
         self.dx = float(values["dx"])
         self.model_paths = list(values["model_paths"])
@@ -165,7 +166,8 @@ class PredictorNode(Node):
         paths = [p for p in self.model_paths if p]
         if paths:
             options["model_paths"] = paths
-        predictor = make_predictor(name, self.system, self.controller, self.delays, **options)
+        args = (name, self.system, self.controller, self.delays, self.actuators)
+        predictor = make_predictor(*args, **options)
         predictor.warmup()
         return self.supervision.wrap(predictor)
 

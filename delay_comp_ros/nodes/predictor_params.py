@@ -12,6 +12,7 @@ from delay_comp_ros.nodes.params import (
     DIAGNOSTICS_PERIOD_PARAM,
     DT_PARAM,
     ODOM_FRAME_PARAM,
+    ROBOT_MODEL_PARAM,
     SUMMARY_FILE_PARAM,
     SYSTEM_PARAM,
     USE_STAMPED_PARAM,
@@ -58,6 +59,7 @@ def parameter_table(system: System) -> list[Param]:
         Param("controller", system.default_controller, CONTROLLER_TEXT),
         DT_PARAM,
         delays_param(system),
+        ROBOT_MODEL_PARAM,
         initial_history_param(system, "commands assumed in flight before the first one"),
         Param("dx", DX, "fixed_point grid spacing (1/N)", float_range=(1e-5, 0.5)).live(),
         Param(
