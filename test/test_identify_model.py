@@ -228,19 +228,9 @@ def test_excite_then_identify_writes_the_model(tmp_path: Path, capsys: Any) -> N
     assert main([*args, "--max-omega", "1.5", "--max-alpha", "3", "--max-v", "0.5"]) == 0
     assert capsys.readouterr().out.startswith(f"excite: {bag}: 1000 steps of 0.01 s")
     out = tmp_path / "out" / "model.yaml"
-    assert (
-        main(
-            [
-                "identify",
-                str(bag),
-                "--robot-model-out",
-                str(out),
-                "--json",
-                str(tmp_path / "i.json"),
-            ]
-        )
-        == 0
-    )
+    plot, figures = tmp_path / "fit.png", tmp_path / "i.json"
+    given = ["--robot-model-out", str(out), "--json", str(figures), "--model-plot", str(plot)]
+    assert main(["identify", str(bag), *given]) == 0
     text = capsys.readouterr().out
     assert "input 1 (omega) model: delay 0.1 s" in text
     assert (
@@ -256,7 +246,8 @@ def test_excite_then_identify_writes_the_model(tmp_path: Path, capsys: Any) -> N
     assert len(notes) == 1 and notes[0].startswith("max_rate of omega: not excited")
     assert found.identified["command"].startswith("delay-comp ")
     assert found.identified["bag"] == str(bag) and found.identified["command_period_s"] == DT
-    assert json.loads((tmp_path / "i.json").read_text())["models"][0]["fit_r2"] > 0.999
+    assert json.loads(figures.read_text())["models"][0]["fit_r2"] > 0.999
+    assert plot.read_bytes().startswith(b"\x89PNG") and plot.stat().st_size > 10_000
 
 
 def test_failed_identify_writes_no_model(tmp_path: Path, capsys: Any) -> None:
@@ -271,3 +262,9 @@ def test_failed_identify_writes_no_model(tmp_path: Path, capsys: Any) -> None:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "input 1 (omega): the commands are constant" in err[0]
     assert not out.exists()
+    assert main(["identify", str(bag), "--model-plot", str(tmp_path / "fit.png")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "delay-comp identify: error: --model-plot: not accepted without --robot-model-out; "
+        "give both"
+    ]
+    assert not (tmp_path / "fit.png").exists()

@@ -94,6 +94,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "clipped, rate limit and saturation) and write the robot model here (docs/timing.md, "
         "'Robot model'; read by simulate --robot-model)",
     )
+    p.add_argument(
+        "--model-plot",
+        type=Path,
+        default=None,
+        help="with --robot-model-out: write a PNG of each input's measurements against its "
+        "identified model",
+    )
     p.add_argument("--plot", type=Path, help="write a PNG of the cost against the delay")
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
@@ -157,6 +164,12 @@ def _write_model(args: argparse.Namespace, result: Identification, system: str) 
         return _error(f"--robot-model-out: {args.robot_model_out} cannot be written: {err}")
     if not args.quiet:
         print(f"robot model: {args.robot_model_out}")
+    if args.model_plot is not None:
+        from delay_comp_ros.recording.identify_report import plot_models
+
+        plot_models(result, args.model_plot)
+        if not args.quiet:
+            print(f"model plot: {args.model_plot}")
     return 0
 
 
@@ -178,6 +191,8 @@ def run_identify(args: argparse.Namespace) -> int:
 
     if not math.isfinite(args.max_delay) or args.max_delay <= 0:
         return _error(f"--max-delay: {args.max_delay!r} not accepted; give seconds > 0")
+    if args.model_plot is not None and args.robot_model_out is None:
+        return _error("--model-plot: not accepted without --robot-model-out; give both")
     try:
         names = TopicNames.from_overrides(args.topic)
         run = read_run(args.bag, names, require=("odom", "cmd"), backend=args.backend)

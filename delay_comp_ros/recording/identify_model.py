@@ -144,6 +144,10 @@ class ModelEstimate:
     params: dict[str, Parameter] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     evals: int = 0
+    t: FloatArray = field(default_factory=lambda: np.zeros(0))  # measurement times, s
+    measured: FloatArray = field(default_factory=lambda: np.zeros(0))  # at t
+    modelled: FloatArray = field(default_factory=lambda: np.zeros(0))  # the model's, at t
+    commands: FloatArray = field(default_factory=lambda: np.zeros(0))  # held from h * k
 
     def entry(self) -> dict[str, Any]:
         """The input's entry of a robot-model file (the keys of ActuatorModel.from_dict)."""
@@ -280,6 +284,8 @@ def fit_model(
         )
     est.params = _bootstrap(model, shape, values, seed)
     est.notes, est.evals = notes, model.evals
+    est.t, est.measured = model.delay_cost.end - sig.t0, model.y
+    est.modelled, est.commands = gain * model.predict(shape), u
     return est
 
 

@@ -189,3 +189,28 @@ def plot_costs(result: Identification, path: Path | str) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_models(result: Identification, path: Path | str) -> Path:
+    """PNG of each input's measurements against its identified actuator model, over time."""
+    from delay_comp_ros.recording.figures import pyplot
+
+    plt = pyplot()
+    n = max(len(result.models), 1)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n), squeeze=False)
+    for ax, e in zip(axes[:, 0], result.models, strict=False):
+        steps = result.h * np.arange(e.commands.size)
+        ax.step(steps, e.commands, where="post", lw=0.6, color="0.6", label="command")
+        ax.plot(e.t, e.measured, lw=1.0, label=f"measured ({e.source})")
+        ax.plot(e.t, e.modelled, lw=0.9, ls="--", label="model")
+        found = ", ".join(f"{k} {p.value:.4g}" for k, p in e.params.items())
+        ax.set_title(f"input {e.index + 1} ({e.name}): {found}; R^2 {e.fit:.5f}", fontsize=9)
+        ax.set_ylabel(e.name)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1, 0].set_xlabel("time since the first command (s)")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
