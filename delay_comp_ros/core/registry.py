@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from delay_comp_ros.core.actuators import ActuatorModel
@@ -13,6 +14,7 @@ from delay_comp_ros.core.controllers import (
     GuidedController,
     Pomet,
 )
+from delay_comp_ros.core.delay_schedule import DelaySchedule
 from delay_comp_ros.core.delays import Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.fixed_point import FixedPointPredictor
@@ -26,6 +28,7 @@ from delay_comp_ros.core.predictors import (
 )
 from delay_comp_ros.core.references import Reference
 from delay_comp_ros.core.systems import Chain3, System, Unicycle
+from delay_comp_ros.core.varying_exact import VaryingExactPredictor
 
 SYSTEMS: dict[str, Callable[[], System]] = {"unicycle": Unicycle, "chain3": Chain3}
 CONTROLLERS: dict[str, Callable[[], Controller]] = {
@@ -38,7 +41,9 @@ NEURAL_PREDICTORS = ("fno", "deeponet", "deeponet_compact", "fno_generic")
 #: ``<predictor>_frame``: that predictor in the measured state's frame (core/invariance.py;
 #: systems with a group action only)
 FRAME_PREDICTORS = tuple(f"{n}{SUFFIX}" for n in ("exact", "fixed_point", *NEURAL_PREDICTORS))
-PREDICTORS = NUMERICAL_PREDICTORS + NEURAL_PREDICTORS + FRAME_PREDICTORS
+#: predictors given the delay schedule (option ``delay_schedule``, core/delay_schedule.py)
+SCHEDULE_PREDICTORS = ("varying_exact",)
+PREDICTORS = NUMERICAL_PREDICTORS + NEURAL_PREDICTORS + FRAME_PREDICTORS + SCHEDULE_PREDICTORS
 
 
 def _unknown(kind: str, name: str, accepted: tuple[str, ...] | list[str]) -> ConfigError:
@@ -116,8 +121,12 @@ def make_predictor(
     Options: ``dx``, ``tol``, ``max_iter`` (fixed_point); the neural predictors take theirs.
     ``<name>_frame`` (FRAME_PREDICTORS) is ``<name>`` run in the measured state's frame.
     ``actuators``: the plant's actuator model, known to ``exact`` and ``published`` (the other
-    predictors do not use it yet).
+    predictors do not use it yet). ``delay_schedule`` (a DelaySchedule, its mapping or a YAML
+    file path): the schedule ``varying_exact`` knows; the others do not take it.
     """
+    schedule = options.pop("delay_schedule", None)
+    if name in SCHEDULE_PREDICTORS:
+        return _scheduled(name, system, controller, delays, actuators, schedule)
     if name not in ("exact", "published", "none"):
         require_grid(delays, f"the predictor {name!r}")
     if name in FRAME_PREDICTORS and (inner := base_name(name)) is not None:
@@ -151,6 +160,31 @@ def make_predictor(
 
         return make_neural_predictor(name, system, controller, delays, **options)
     raise _unknown("predictor", name, PREDICTORS)
+
+
+def _scheduled(
+    name: str,
+    system: System,
+    controller: Controller,
+    delays: Delays,
+    actuators: ActuatorModel | None,
+    schedule: Any,
+) -> Predictor:
+    """``varying_exact`` with its delay schedule (no actuator model)."""
+    if actuators is not None and actuators.active:
+        raise ConfigError(
+            f"actuators: not accepted by the predictor {name!r}; give no actuator model"
+        )
+    if schedule is None or schedule == "":
+        raise ConfigError(
+            f"predictor: {name!r} needs the delay schedule; give delay_schedule (a YAML file)"
+        )
+    if not isinstance(schedule, DelaySchedule):
+        if isinstance(schedule, str | Path):
+            schedule = DelaySchedule.load(schedule, system.m, delays.dt)
+        else:
+            schedule = DelaySchedule.from_dict(schedule, system.m, delays.dt)
+    return VaryingExactPredictor(system, controller, delays, schedule)
 
 
 def _tracking_paths(name: str, inner: str, m: int, options: dict[str, Any]) -> list[str] | None:

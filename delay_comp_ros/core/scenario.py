@@ -11,10 +11,17 @@ from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.defaults import DT, DX
 from delay_comp_ros.core.defaults import T as T_END
+from delay_comp_ros.core.delay_schedule import DelaySchedule
 from delay_comp_ros.core.delays import Delays, validate_dt
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.references import Reference
-from delay_comp_ros.core.registry import PREDICTORS, make_controller, make_guided, make_system
+from delay_comp_ros.core.registry import (
+    PREDICTORS,
+    SCHEDULE_PREDICTORS,
+    make_controller,
+    make_guided,
+    make_system,
+)
 from delay_comp_ros.core.timing import TRIGGERS, OdomSchedule
 
 __all__ = ["ConfigError", "Scenario"]
@@ -56,6 +63,7 @@ class Scenario:
     trigger: str = "odom"  # odom: one step per sample at its stamp; timer: a step every dt
     max_odom_age: float = 0.5  # timer: samples older than this at a step are not used (s)
     actuators: dict[str, Any] | None = None  # the plant's actuator model (core/actuators.py)
+    delay_schedule: dict[str, Any] | None = None  # time-varying delays (core/delay_schedule.py)
 
     def __post_init__(self) -> None:
         sys_ = make_system(self.system)
@@ -69,6 +77,13 @@ class Scenario:
         self.dt = validate_dt(self.dt)
         if not math.isfinite(self.T) or self.T <= 0:
             raise ConfigError(f"T: {self.T!r} not accepted; give a positive duration in seconds")
+        schedule = self.make_schedule(sys_.m)
+        if schedule is None and self.predictor in SCHEDULE_PREDICTORS:
+            raise ConfigError(
+                f"predictor: {self.predictor!r} needs delay_schedule; give the schedule's mapping"
+            )
+        if schedule is not None and self.delays is None:
+            self.delays = schedule.nominal
         self.delays = _floats(
             "delays", self.delays if self.delays is not None else sys_.default_delays, sys_.m
         )
@@ -88,6 +103,25 @@ class Scenario:
             self.make_controller()  # validates the reference, the law and the system
         self._check_timing()
         self.make_actuators(sys_.m)  # validates the actuator model
+        if schedule is not None:
+            self._check_schedule(schedule.nominal)
+
+    def _check_schedule(self, nominal: tuple[float, ...]) -> None:
+        """A delay schedule: its nominal delays are the scenario's; lockstep odometry only."""
+        if tuple(self.delays or ()) != nominal:
+            raise ConfigError(
+                f"delays: {list(self.delays or ())} not accepted with delay_schedule (nominal "
+                f"{list(nominal)}); give the schedule's nominal delays or none"
+            )
+        if self.trigger != "odom" or self.odom_period or self.odom_latency:
+            raise ConfigError(
+                "delay_schedule: not accepted with trigger 'timer', odom_period or odom_latency "
+                "(carrying odometry under a schedule is not modelled); give odometry every step"
+            )
+        if self.actuators is not None:
+            raise ConfigError(
+                "delay_schedule: not accepted with an actuator model; give one of them"
+            )
 
     def _check_timing(self) -> None:
         if self.trigger not in TRIGGERS:
@@ -127,6 +161,13 @@ class Scenario:
         if self.actuators is None:
             return None
         return ActuatorModel.from_dict(self.actuators, m or make_system(self.system).m)
+
+    def make_schedule(self, m: int | None = None) -> DelaySchedule | None:
+        """The plant's delay schedule (known to varying_exact), or None: constant delays."""
+        if self.delay_schedule is None:
+            return None
+        m = m or make_system(self.system).m
+        return DelaySchedule.from_dict(self.delay_schedule, m, self.dt)
 
     def make_delays(self) -> Delays:
         """The validated delays."""
