@@ -47,7 +47,7 @@ def test_simulate_writes_csv_json_and_plot(tmp_path):
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["--delays", "0.2505,0.6"], "delays"),
+        (["--delays", "0.6,0.25"], "delays"),
         (["--dt", "-1"], "dt"),
         (["--dt", "0"], "dt"),
         (["--system", "boat"], "system"),
