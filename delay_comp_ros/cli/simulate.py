@@ -101,7 +101,23 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         reference=getattr(args, "reference", None),
         goal_law=getattr(args, "goal_law", "polar"),
         actuators=actuators,
+        delay_schedule=read_delay_schedule(getattr(args, "delay_schedule", None)),
     )
+
+
+def read_delay_schedule(path: Path | None) -> dict[str, Any] | None:
+    """The delay schedule's mapping from a YAML file (core validates it), or None."""
+    if path is None:
+        return None
+    from delay_comp_ros.core.delay_schedule import read_mapping
+
+    data = read_mapping(path)
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"delay_schedule: {str(path)!r} holds {data!r}, not accepted; give a mapping with "
+            "inputs"
+        )
+    return data
 
 
 def robot_model_parts(
@@ -188,6 +204,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=None,
         help="YAML robot model (delays and actuators, e.g. from identify --robot-model-out); "
         "not with --delays or --actuators",
+    )
+    p.add_argument(
+        "--delay-schedule",
+        type=Path,
+        default=None,
+        help="YAML schedule of time-varying delays D_i(t) for the plant (docs/timing.md); "
+        "the predictor varying_exact knows it",
     )
     p.add_argument("--csv", type=Path, help="write one row per step")
     p.add_argument("--json", type=Path, help="write the summary")

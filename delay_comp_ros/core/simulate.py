@@ -72,6 +72,8 @@ class SimResult:
         }
         if self.iterations is not None and self.iterations.size:
             out["fixed_point_iterations_mean"] = float(self.iterations.mean())
+        if "dropped" in self.extra:  # a delay schedule: commands that arrived after a newer one
+            out["dropped_commands"] = int(self.extra["dropped"])
         if controlled is not None:
             out["controlled_steps"] = int(controlled.sum())
             out["max_realised_error"] = self.extra["max_realised_error"]
@@ -185,7 +187,7 @@ def simulate(
     t = np.arange(n_steps + 1, dtype=np.float64) * delays.dt
     extra: dict[str, Any] = {} if within is None else {"within": within}
     if arrived is not None:
-        extra["arrived"] = arrived
+        extra["arrived"], extra["dropped"] = arrived, plant.line.dropped
     return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None, extra)
 
 
