@@ -33,9 +33,11 @@ class Episode:
         try:
             if not self.wait_for_peers():
                 return
+            schedule = f" (schedule {node.schedule_file})" if node.schedule_file else ""
             node.get_logger().info(
                 f"simulator_node ready: {node.mode}, dt={node.delays.dt:g} s, "
-                f"delays={list(node.delays.seconds)} s, T={node.T:g} s, x0={node.x0.tolist()}"
+                f"delays={list(node.delays.seconds)} s{schedule}, T={node.T:g} s, "
+                f"x0={node.x0.tolist()}"
             )
             node.write_summary("ready")
             if node.mode == "lockstep" and node.link.enabled:

@@ -23,6 +23,9 @@ Modes (parameter ``mode``):
   input i of a command stamped s acts from step round(s / dt) + d_i, so any arrival before then
   costs nothing; one that arrives after is counted ``too_late`` and acts at once.
 
+``delay_schedule`` (YAML, docs/timing.md; kinematic plant): input i of the command of step q
+acts from t_q + D_i(t_q) (core VaryingDelayedPlant); one arriving after a newer one: ``dropped``.
+
 Realism (defaults off, docs/real-robot.md):
 
 * ``odom_rate`` (Hz, 0 = every step): odometry is sampled at steps round(j / (odom_rate dt)),
@@ -61,9 +64,11 @@ from delay_comp_ros.conventions import (
     ODOM_TOPIC,
     dt_to_ns,
 )
+from delay_comp_ros.core.delay_schedule import DelaySchedule, load_schedule
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.stamp_queue import StampQueue
 from delay_comp_ros.core.types import step_of_ns
+from delay_comp_ros.core.varying import VaryingDelayedPlant, VaryingDelayLine
 from delay_comp_ros.nodes.cdr import ClockWriter, TwistWriter, parse_twist_cdr
 from delay_comp_ros.nodes.convert import OdometryWriter
 from delay_comp_ros.nodes.link import DelayLink
@@ -80,7 +85,7 @@ from delay_comp_ros.nodes.simulator_params import simulator_params
 from delay_comp_ros.nodes.spin import run_node
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.validation import warn_unknown_parameters
-from delay_comp_ros.physics.plants import make_plant
+from delay_comp_ros.physics.plants import Plant, make_plant
 
 QOS_DEPTH = 1000
 
@@ -92,15 +97,19 @@ class SimulatorNode(Node):
         super().__init__("simulator_node")
         self.exit_code = 0
         self._declare_parameters()
-        self.plant = make_plant(
-            self.plant_name,
-            self.system,
-            self.delays,
-            self.x0,
-            self.initial_history,
-            self.noise,
-            self.seed,
-            self.physics,
+        self.plant: Plant = (
+            make_plant(
+                self.plant_name,
+                self.system,
+                self.delays,
+                self.x0,
+                self.initial_history,
+                self.noise,
+                self.seed,
+                self.physics,
+            )
+            if self.schedule is None
+            else self._scheduled_plant(self.schedule)
         )
         m = self.system.m
         self.n_steps = round(self.T / self.delays.dt) if self.T > 0 else 0
@@ -112,11 +121,19 @@ class SimulatorNode(Node):
         self.cmd_ready = False
         self.done = False
         self.counters = dict.fromkeys(("commands", "misses", "rejected", "stale", "late"), 0)
-        self.stamp_queue: StampQueue | None = None
+        self.stamp_queue: StampQueue | VaryingDelayLine | None = None
         if self.use_stamped and self.mode == "realtime":
-            self.stamp_queue = StampQueue(self.delays, self.initial_history)
+            self.stamp_queue = (
+                StampQueue(self.delays, self.initial_history)
+                if self.schedule is None
+                else VaryingDelayLine(self.schedule, self.initial_history, stamped=True)
+            )
             self.plant.line = self.stamp_queue
             self.counters["too_late"] = 0
+        line = getattr(self.plant, "line", None)
+        self.varying_line = line if isinstance(line, VaryingDelayLine) else None
+        if self.varying_line is not None:
+            self.counters["dropped"] = 0  # commands that arrived after a newer one
         self._odom_every_step = self.odom_rate == 0.0 and self.odom_latency_steps == 0
         self._odom_period = 1.0 / (self.odom_rate * self.delays.dt) if self.odom_rate else 1.0
         self._odom_samples = 0
@@ -146,6 +163,10 @@ class SimulatorNode(Node):
         p = declare_all(self, self.table)
         self.mode = p["mode"]
         self.delays = config_call(lambda: Delays(tuple(p["delays"]), p["dt"]), "delays")
+        self.schedule_file = p["delay_schedule"]
+        self.schedule = config_call(
+            lambda: load_schedule(self.schedule_file, self.system.m, p["dt"]), "delay_schedule"
+        )
         self.T = p["T"]
         self.x0 = np.array(p["x0"], dtype=np.float64)
         self.initial_history = np.array(p["initial_history"], dtype=np.float64)
@@ -168,6 +189,16 @@ class SimulatorNode(Node):
         self.diagnostics_period = p["diagnostics_period"]
         self.summary_file = p["summary_file"]
         on_change(self, self.table, self._apply)
+
+    def _scheduled_plant(self, schedule: DelaySchedule) -> VaryingDelayedPlant:
+        """The kinematic plant behind the delay schedule."""
+        if self.plant_name != "kinematic" or self.physics.drive_settings().limits.active:
+            raise NodeConfigError(
+                "parameter 'delay_schedule': not accepted with a physics plant or drive limits; "
+                "give plant kinematic without limits"
+            )
+        x0, history = self.x0, self.initial_history
+        return VaryingDelayedPlant(self.system, schedule, x0, history, self.noise, self.seed)
 
     def _apply(self, values: dict[str, Any]) -> None:
         self.hold_policy = values.get("hold_policy", self.hold_policy)
@@ -259,6 +290,8 @@ class SimulatorNode(Node):
             self.command[:] = 0.0
         k = self.plant.k
         self.plant.step(self.command, got_command)
+        if self.varying_line is not None:
+            self.counters["dropped"] = self.varying_line.dropped
         applied = self.plant.applied
         self._twist_prev = self.plant.twist
         if self.n_steps and self.plant.k >= self.n_steps:

@@ -28,6 +28,11 @@ def simulator_params(system: System) -> tuple[Param, ...]:
         Param("mode", "lockstep", "stepping", choices=MODES),
         DT_PARAM,
         delays_param(system),
+        Param(
+            "delay_schedule",
+            "",
+            "YAML file of time-varying delays D_i(t) the plant follows (empty: the delays)",
+        ),
         Param("T", defaults.T, "episode length, s (0: no end)", float_range=(0.0, 1e9)),
         Param("x0", list(system.default_x0), "initial state", size=system.n),
         initial_history_param(system, "commands applied before the first"),
