@@ -27,9 +27,11 @@ STEP = {
 }
 
 
-def test_lockstep_behind_a_schedule_equals_offline(
-    spawn: Callable[..., Child], tmp_path: Path
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_the_plant_behind_a_schedule_equals_offline(
+    spawn: Callable[..., Child], tmp_path: Path, mode: str
 ) -> None:
+    """Lockstep, and realtime with stamped commands (each acts from t_k + D_i(t_k))."""
     schedule = tmp_path / "schedule.yaml"
     schedule.write_text(yaml.safe_dump(STEP))
     out = tmp_path / "summary.json"
@@ -39,7 +41,9 @@ def test_lockstep_behind_a_schedule_equals_offline(
         f"simulator_node:delay_schedule:={schedule}",
         "predictor_node:odom_timeout:=5.0",
     ]
-    args = ["run", "--mode", "lockstep", "--T", "2.5", "--bag-dir", str(tmp_path / "bags")]
+    if mode == "realtime":
+        params += ["simulator_node:use_stamped_cmd:=true", "predictor_node:use_stamped_cmd:=true"]
+    args = ["run", "--mode", mode, "--T", "2.5", "--bag-dir", str(tmp_path / "bags")]
     args += ["--json", str(out), *(f"--param={p}" for p in params)]
     child = spawn([*DELAY_COMP, *args], name="run")
     assert child.wait(240) == 0, child.tail(60)
@@ -47,10 +51,13 @@ def test_lockstep_behind_a_schedule_equals_offline(
     reference = simulate(Scenario(dt=0.01, T=2.5, delay_schedule=STEP))
     n = reference.u.shape[0]
     assert summary["steps"] == n == 250
-    assert summary["simulator_counters"]["dropped"] == reference.summary()["dropped_commands"]
+    counters = summary["simulator_counters"]
+    assert counters["dropped"] == reference.summary()["dropped_commands"], counters
+    assert counters.get("too_late", 0) == 0 and counters["misses"] == 0, counters
     assert reference.summary()["dropped_commands"] == 15
     data = read_bag_topics(Path(summary["bag"]), ["cmd_vel"])
-    u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"]])[: n - 1]
+    twists = [getattr(m, "twist", m) for m in data["cmd_vel"]]  # TwistStamped in realtime
+    u = np.array([[t.angular.z, t.linear.x] for t in twists])[: n - 1]
     assert len(u) >= n - 2  # the last step's command may miss the bag
     assert np.abs(u - reference.u[: len(u)]).max() <= 1e-9
     assert abs(summary["l2"] - reference.summary()["l2"]) <= 1e-9
