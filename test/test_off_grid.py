@@ -118,3 +118,45 @@ def test_cli_simulate_off_the_grid(capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0 and "delays (0.137, 0.514) s" in capsys.readouterr().out
     code = main(["simulate", "--dt", "0.01", "--delays", "0.137,0.514", "--predictor", "equalized"])
     assert code == 2 and "not all multiples of dt" in capsys.readouterr().err
+
+
+ACTING = {
+    "inputs": [
+        {"gain": 0.9, "tau": 0.08, "max_rate": 3.0, "max_value": 1.2},
+        {"gain": 1.1, "tau": 0.15, "max_rate": 1.0, "max_value": 1.0},
+    ]
+}
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [{}, {"trigger": "timer", "odom_period": 0.02, "odom_latency": 0.03}, {"reference": "figure8"}],
+    ids=["lockstep", "timer-latency", "figure8"],
+)
+def test_actuator_model_off_the_grid_is_exact(extra: dict[str, object]) -> None:
+    """The model acts on every piece (its pole and rate limit over the piece's length)."""
+    x0 = (0.0, 0.0, 0.785) if "reference" in extra else None
+    scenario = Scenario(delays=OFF, dt=DT, T=5.0, actuators=ACTING, x0=x0, **extra)
+    summary = simulate(scenario).summary()
+    assert max(summary["max_prediction_error"]) <= 1e-12, summary
+    if "max_realised_error" in summary:
+        assert max(summary["max_realised_error"]) <= 1e-12, summary
+    unaware = make_predictor(
+        "exact", make_system("unicycle"), scenario.make_controller(), Delays(OFF, DT)
+    )
+    assert max(simulate(scenario, predictor=unaware).summary()["max_prediction_error"]) > 1e-2
+
+
+def test_compiled_and_numpy_actuated_cascades_agree_off_the_grid() -> None:
+    system = make_system("unicycle")
+    d = Delays(OFF, DT)
+    model = Scenario(actuators=ACTING).make_actuators(2)
+    predictor = make_predictor("exact", system, make_controller("pomet", system), d, model)
+    rng = np.random.default_rng(5)
+    history = CommandHistory(d, rng.normal(size=(d.max_steps, 2)))
+    x = np.array([0.3, 0.2, 0.1])
+    for k in range(40):
+        _, compiled = predictor.control(x, k, history)
+        numpy_path = predictor.predict(x, k, history, windows=True)
+        assert np.abs(compiled.P - numpy_path.P).max() <= 1e-12
+        history.record(k, rng.normal(size=2))

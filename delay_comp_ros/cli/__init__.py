@@ -12,6 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from delay_comp_ros.cli.provenance import running
 from delay_comp_ros.core.errors import ConfigError
 
 SUBCOMMAND_MODULES = (
@@ -51,6 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``delay-comp``."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    running(argv)
     try:
         return int(args.func(args) or 0)
     except ConfigError as exc:

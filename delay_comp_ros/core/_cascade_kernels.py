@@ -4,6 +4,7 @@ Not imported as such: ``kernels.instantiate`` runs this text once per pair, as a
 own, and the pair is what ``kernels.pair_of`` gives for that module's name (see kernels.py).
 """
 
+import math
 from typing import Any
 
 import numba
@@ -85,6 +86,25 @@ def actuate(w: Any, state: Any, prm: Any, dt: float, out: Any) -> None:
 
 
 @numba.njit(cache=CACHE)
+def actuate_h(w: Any, state: Any, prm: Any, h: float, out: Any) -> None:
+    """``actuate`` over a piece of length h: the lag's pole exp(-h / tau) from prm's tau."""
+    for i in range(w.size):
+        v = w[i]
+        if prm[i, 3] > 0.0:
+            v0 = state[0, i]
+            v = v0 + min(max(v - v0, prm[i, 4] * h), prm[i, 5] * h)
+        if prm[i, 6] > 0.0:
+            v = min(max(v, prm[i, 7]), prm[i, 8])
+        y = v
+        if prm[i, 1] > 0.0:
+            a = math.exp(-h / prm[i, 9])
+            y = a * state[1, i] + (1.0 - a) * v
+        state[0, i] = v
+        state[1, i] = y
+        out[i] = y if prm[i, 0] == 1.0 else prm[i, 0] * y
+
+
+@numba.njit(cache=CACHE)
 def cascade_actuated(
     x0: Any,
     t0: float,
@@ -136,12 +156,17 @@ def cascade_pieces(
     mode: int,
     p_out: Any,
     params: Any,
+    state0: Any,
+    prm: Any,
 ) -> None:
     """The cascade off the dt grid (core/off_grid.py): the plant step's pieces [starts, ends)
-    with lags (pieces, m); a future command of input i is kappa_i where it starts to act."""
+    with lags (pieces, m); a future command of input i is kappa_i where it starts to act.
+    prm (rows: inputs) not empty: every piece passes the actuator model from state0."""
     m = steps.size
     length = hist.shape[0]
     x = x0.copy()
+    state = state0.copy()
+    applied = np.empty(m)
     u = np.empty(m)
     kap = np.zeros(m)
     cur_q = np.full(m, k - 1)
@@ -165,7 +190,12 @@ def cascade_pieces(
                         cur_v[i] = kap[i]
                     cur_q[i] = q
                 u[i] = cur_v[i]
-            step_fn(x, u, ends[pc] - starts[pc], x)
+            h = ends[pc] - starts[pc]
+            if prm.shape[0] > 0:
+                actuate_h(u, state, prm, h, applied)
+                step_fn(x, applied, h, x)
+            else:
+                step_fn(x, u, h, x)
         for i in range(m):
             if offsets[i] == 0.0 and steps[i] - 1 == j:
                 p_out[i] = x

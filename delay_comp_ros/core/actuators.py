@@ -268,15 +268,16 @@ class ActuatorTrack:
     """The actuator state at plant step k, kept in step with the command history it is shown.
 
     Input i's state at step k is the filter over the commands of steps -d_i .. k-1-d_i from
-    rest (those that left its queue before step k). Each call filters the commands that left
-    since the last call. Commands before the history's window that were never seen are taken
-    as held (the window's first row). A call for an earlier step than the last starts over from
-    rest (a new episode).
+    rest (those that left its queue before step k; off the dt grid, piece by piece). Each call
+    filters the commands that left since the last call. Commands before the history's window
+    that were never seen are taken as held (the window's first row). A call for an earlier
+    step than the last starts over from rest (a new episode).
     """
 
     def __init__(self, model: ActuatorModel, delays: Delays) -> None:
         model.check_inputs(delays.m, "delays")
         self.model, self.delays = model, delays
+        self._pieces = [(p.h, p.lags) for p in delays.pieces()]  # one (dt, d) on the grid
         self.reset()
 
     def reset(self) -> None:
@@ -299,13 +300,13 @@ class ActuatorTrack:
         if k < self._next:
             self.reset()
         window = history.window(max(k, history.next_step))
-        dt, state = self.delays.dt, self._state
-        for i, (actuator, d) in enumerate(zip(self.model.inputs, self.delays.steps, strict=True)):
+        state = self._state
+        for i, actuator in enumerate(self.model.inputs):
             limited, lag = float(state[0, i]), float(state[1, i])
             for s in range(self._next, k):
-                _, limited, lag = actuator.step(
-                    self._command(history, window, s - d, i), limited, lag, dt
-                )
+                for h, lags in self._pieces:
+                    command = self._command(history, window, s - lags[i], i)
+                    _, limited, lag = actuator.step(command, limited, lag, h)
             state[0, i], state[1, i] = limited, lag
         self._next = max(self._next, k)
         return state.copy()

@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike
 
 from delay_comp_ros.core.actuators import ActuatorModel, ActuatorTrack
 from delay_comp_ros.core.controllers import Controller
-from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
+from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.limiter import DriveLimits
 from delay_comp_ros.core.predictors import Prediction, Predictor
@@ -105,27 +105,34 @@ class PredictorFeedback:
     def _forward(self, k: int) -> Forward:
         """Off the grid: a prediction of X(j dt + rest) carried to t_k with the commands that
         acted in between, all in the history by step k (its last d_m + 1 steps)."""
-        return lambda p, j, rest: carry_from(self.system, self.delays, self.history, p, j, rest, k)
+
+        def forward(p: FloatArray, j: int, rest: float) -> FloatArray:
+            track, model = self._track, self.actuators
+            actuated = (
+                None if track is None or model is None else (model, track.at(j, self.history))
+            )
+            return carry_from(self.system, self.delays, self.history, p, j, rest, k, actuated)
+
+        return forward
 
     def step_measured(self, x_m: FloatArray, t_m: float, k: int, new: bool = True) -> Step:
         """The step at t_k from X(t_m), t_m <= t_k: carried to t_k, then as ``step``. The
         realised errors are measured at the sample when it is ``new`` and on the grid."""
         resumed = self._resume(k)
         self.history.window(k)  # the held commands of skipped steps, as the plant holds them
-        if self._track is not None and self.actuators is not None:
-            j_m = grid_step(t_m, self.delays.dt)[0]
-            state = self._track.at(min(j_m, k), self.history)
-            args = (self.system, self.delays, self.history, x_m, t_m, k)
-            x = carry_actuated(*args, (self.actuators, state))
-        else:
-            x = carry(self.system, self.delays, self.history, x_m, t_m, k)
         j_m, rest = grid_step(t_m, self.delays.dt)
-        if new and rest == 0.0 and j_m <= k:
+        if new and rest == 0.0 and j_m <= k:  # first: the actuator track is asked in step order
             forward = None if self.delays.on_grid else self._forward(j_m)
             x_meas = np.asarray(x_m, dtype=np.float64)
             errors = self.realised.measure(x_meas, j_m, forward).copy()
         else:
             errors = np.full(self.delays.m, np.nan)
+        if self._track is not None and self.actuators is not None:
+            state = self._track.at(min(j_m, k), self.history)
+            args = (self.system, self.delays, self.history, x_m, t_m, k)
+            x = carry_actuated(*args, (self.actuators, state))
+        else:
+            x = carry(self.system, self.delays, self.history, x_m, t_m, k)
         return self._control(x, k, errors, resumed)
 
     def _resume(self, k: int) -> bool:
@@ -225,8 +232,6 @@ class DelayedPlant:
             )
         if actuators is not None:
             actuators.check_inputs(system.m, f"system {system.name!r}")
-        if self.limits is not None or (actuators is not None and actuators.active):
-            require_grid(delays, "an actuator model or drive limits")
         if actuators is not None and actuators.active:
             self.actuators: ActuatorModel | None = actuators
         elif self.limits is not None:
@@ -275,10 +280,13 @@ class DelayedPlant:
     def _step_pieces(self, u: FloatArray) -> FloatArray:
         """Off the dt grid: the step integrated piece by piece; ``within`` kept at the cuts."""
         x = self.x
-        for start, (h, applied) in zip(self._cuts, self.line.pieces(self.k, u), strict=True):
+        for start, (h, queued) in zip(self._cuts, self.line.pieces(self.k, u), strict=True):
             for i, offset in enumerate(self.delays.offsets):
                 if offset and offset == start:
                     self.within[i] = x
+            applied = queued
+            if self.actuators is not None and self.actuator_state is not None:
+                applied = self.actuators.step(queued, self.actuator_state, h)
             x = np.asarray(self.system.step(x, applied, h), dtype=np.float64)
             self.applied = applied
         return x

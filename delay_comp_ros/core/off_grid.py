@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.systems import System
@@ -26,8 +27,11 @@ def cascade_off_grid(
     k: int,
     hist: FloatArray,
     future_kappa: bool = True,
+    actuated: tuple[ActuatorModel, FloatArray] | None = None,
 ) -> tuple[FloatArray, list[tuple[float, FloatArray]]]:
-    """(P (m, n), samples): P_i = X(t_k + D_i) and (t, X(t)) at every cut of the horizon."""
+    """(P (m, n), samples): P_i = X(t_k + D_i) and (t, X(t)) at every cut of the horizon;
+    ``actuated``: the actuator model and its (2, m) state at step k, applied on every piece."""
+    model, state = (None, None) if actuated is None else (actuated[0], actuated[1].copy())
     m, dt, d_m = delays.m, delays.dt, delays.max_steps
     seconds, steps, offsets = delays.seconds, delays.steps, delays.offsets
     x = np.array(x0, dtype=np.float64)
@@ -50,7 +54,8 @@ def cascade_off_grid(
                         float(controller(x, q * dt + seconds[i])[i]) if future_kappa else 0.0
                     )
                 u[i] = future[(i, q)]
-            x = np.asarray(system.step(x, u, piece.h), dtype=np.float64)
+            applied = u if model is None or state is None else model.step(u, state, piece.h)
+            x = np.asarray(system.step(x, applied, piece.h), dtype=np.float64)
             samples.append(((k + j) * dt + piece.end, x))
         for i in range(m):
             if not offsets[i] and steps[i] - 1 == j:

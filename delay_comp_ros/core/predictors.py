@@ -90,6 +90,10 @@ class Predictor(ABC):
         return self.commands(prediction.P, k), prediction
 
 
+#: the compiled off-grid cascade's actuator arguments without a model
+_NO_STATE, _NO_PARAMS = np.zeros((2, 0)), np.zeros((0, 10))
+
+
 def _split_windows(traj: FloatArray, steps: tuple[int, ...]) -> list[FloatArray]:
     starts = (0, *steps[:-1])
     return [traj[a : b + 1].copy() for a, b in zip(starts, steps, strict=True)]
@@ -118,8 +122,6 @@ class ExactPredictor(Predictor):
         if actuators is not None:
             actuators.check_inputs(system.m, f"system {system.name!r}")
         self.actuators = actuators if actuators is not None and actuators.active else None
-        if self.actuators is not None:
-            require_grid(delays, "the exact predictor with an actuator model")
         step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
         self.compiled = step_fn is not None and kappa_fn is not None
         self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
@@ -128,8 +130,6 @@ class ExactPredictor(Predictor):
     def retarget(self, delays: Delays) -> None:
         """New window ends and trajectory buffer; the compiled kernels do not depend on delays;
         the actuator state starts over from rest (as in a predictor built at ``delays``)."""
-        if self.actuators is not None:
-            require_grid(delays, "the exact predictor with an actuator model")
         super().retarget(delays)
         self._fit_delays()
 
@@ -165,7 +165,7 @@ class ExactPredictor(Predictor):
         hist = history.window(k)
         t0 = k * self.delays.dt
         if not self.delays.on_grid:
-            return self._predict_off_grid(x, k, hist, windows)
+            return self._predict_off_grid(x, k, history, windows)
         p = np.empty((self.system.m, self.system.n))
         if self._k is not None and self._track is not None and not windows:
             self._cascade_actuated(x, k, history, hist, p)
@@ -201,16 +201,21 @@ class ExactPredictor(Predictor):
         self._k.cascade_actuated(x, k * dt, hist, *args)
 
     def _predict_off_grid(
-        self, x: FloatArray, k: int, hist: FloatArray, windows: bool
+        self, x: FloatArray, k: int, history: CommandHistory, windows: bool
     ) -> Prediction:
-        """Delays off the dt grid (core/off_grid.py): compiled unless windows are asked."""
+        """Delays off the dt grid (core/off_grid.py): compiled unless windows are asked; the
+        actuator model, if any, on every piece from its state at step k."""
+        hist = history.window(k)
+        state = self._track.at(k, history) if self._track is not None else None
         if self._k is not None and not windows:
             p = np.empty((self.system.m, self.system.n))
             x = np.ascontiguousarray(x, dtype=np.float64)
-            self._k.cascade_pieces(x, k, hist, *self._pieces, self.mode, p, self._params)
+            acting = (state, self._act) if state is not None else (_NO_STATE, _NO_PARAMS)
+            self._k.cascade_pieces(x, k, hist, *self._pieces, self.mode, p, self._params, *acting)
             return Prediction(p)
         future = self.mode == kernels.FUTURE_KAPPA
-        args = (self.system, self.controller, self.delays, x, k, hist, future)
+        model = None if self.actuators is None or state is None else (self.actuators, state)
+        args = (self.system, self.controller, self.delays, x, k, hist, future, model)
         p, samples = cascade_off_grid(*args)
         t0 = k * self.delays.dt
         return Prediction(p, split_samples(samples, self.delays, t0) if windows else None)
@@ -220,7 +225,7 @@ class ExactPredictor(Predictor):
     ) -> tuple[FloatArray, Prediction]:
         if self._k is None:
             return super().control(x, k, history)
-        if self._track is not None:
+        if self._track is not None and self.delays.on_grid:
             hist = history.window(k)
             p = np.empty((self.system.m, self.system.n))
             self._cascade_actuated(x, k, history, hist, p)
@@ -228,7 +233,7 @@ class ExactPredictor(Predictor):
             self._k.commands(p, k * self.delays.dt, self._delays_s, u, self._params)
             return u, Prediction(p)
         if not self.delays.on_grid:
-            prediction = self._predict_off_grid(x, k, history.window(k), False)
+            prediction = self._predict_off_grid(x, k, history, False)
             u = np.empty(self.system.m)
             t0, params = k * self.delays.dt, self._params
             self._k.commands(prediction.P, t0, self._delays_s, u, params)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from delay_comp_ros.core.actuators import ActuatorModel
-from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
+from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.types import FloatArray
@@ -67,24 +67,11 @@ def carry_actuated(
     k: int,
     actuated: tuple[ActuatorModel, FloatArray],
 ) -> FloatArray:
-    """``carry`` through an actuator model from its (2, m) state at step j_m (on the dt grid):
-    on plant step j the commands leaving the queues pass the model over the whole step, and
-    the part of it after t_m is integrated."""
-    require_grid(delays, "the carry through an actuator model")
-    model, state = actuated[0], actuated[1].copy()
-    dt = delays.dt
-    x = np.array(x_m, dtype=np.float64)
-    j_m, rest = grid_step(t_m, dt)
-    if j_m >= k:
-        return x
-    commands = history.span(j_m - delays.max_steps, k)
-    columns = np.arange(delays.m)
-    offset = delays.max_steps - delays.steps_array()
-    for j in range(j_m, k):
-        applied = model.step(commands[j - j_m + offset, columns], state, dt)
-        h = dt - rest if j == j_m and rest > 0.0 else dt
-        x = np.asarray(system.step(x, applied, h), dtype=np.float64)
-    return x
+    """``carry`` through an actuator model from its (2, m) state at the start of step j_m: on
+    each piece the commands leaving the queues pass the model over the whole piece, and the
+    part of it after t_m is integrated."""
+    j_m, rest = grid_step(t_m, delays.dt)
+    return carry_from(system, delays, history, x_m, j_m, rest, k, actuated)
 
 
 def carry_from(
@@ -95,29 +82,34 @@ def carry_from(
     j_m: int,
     rest: float,
     k: int,
+    actuated: tuple[ActuatorModel, FloatArray] | None = None,
 ) -> FloatArray:
     """``carry`` from t_m = j_m dt + rest (0 <= rest < dt), on the pieces of every plant step
-    when the delays are off the dt grid (``Delays.pieces``)."""
+    when the delays are off the dt grid (``Delays.pieces``); ``actuated``: (model, its state at
+    the start of step j_m), advanced over the pieces before t_m too."""
     dt = delays.dt
     x = np.array(x_m, dtype=np.float64)
     if j_m >= k:  # t_m = t_k (or ahead of it, within a tolerance): nothing to carry
         return x
     commands = history.span(j_m - delays.max_steps, k)  # steps j_m - d_m .. k-1
     columns = np.arange(delays.m)
-    if delays.on_grid:
+    if delays.on_grid and actuated is None:
         offset = delays.max_steps - delays.steps_array()
         for j in range(j_m, k):
             u = commands[j - j_m + offset, columns]
             h = dt - rest if j == j_m and rest > 0.0 else dt
             x = np.asarray(system.step(x, u, h), dtype=np.float64)
         return x
+    model, state = (None, None) if actuated is None else (actuated[0], actuated[1].copy())
     pieces = [(p.start, p.end, delays.max_steps - np.asarray(p.lags)) for p in delays.pieces()]
     for j in range(j_m, k):
         for start, end, offset in pieces:
+            u = commands[j - j_m + offset, columns]
+            if model is not None and state is not None:
+                u = model.step(u, state, end - start)
             if j == j_m and end <= rest:
                 continue
             h = end - (max(start, rest) if j == j_m else start)
-            u = commands[j - j_m + offset, columns]
             x = np.asarray(system.step(x, u, h), dtype=np.float64)
     return x
 
