@@ -173,7 +173,8 @@ SLOW_FILES = frozenset(
         "test_physics_ros.py", "test_recording_systems.py", "test_reference_channels.py",
         "test_references_ros.py", "test_replay_ros.py", "test_report.py", "test_reproduce.py",
         "test_retarget.py", "test_robot_side.py", "test_robots.py", "test_run_summaries.py",
-        "test_summary_files.py", "test_off_grid_ros.py", "test_varying_delays_ros.py",
+        "test_summary_files.py", "test_off_grid_ros.py", "test_robot_model_physics.py",
+        "test_varying_delays_ros.py",
         "test_supervisor.py", "test_timing_ros.py", "test_user_system.py", "test_walkthrough.py",
     }
 )  # fmt: skip
@@ -190,7 +191,8 @@ SLOW_TESTS = frozenset(
 #: each CPU kernel set and thread count)
 NEURAL_FILES = frozenset(
     {
-        "test_device.py", "test_fit.py", "test_fno_fast.py", "test_generic.py", "test_invariance.py",
+        "test_device.py", "test_fit.py", "test_fno_fast.py", "test_generic.py",
+        "test_invariance.py",
         "test_mismatch.py", "test_neural_models.py", "test_neural_pipeline.py",
         "test_neural_resampling.py", "test_neural_shipped.py", "test_reference_channels.py",
         "test_reproduce.py", "test_retarget.py", "test_supervisor.py", "test_train_schedule.py",

@@ -16,7 +16,7 @@ from delay_comp_ros.core.simulate import simulate
 from delay_comp_ros.physics.drive import DiffDrive, integrate_odometry
 from delay_comp_ros.physics.plant import PhysicsOptions, PhysicsPlant
 from delay_comp_ros.physics.plants import make_plant, plant_factory
-from delay_comp_ros.studies import physics
+from delay_comp_ros.studies import physics, physics_report
 
 DT = 0.01
 FAST = PhysicsOptions(physics_dt=DT)  # the engine is stable at a 10 ms step on this scenario
@@ -116,7 +116,7 @@ def test_comparison_rows_and_files(tmp_path: Path) -> None:
     assert max(rows["kinematic", "exact"].max_error) < 1e-12
     assert min(rows["husky", "exact"].max_error) > 1e-3
     assert rows["husky", "delay_free"].max_error == []
-    files = physics.write_results(tmp_path, loops, None, [], {"command": "x"}, 0.5)
+    files = physics_report.write_results(tmp_path, loops, None, [], {"command": "x"}, 0.5)
     assert all(f.stat().st_size > 0 for f in files) and len(files) == 4
     assert "| husky | exact |" in (tmp_path / "table.md").read_text()
 
@@ -164,7 +164,7 @@ def test_goal_regulation_rows_carry_the_goal_s_figures() -> None:
     loops = physics.comparison(sc, ("exact",), ("husky",), FAST)
     assert [lp.row.predictor for lp in loops] == ["exact", "delay_free"]
     assert all(lp.row.tracking["final_position_error"] > 0.0 for lp in loops)
-    assert "final_position_error" in physics.table_markdown([lp.row for lp in loops])
+    assert "final_position_error" in physics_report.table_markdown([lp.row for lp in loops])
 
 
 def test_speed_figures() -> None:

@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from delay_comp_ros.cli.plant import add_plant_arguments, options_from_args
 from delay_comp_ros.cli.report import float_list
 from delay_comp_ros.core.errors import ConfigError
 
@@ -25,7 +26,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Drive the kinematic plant open loop with seeded steps and chirps per input "
         "within the given bounds, and write the bag that 'delay-comp identify' reads. The "
         "plant stands in for the robot: its delays and an actuator model (--robot-model or "
-        "--actuators) are the truth to identify. This runs offline only; sending the same "
+        "--actuators) are the truth to identify; or --plant husky: the physics robot behind "
+        "the delays, whose drive is what identify finds. This runs offline only; sending the same "
         "commands over ROS to a real robot's cmd_vel is not part of this command yet (record "
         "a real drive with 'ros2 bag record /cmd_vel /odom' instead).",
     )
@@ -51,6 +53,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--delays", type=float_list, default=None, help="plant dead times D_i, s")
     p.add_argument("--robot-model", type=Path, default=None, help="truth: a robot-model YAML")
     p.add_argument("--actuators", type=Path, default=None, help="truth: an actuator-model YAML")
+    p.add_argument(
+        "--offset",
+        type=float_list,
+        default=None,
+        help="per input, the level the steps and chirps go around (default 0: both signs), "
+        "e.g. '0,0.4' drives forward while omega is excited",
+    )
     p.add_argument("--noise", type=float, default=0.0, help="plant disturbance amplitude (0)")
     p.add_argument("--odom-every", type=int, default=1, help="odometry every N steps (1)")
     p.add_argument(
@@ -58,6 +67,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_plant_arguments(p)
     p.set_defaults(func=run_excite)
 
 
@@ -76,6 +86,34 @@ def _bounds(args: argparse.Namespace, m: int, unicycle: bool) -> tuple[Any, Any]
     if len(amplitude) != m:
         raise ConfigError(f"--max-input: {len(amplitude)} bounds not accepted; give {m}")
     return amplitude, rate
+
+
+def _offsets(args: argparse.Namespace, m: int) -> Any:
+    """The per-input levels the excitation goes around (zeros by default)."""
+    import numpy as np
+
+    if args.offset is None:
+        return np.zeros(m)
+    if len(args.offset) != m or not all(math.isfinite(o) for o in args.offset):
+        raise ConfigError(f"--offset: {args.offset!r} not accepted; give {m} finite levels")
+    return np.asarray(args.offset, dtype=np.float64)
+
+
+def _robot(args: argparse.Namespace, system: Any, delays: Any, actuators: Any) -> Any:
+    """The physics plant of --plant (None: the kinematic plant)."""
+    if args.plant == "kinematic":
+        return None
+    if actuators is not None:
+        raise ConfigError(
+            f"--plant: {args.plant!r} not accepted with an actuator model as the truth (the "
+            "physics robot is the truth); give --delays only, or --plant kinematic"
+        )
+    from delay_comp_ros.physics.plants import make_plant
+
+    options = options_from_args(args)
+    return make_plant(
+        args.plant, system, delays, (0.0, 0.0, 0.0), None, args.noise, args.seed, options
+    )
 
 
 def _truth(args: argparse.Namespace, m: int, dt: float) -> tuple[Any, Any, str]:
@@ -115,9 +153,17 @@ def run_excite(args: argparse.Namespace) -> int:
     amplitude, rate = _bounds(args, system.m, unicycle)
     plan = Excitation(amplitude, rate, T=args.T, dt=args.dt, seed=args.seed)
     delays, actuators, truth = _truth(args, system.m, plan.dt)
-    result = drive_open_loop(
-        system, delays, plan.commands(), actuators, noise=args.noise, seed=args.seed
-    )
+    commands = plan.commands() + _offsets(args, system.m)
+    robot = _robot(args, system, delays, actuators)
+    if robot is not None:
+        truth = f"plant {args.plant} ({args.model})"
+    try:
+        result = drive_open_loop(
+            system, delays, commands, actuators, noise=args.noise, seed=args.seed, plant=robot
+        )
+    finally:
+        if robot is not None:
+            robot.close()
     skip = [bag_topic(STATUS_TOPIC)] + [bag_topic(prediction_topic(i)) for i in range(system.m)]
     write_simulation_bag(
         args.out,

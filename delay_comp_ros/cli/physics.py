@@ -18,7 +18,7 @@ from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import PREDICTORS
 from delay_comp_ros.core.supervisor import SupervisorConfig
 from delay_comp_ros.physics.plants import PLANTS
-from delay_comp_ros.studies import physics
+from delay_comp_ros.studies import physics, physics_report
 
 
 def _names(text: str) -> list[str]:
@@ -64,6 +64,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--speed-only", action="store_true", help="only the speed figure (speed.json in --out)"
     )
     p.add_argument(
+        "--robot-model",
+        type=Path,
+        default=None,
+        help="the exact (and published) predictor's robot model: a YAML from identify "
+        "--robot-model-out (its dead times and actuators); the plant stays behind --delays",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -85,7 +92,9 @@ def print_speed(speed: dict[str, float]) -> None:
 
 def run_physics(args: argparse.Namespace) -> int:
     """Run the comparison, print it, write the results."""
+    model_path, args.robot_model = args.robot_model, None  # the predictor's, not the plant's
     scenario = scenario_from_args(args)
+    args.robot_model = model_path
     options = options_from_args(args)
     for name in args.predictors:
         if name not in PREDICTORS:
@@ -105,8 +114,15 @@ def run_physics(args: argparse.Namespace) -> int:
             (args.out / "speed.json").write_text(json.dumps(speed, indent=2) + "\n")
         return 0
     print("closed loops:", flush=True)
-    loops = physics.comparison(scenario, args.predictors, args.plants, options, progress=True)
-    print(physics.table_markdown([lp.row for lp in loops]))
+    model = None
+    if args.robot_model is not None:
+        from delay_comp_ros.core.robot_model import RobotModel
+
+        model = RobotModel.load(args.robot_model, 2)
+    loops = physics.comparison(
+        scenario, args.predictors, args.plants, options, progress=True, model=model
+    )
+    print(physics_report.table_markdown([lp.row for lp in loops]))
     if args.speed_T > 0 and "husky" in args.plants:
         speed = physics.plant_speed(1e-3, args.speed_T, options)
         print_speed(speed)
@@ -136,9 +152,10 @@ def run_physics(args: argparse.Namespace) -> int:
             "wall_s": wall,
             "scenario": scenario.to_dict(),
             "physics": options.__dict__,
+            "robot_model": None if model is None else model.to_dict(),
         }
-        files = physics.write_results(args.out, loops, speed, supervision, meta, bound)
+        files = physics_report.write_results(args.out, loops, speed, supervision, meta, bound)
         readme = args.out / "README.md"
-        readme.write_text(physics.readme(meta, [lp.row for lp in loops], speed, supervision))
+        readme.write_text(physics_report.readme(meta, [lp.row for lp in loops], speed, supervision))
         print("wrote", ", ".join(str(f) for f in [*files, readme]))
     return 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -129,14 +130,18 @@ def drive_open_loop(
     x0: Sequence[float] | None = None,
     noise: float = 0.0,
     seed: int = 0,
+    plant: Any = None,
 ) -> SimResult:
     """The kinematic plant driven by the given commands (no predictor, no feedback).
 
     ``applied`` is what acts (after the queue and the actuators); P is zero (nothing predicted).
+    ``plant``: another plant with DelayedPlant's ``x``, ``step`` and ``applied`` (a physics
+    robot behind the same delays) instead.
     """
     u = np.asarray(commands, dtype=np.float64).reshape(-1, system.m)
     start = np.zeros(system.n) if x0 is None else np.asarray(x0, dtype=np.float64)
-    plant = DelayedPlant(system, delays, start, None, noise, seed, actuators=actuators)
+    if plant is None:
+        plant = DelayedPlant(system, delays, start, None, noise, seed, actuators=actuators)
     n = u.shape[0]
     xs = np.empty((n + 1, system.n))
     applied = np.empty((n, system.m))

@@ -52,6 +52,9 @@ class SimResult:
         if arrived is not None:
             return arrival_errors(self.P, arrived)
         within = self.extra.get("within")
+        online = self.extra.get("realised")
+        if not self.delays.on_grid and within is None and online is not None:
+            return [col[np.isfinite(col)] for col in np.asarray(online).T]  # measured by the loop
         if self.delays.on_grid or within is None:
             return prediction_errors(self.x, self.P, self.delays.steps)
         return prediction_errors_within(self.x, within, self.P, self.delays)
@@ -173,8 +176,10 @@ def simulate(
     start = time.perf_counter()
     within = _within(plant, n_steps)
     arrived = np.full((n_steps, system.m, system.n), np.nan) if scenario.delay_schedule else None
+    online = np.full((n_steps, system.m), np.nan)  # e_i measured by the loop at step k
     for k in steps:
-        u, prediction = fb.step(plant.x, k)
+        step = fb.step(plant.x, k)
+        u, prediction, online[k] = step.u, step.prediction, step.errors
         xs[k + 1] = plant.step(u)
         us[k], applied[k], ps[k], iters[k] = u, plant.applied, prediction.P, prediction.iterations
         if within is not None:
@@ -185,7 +190,9 @@ def simulate(
                     arrived[q, i] = x
     wall = time.perf_counter() - start
     t = np.arange(n_steps + 1, dtype=np.float64) * delays.dt
-    extra: dict[str, Any] = {} if within is None else {"within": within}
+    extra: dict[str, Any] = {"realised": online}
+    if within is not None:
+        extra["within"] = within
     if arrived is not None:
         extra["arrived"], extra["dropped"] = arrived, plant.line.dropped
     return SimResult(t, xs, us, applied, ps, delays, wall, iters if iters.any() else None, extra)
