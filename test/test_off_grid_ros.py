@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from conftest import Child
 
 from delay_comp_ros.core.scenario import Scenario
@@ -57,3 +58,30 @@ def test_realtime_stamped_off_the_grid_is_exact(
     summary = _run(spawn, tmp_path, "realtime", stamped)
     assert summary["steps"] == 200 and summary["simulator_counters"]["too_late"] == 0, summary
     assert max(summary["max_prediction_error"]) <= 1e-12, summary
+
+
+MODEL = """system: unicycle
+delays: [0.137, 0.514]
+inputs:
+- {name: omega, gain: 0.9, tau: 0.08, max_rate: 3.0, max_value: 1.2}
+- {name: v, gain: 1.1, tau: 0.15, max_rate: 1.0, max_value: 1.0}
+"""
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_robot_model_on_both_nodes_is_exact(
+    spawn: Callable[..., Child], tmp_path: Path, mode: str
+) -> None:
+    """The simulator's plant and the predictor take one robot-model file: dead times off the
+    grid and an actuator model with every stage; the predictor stays at round-off."""
+    path = tmp_path / "robot.yaml"
+    path.write_text(MODEL)
+    extra = [f"simulator_node:robot_model:={path}", f"predictor_node:robot_model:={path}"]
+    if mode == "realtime":
+        extra += ["simulator_node:use_stamped_cmd:=true", "predictor_node:use_stamped_cmd:=true"]
+    summary = _run(spawn, tmp_path, mode, extra)
+    assert max(summary["max_prediction_error"]) <= 1e-12, summary
+    if mode == "lockstep":
+        inputs = {"inputs": yaml.safe_load(MODEL)["inputs"]}
+        scenario = Scenario(delays=(0.137, 0.514), dt=0.01, T=2.0, actuators=inputs)
+        assert abs(summary["l2"] - simulate(scenario).summary()["l2"]) <= 1e-9

@@ -65,7 +65,6 @@ from delay_comp_ros.conventions import (
     dt_to_ns,
 )
 from delay_comp_ros.core.delay_schedule import DelaySchedule, load_schedule
-from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.stamp_queue import StampQueue
 from delay_comp_ros.core.types import step_of_ns
 from delay_comp_ros.core.varying import VaryingDelayedPlant, VaryingDelayLine
@@ -80,6 +79,7 @@ from delay_comp_ros.nodes.params import (
     on_change,
 )
 from delay_comp_ros.nodes.physics_params import physics_options
+from delay_comp_ros.nodes.robot_model_param import node_robot_model
 from delay_comp_ros.nodes.simulator_episode import Episode
 from delay_comp_ros.nodes.simulator_params import simulator_params
 from delay_comp_ros.nodes.spin import run_node
@@ -107,6 +107,7 @@ class SimulatorNode(Node):
                 self.noise,
                 self.seed,
                 self.physics,
+                self.actuators,
             )
             if self.schedule is None
             else self._scheduled_plant(self.schedule)
@@ -162,7 +163,7 @@ class SimulatorNode(Node):
         self.table = simulator_params(self.system)
         p = declare_all(self, self.table)
         self.mode = p["mode"]
-        self.delays = config_call(lambda: Delays(tuple(p["delays"]), p["dt"]), "delays")
+        self.delays, self.actuators, _ = node_robot_model(p, self.system)
         self.schedule_file = p["delay_schedule"]
         self.schedule = config_call(
             lambda: load_schedule(self.schedule_file, self.system.m, p["dt"]), "delay_schedule"

@@ -9,6 +9,7 @@ from delay_comp_ros.nodes.params import (
     DIAGNOSTICS_PERIOD_PARAM,
     DT_PARAM,
     ODOM_FRAME_PARAM,
+    ROBOT_MODEL_PARAM,
     STARTUP_TIMEOUT_PARAM,
     SUMMARY_FILE_PARAM,
     USE_STAMPED_PARAM,
@@ -28,6 +29,7 @@ def simulator_params(system: System) -> tuple[Param, ...]:
         Param("mode", "lockstep", "stepping", choices=MODES),
         DT_PARAM,
         delays_param(system),
+        ROBOT_MODEL_PARAM,
         Param(
             "delay_schedule",
             "",

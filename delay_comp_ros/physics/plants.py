@@ -7,6 +7,7 @@ from typing import Any
 
 from numpy.typing import ArrayLike
 
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import DelayedPlant
@@ -28,12 +29,19 @@ def make_plant(
     noise: float = 0.0,
     seed: int = 0,
     options: PhysicsOptions | None = None,
+    actuators: ActuatorModel | None = None,
 ) -> Plant:
     """The plant ``name`` behind the delays (options: the physics plant's settings; the
-    kinematic plant takes only the drive's limits)."""
+    kinematic plant takes only the drive's limits, or an actuator model)."""
     if name == "kinematic":
         limits = options.drive_settings().limits if options is not None else None
-        return DelayedPlant(system, delays, x0, initial_history, noise, seed, limits)
+        args = (system, delays, x0, initial_history, noise, seed, limits)
+        return DelayedPlant(*args, actuators=actuators)
+    if actuators is not None and actuators.active:
+        raise ConfigError(
+            f"robot_model: an actuator model not accepted for the plant {name!r} (the physics "
+            "robot is its own truth); give a model without actuators, or the kinematic plant"
+        )
     if name not in PLANTS:
         raise ConfigError(f"plant: {name!r} not accepted; give one of {', '.join(PLANTS)}")
     if system.n != 3 or system.m != 2:
