@@ -167,7 +167,8 @@ def _max_error(run) -> float:
 def test_the_exact_predictor_that_knows_the_model_is_exact(name: str) -> None:
     scen = Scenario(dt=DT, T=3.0, delays=PAPER, actuators=SETS[name])
     aware = simulate(scen)
-    assert not aware.extra and _max_error(aware) <= 1e-12
+    assert "controlled" not in aware.extra and _max_error(aware) <= 1e-12  # the odom loop
+    assert np.nanmax(aware.extra["realised"]) <= 1e-12  # as the loop measured them online
     system = make_system("unicycle")
     unaware = ExactPredictor(system, make_controller(None, system), Delays(PAPER, DT))
     blind = simulate(scen, predictor=unaware)

@@ -120,15 +120,21 @@ def make_predictor(
 
     Options: ``dx``, ``tol``, ``max_iter`` (fixed_point); the neural predictors take theirs.
     ``<name>_frame`` (FRAME_PREDICTORS) is ``<name>`` run in the measured state's frame.
-    ``actuators``: the plant's actuator model, known to ``exact`` and ``published`` (the other
-    predictors do not use it yet). ``delay_schedule`` (a DelaySchedule, its mapping or a YAML
-    file path): the schedule ``varying_exact`` knows; the others do not take it.
+    ``actuators``: the plant's actuator model, known to ``exact`` and ``published``; the other
+    predictors refuse an active one (``none`` ignores it). ``delay_schedule`` (a DelaySchedule,
+    its mapping or a YAML file path): the schedule ``varying_exact`` knows; the others do not
+    take it.
     """
     schedule = options.pop("delay_schedule", None)
     if name in SCHEDULE_PREDICTORS:
         return _scheduled(name, system, controller, delays, actuators, schedule)
     if name not in ("exact", "published", "none"):
         require_grid(delays, f"the predictor {name!r}")
+        if actuators is not None and actuators.active:
+            raise ConfigError(
+                f"actuators: not accepted by the predictor {name!r} (it does not model the "
+                "actuators yet); give exact or published, or no actuator model"
+            )
     if name in FRAME_PREDICTORS and (inner := base_name(name)) is not None:
         tracking = _tracking_paths(name, inner, delays.m, options)
         track_options = {**options, "model_paths": tracking}
