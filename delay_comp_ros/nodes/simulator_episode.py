@@ -7,9 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 
-from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SubscriptionWaiter
+from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SubscriptionWaiter, node_executor
 
 if TYPE_CHECKING:
     from delay_comp_ros.nodes.simulator_node import SimulatorNode
@@ -24,8 +23,7 @@ class Episode:
 
     def __init__(self, node: SimulatorNode) -> None:
         self.node = node
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(node)
+        self.executor = node_executor(node)
 
     def run(self) -> None:
         """Run the episode in the node's mode, then return (the node exits)."""

@@ -8,11 +8,12 @@ from collections.abc import Callable
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.nodes.params import declare, describe
 
 try:
     from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
@@ -26,22 +27,62 @@ EXIT_OK, EXIT_RUNTIME, EXIT_CONFIG = 0, 1, 2
 #: s between the executor's runs for a node's timers and services beside its hot loop: one run
 #: builds the wait set of every entity in Python (about 0.3-0.7 ms of CPU here)
 SERVICE_PERIOD_S = 0.05
+#: parameter ``executor``: which rclpy executor serves a node's timers, services and other
+#: subscriptions beside its hot loop (bench/executors.py; docs/benchmarks.md)
+EXECUTOR_PARAM = "executor"
+EXECUTORS = ("single", "events")
+
+
+def make_executor(name: str) -> Executor:
+    """The executor of that name: ``events`` (rclpy.experimental.EventsExecutor) or ``single``
+    (SingleThreadedExecutor); ``events`` falls back to ``single`` where rclpy lacks it."""
+    if name == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # another rclpy: the single-threaded one
+            return SingleThreadedExecutor()
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def node_executor(node: Node) -> Executor:
+    """The executor the node's ``executor`` parameter names (declared here if the node has not
+    declared it), with the node added."""
+    if node.has_parameter(EXECUTOR_PARAM):
+        name = str(node.get_parameter(EXECUTOR_PARAM).value)
+    else:
+        text = "executor of the timers, services and other subscriptions beside the hot loop"
+        name = str(declare(node, EXECUTOR_PARAM, EXECUTORS[0], describe(text, choices=EXECUTORS)))
+    executor = make_executor(name)
+    executor.add_node(node)
+    return executor
+
+
+def bare_wait(executor: Executor) -> bool:
+    """Whether a node's hot subscription is waited on in a bare wait set beside this executor
+    (``single``); with ``events`` the executor delivers its messages to the callbacks too."""
+    return isinstance(executor, SingleThreadedExecutor)
 
 
 class SubscriptionWaiter:
     """Waits for one subscription with a bare rcl wait set and takes its messages directly.
 
-    The per-step path of the nodes uses this instead of an executor's spin_once (which builds a
-    wait set of every entity of the node in Python on each call: about 0.15-0.25 ms). The node's
-    other entities (timers, parameter services) are still served by a SingleThreadedExecutor:
-    call ``service()`` regularly. SIGINT wakes the wait (the rclpy signal guard condition).
+    The per-step path of the nodes uses this beside a SingleThreadedExecutor (parameter
+    ``executor: single``), whose spin_once builds a wait set of every entity of the node in
+    Python on each call (about 0.15-0.25 ms); that executor serves the node's other entities
+    (timers, parameter services): call ``service()`` regularly. SIGINT wakes the wait (the rclpy
+    signal guard condition). Beside the EventsExecutor (``executor: events``) there is no bare
+    wait set: ``take`` runs the executor, which hands every message to the subscription's
+    callback.
     """
 
-    def __init__(self, node: Node, sub: Subscription, executor: SingleThreadedExecutor) -> None:
+    def __init__(self, node: Node, sub: Subscription, executor: Executor) -> None:
         self.sub, self.executor = sub, executor
         self._next_service = 0.0
         self._gc: Any = None
         self._ws: Any = None
+        if not bare_wait(executor):  # executor events: every message through its callback
+            return
         try:  # rclpy's own wait_for_message builds its wait set the same way
             from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
             from rclpy.signals import SignalHandlerGuardCondition
@@ -98,10 +139,10 @@ def spin_waiting(
     """Spin a node whose hot path is one subscription: messages go to ``handle``.
 
     While ``latest()`` holds, the messages waiting behind the one taken are taken too and only
-    the newest is handled; ``dropped(n)`` is told how many were passed over.
+    the newest is handled; ``dropped(n)`` is told how many were passed over (``executor:
+    single``; with ``events`` the executor hands every message to the subscription's callback).
     """
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    executor = node_executor(node)
     waiter = SubscriptionWaiter(node, sub, executor)
     try:
         while node.context.ok() and not until():

@@ -15,11 +15,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
-from delay_comp_ros.nodes.spin import SERVICE_PERIOD_S
+from delay_comp_ros.nodes.spin import SERVICE_PERIOD_S, bare_wait, node_executor
 
 
 @dataclass
@@ -96,14 +95,13 @@ def spin_timer(
     /clock message to ``on_clock`` (after the odometry received so far); without, ``on_wall``
     whenever ``wall_due_s()`` (seconds to the next step) reaches zero. Timers and parameter
     services are served in between."""
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    executor = node_executor(node)
     subs = [odom_sub] + ([clock_sub] if clock_sub is not None else [])
     waiter: TimerWaiter | None = None
-    try:
-        waiter = TimerWaiter(node, subs)
-    except (ImportError, AttributeError, TypeError):  # another rclpy: the subscriptions'
-        waiter = None  # callbacks (the same handlers) through the executor
+    try:  # executor events, or another rclpy: the subscriptions' callbacks (the same
+        waiter = TimerWaiter(node, subs) if bare_wait(executor) else None  # handlers)
+    except (ImportError, AttributeError, TypeError):
+        waiter = None
     next_service = 0.0
 
     def drain_odom(w: TimerWaiter) -> None:

@@ -22,8 +22,9 @@ from typing import Any
 
 from rclpy.node import Node
 
-#: parameters rclpy declares on every node
-IMPLICIT = frozenset({"use_sim_time", "start_type_description_service"})
+#: parameters rclpy declares on every node, and ``executor``, which nodes/spin.py declares when
+#: the node starts to spin
+IMPLICIT = frozenset({"use_sim_time", "start_type_description_service", "executor"})
 
 
 def params_files(args: Sequence[str]) -> list[str]:
