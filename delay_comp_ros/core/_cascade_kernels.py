@@ -348,3 +348,38 @@ def pairs(
                     else:
                         f_out[i, r, g, ll] = hist[length + left - steps[ll], ll]
             lo = hi
+
+
+@numba.njit(cache=CACHE)
+def control_batch(
+    x0: Any,
+    t0: Any,
+    hist: Any,
+    lengths: Any,
+    steps: Any,
+    delays_s: Any,
+    dt: Any,
+    modes: Any,
+    p_out: Any,
+    u_out: Any,
+    params: Any,
+    params_at: Any,
+) -> None:
+    """``control_step`` for R robots in one call, robot r with its own arithmetic: from x0[r] at
+    t0[r], its history the last lengths[r] rows of hist[r] (R, L, m), its delays steps[r] and
+    delays_s[r], step dt[r] and mode modes[r]; kappa reads params[params_at[r]:params_at[r + 1]].
+    Outputs p_out (R, m, n), u_out (R, m)."""
+    width = hist.shape[1]
+    for r in range(x0.shape[0]):
+        control_step(
+            x0[r],
+            t0[r],
+            hist[r, width - lengths[r] :],
+            steps[r],
+            delays_s[r],
+            dt[r],
+            modes[r],
+            p_out[r],
+            u_out[r],
+            params[params_at[r] : params_at[r + 1]],
+        )

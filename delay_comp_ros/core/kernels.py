@@ -165,6 +165,7 @@ class Kernels:
         self.cascade_actuated: Callable[..., None] = module.cascade_actuated
         self.closed_loop: Callable[..., None] = module.closed_loop
         self.pairs: Callable[..., None] = module.pairs
+        self.control_batch: Callable[..., None] = module.control_batch
 
 
 @cache

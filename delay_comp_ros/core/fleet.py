@@ -1,0 +1,162 @@
+"""Many robots' exact control steps in one compiled call: the fleet predictor's batch.
+
+Each robot keeps its own ``PredictorFeedback`` (delays, controller, history, limits, realised
+errors). Its predictor is a ``FleetMember``: before the robots' steps, ``FleetBatch`` runs the
+compiled cascade and commands of every robot due (``control_batch``, per robot the arithmetic of
+``control_step``) and offers each robot its command; the robot's step then takes it when it asks
+for exactly those inputs (same step, state and history window), and else computes its own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from delay_comp_ros.core import kernels
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.predictors import ExactPredictor, Prediction, Predictor
+from delay_comp_ros.core.types import FloatArray
+
+
+def batchable(predictor: Predictor) -> bool:
+    """Whether the batch computes this predictor's steps: the compiled exact cascade (or the
+    published variant) on the dt grid, without an actuator model."""
+    return (
+        isinstance(predictor, ExactPredictor)
+        and predictor.compiled
+        and predictor.delays.on_grid
+        and predictor.actuators is None
+    )
+
+
+@dataclass
+class Offer:
+    """A command computed in the batch for step k from state x and the history window."""
+
+    k: int
+    x: FloatArray
+    window: FloatArray
+    u: FloatArray
+    p: FloatArray
+
+
+class FleetMember(Predictor):
+    """One robot's exact predictor in a fleet: hands over the command the batch computed for
+    it, or computes its own (``inner``) when the step asks for other inputs."""
+
+    def __init__(self, inner: ExactPredictor) -> None:
+        super().__init__(inner.system, inner.controller, inner.delays)
+        self.inner = inner
+        self.name = inner.name
+        step_fn, kappa_fn = inner.system.step_kernel, inner.controller.kappa_kernel
+        assert step_fn is not None and kappa_fn is not None  # batchable(inner)
+        self.kernels = kernels.build(step_fn, kappa_fn)  # the inner predictor's, cached
+        self.offer: Offer | None = None
+        self.taken = 0  # steps that took the batch's command
+
+    def retarget(self, delays: Delays) -> None:
+        """Both at the new delays; an offer made at the old ones is dropped."""
+        self.inner.retarget(delays)
+        super().retarget(delays)
+        self.offer = None
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.offer = None
+
+    def warmup(self) -> None:
+        self.inner.warmup()
+
+    def predict(
+        self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
+    ) -> Prediction:
+        return self.inner.predict(x, k, history, windows)
+
+    def control(
+        self, x: FloatArray, k: int, history: CommandHistory
+    ) -> tuple[FloatArray, Prediction]:
+        offer, self.offer = self.offer, None
+        if (
+            offer is not None
+            and offer.k == k
+            and history.next_step == k
+            and np.array_equal(offer.x, x)
+            and np.array_equal(offer.window, history.window(k))
+        ):
+            self.taken += 1
+            return offer.u, Prediction(offer.p)
+        return self.inner.control(x, k, history)
+
+
+@dataclass
+class _Row:
+    member: FleetMember
+    x: FloatArray
+    k: int
+    window: FloatArray
+
+
+class FleetBatch:
+    """The robots due on one tick: ``add`` each, then ``run`` computes them all (one compiled
+    call per system/controller pair) and makes each member its offer."""
+
+    def __init__(self) -> None:
+        self.rows: list[_Row] = []
+
+    def add(self, member: FleetMember, x: FloatArray, k: int, history: CommandHistory) -> bool:
+        """Robot ``member`` is due at step k from state x; False (not added) when its history
+        does not end at step k (a missed step: its own step fills the gap first)."""
+        if history.next_step != k:
+            return False
+        window = history.window(k).copy()
+        self.rows.append(_Row(member, np.array(x, dtype=np.float64), k, window))
+        return True
+
+    def run(self) -> int:
+        """Compute every robot added, make the offers, start a new batch; robots computed."""
+        groups: dict[int, list[_Row]] = {}
+        for row in self.rows:
+            groups.setdefault(id(row.member.kernels), []).append(row)
+        for rows in groups.values():
+            u, p = control_batch([r.member for r in rows], [(r.x, r.k, r.window) for r in rows])
+            for i, row in enumerate(rows):
+                row.member.offer = Offer(row.k, row.x, row.window, u[i], p[i])
+        done = len(self.rows)
+        self.rows = []
+        return done
+
+
+def control_batch(
+    members: list[FleetMember], inputs: list[tuple[FloatArray, int, FloatArray]]
+) -> tuple[FloatArray, FloatArray]:
+    """u (R, m) and P (R, m, n) of R robots sharing one kernel pair, robot r from (x, k, its
+    history window (d_m, m)): the arithmetic of its own compiled control step."""
+    first = members[0]
+    if any(member.kernels is not first.kernels for member in members):
+        raise ValueError("members: robots of other kernel pairs not accepted; give one pair")
+    m, n, count = first.system.m, first.system.n, len(members)
+    width = max(window.shape[0] for _, _, window in inputs)
+    hist = np.zeros((count, width, m))
+    lengths = np.empty(count, dtype=np.int64)
+    steps = np.empty((count, m), dtype=np.int64)
+    delays_s = np.empty((count, m))
+    dt, t0 = np.empty(count), np.empty(count)
+    modes = np.empty(count, dtype=np.int64)
+    xs = np.empty((count, n))
+    params = []
+    for r, (member, (x, k, window)) in enumerate(zip(members, inputs, strict=True)):
+        delays = member.inner.delays
+        lengths[r] = window.shape[0]
+        hist[r, width - lengths[r] :] = window
+        steps[r], delays_s[r] = delays.steps_array(), delays.seconds_array()
+        dt[r], t0[r], modes[r] = delays.dt, k * delays.dt, member.inner.mode
+        xs[r] = x
+        params.append(np.asarray(kernels.params_of(member.inner.controller), dtype=np.float64))
+    params_at = np.zeros(count + 1, dtype=np.int64)
+    params_at[1:] = np.cumsum([p.size for p in params])
+    flat = np.concatenate(params) if params_at[-1] else np.empty(0)
+    p_out, u_out = np.empty((count, m, n)), np.empty((count, m))
+    args = (lengths, steps, delays_s, dt, modes, p_out, u_out, flat, params_at)
+    first.kernels.control_batch(xs, t0, hist, *args)
+    return u_out, p_out
