@@ -15,7 +15,8 @@ REQS        := requirements/base.txt requirements/ros.txt requirements/dev.txt
 STAMP_REQS  := $(VENV)/.stamp-requirements
 STAMP_PKG   := $(VENV)/.stamp-package
 PKG         := delay_comp_ros
-EXES        := simulator_node predictor_node logger_node bag_player_node command_buffer_node
+EXES        := simulator_node predictor_node logger_node bag_player_node command_buffer_node \
+               fleet_predictor_node fleet_simulator_node
 # two pytest-xdist workers (CI has 2 cores), a test file per worker at a time (module- and
 # class-scoped ROS stacks stay shared), files in collection order (the conftest puts the longest
 # first); the 15 slowest tests listed at the end

@@ -41,6 +41,8 @@ setup(
             f"logger_node = {PACKAGE}.nodes.logger_node:main",
             f"bag_player_node = {PACKAGE}.nodes.bag_player_node:main",
             f"command_buffer_node = {PACKAGE}.nodes.command_buffer_node:main",
+            f"fleet_predictor_node = {PACKAGE}.nodes.fleet_predictor_node:main",
+            f"fleet_simulator_node = {PACKAGE}.nodes.fleet_simulator_node:main",
             f"delay-comp = {PACKAGE}.cli:main",
         ],
     },

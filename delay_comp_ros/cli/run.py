@@ -10,7 +10,8 @@ then SIGKILL if they hang), and a summary of the recorded bag is printed.
 /clock remapped to ``/robot<r>/clock``), each with its own bag ``<bag-name>_robot<r>``;
 ``--param robot<r>/NODE:NAME:=VALUE`` overrides a key for one robot. ``--buffer B`` puts a
 command_buffer_node between the predictor (stamped commands, told D_i = B + the simulator's
-delays) and the simulator (plain Twist): docs/real-robot.md.
+delays) and the simulator (plain Twist): docs/real-robot.md. ``--robots N --fleet`` runs all N
+robots in one fleet predictor and one fleet simulator process (``cli/run_fleet.py``).
 """
 
 from __future__ import annotations
@@ -107,11 +108,21 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="B in s: a command_buffer_node releases the predictor's stamped commands at "
         "stamp + B to the simulator (plain Twist); the predictor is told D_i = B + delays",
     )
+    p.add_argument(
+        "--fleet",
+        action="store_true",
+        help="with --robots N: one fleet_predictor_node and one fleet_simulator_node for all "
+        "robots (and one logger, one bag) instead of N stacks",
+    )
     p.set_defaults(func=run_stack)
 
 
 def run_stack(args: argparse.Namespace) -> int:
     """Start the nodes, wait for the episode, stop them, print the summary."""
+    if getattr(args, "fleet", False):
+        from delay_comp_ros.cli.run_fleet import run_fleet
+
+        return run_fleet(args)
     plan = make_plan(args)
     env = ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix="delay_comp_run_"))

@@ -1,0 +1,74 @@
+"""What the fleet nodes share: one robot's node in its namespace inside a fleet process, its
+timers and side subscriptions served without an executor, the list of robot namespaces.
+
+A fleet process holds one node per robot (the single-robot node's class, in the robot's
+namespace, its parameters from the parameter file's section ``/<robot>/<node name>``) beside
+the fleet node, which takes the robots' hot messages from one bare wait set. The robot nodes
+are on no executor: ``serve_entities`` runs their due timers and their other subscriptions'
+messages. They start no parameter or type-description services (the parameters are set at
+start-up only) and do not use sim time.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
+
+from delay_comp_ros.nodes.params import NodeConfigError, Param, declare_all
+
+#: the fleet nodes' list of robots
+ROBOTS_PARAM = Param(
+    "robots", ["robot1"], "the robots' namespaces, each with its own parameter file section"
+)
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+
+
+class InNamespace(Node):
+    """A node built in ``fleet_namespace`` (set before ``__init__``): no parameter services, no
+    type-description service, no sim time (a robot's node inside a fleet process)."""
+
+    fleet_namespace = ""
+
+    def __init__(self, node_name: str, **kwargs: Any) -> None:
+        overrides = [
+            Parameter("use_sim_time", value=False),
+            Parameter("start_type_description_service", value=False),
+        ]
+        super().__init__(
+            node_name,
+            namespace=self.fleet_namespace,
+            parameter_overrides=overrides,
+            start_parameter_services=False,
+            **kwargs,
+        )
+
+
+def robot_namespaces(node: Node) -> list[str]:
+    """The ``robots`` parameter, checked: names (letters, digits, _), each once."""
+    robots = [str(r).strip("/") for r in declare_all(node, (ROBOTS_PARAM,))["robots"]]
+    bad = [r for r in robots if not _NAME.fullmatch(r)]
+    if bad or not robots or len(set(robots)) != len(robots):
+        raise NodeConfigError(
+            f"parameter 'robots': {robots} not accepted; give distinct namespace names "
+            "(a letter, then letters, digits or _), at least one"
+        )
+    return robots
+
+
+def serve_entities(node: Node, hot: Subscription | None) -> None:
+    """Run the node's due timers and hand the messages waiting on its subscriptions other than
+    ``hot`` to their callbacks (what an executor would do for them)."""
+    for timer in node.timers:
+        left = timer.time_until_next_call()
+        if not timer.is_canceled() and left is not None and left <= 0:
+            timer.reset()
+            timer.callback()
+    for sub in node.subscriptions:
+        if sub is hot:
+            continue
+        while (info := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+            sub.callback(info[0])
