@@ -22,6 +22,7 @@ from delay_comp_ros.core.registry import (
     make_guided,
     make_system,
 )
+from delay_comp_ros.core.retargeting import parse_options
 from delay_comp_ros.core.timing import TRIGGERS, OdomSchedule
 
 __all__ = ["ConfigError", "Scenario"]
@@ -64,6 +65,7 @@ class Scenario:
     max_odom_age: float = 0.5  # timer: samples older than this at a step are not used (s)
     actuators: dict[str, Any] | None = None  # the plant's actuator model (core/actuators.py)
     delay_schedule: dict[str, Any] | None = None  # time-varying delays (core/delay_schedule.py)
+    estimate_delays: bool | dict[str, Any] | None = None  # follow estimated delays (retargeting)
 
     def __post_init__(self) -> None:
         sys_ = make_system(self.system)
@@ -105,6 +107,17 @@ class Scenario:
         self.make_actuators(sys_.m)  # validates the actuator model
         if schedule is not None:
             self._check_schedule(schedule.nominal)
+        if self.estimate_delays not in (None, False):
+            self._check_estimate()
+
+    def _check_estimate(self) -> None:
+        """Estimated delays: valid settings; odometry every step (the carry needs the delays)."""
+        parse_options(self.estimate_delays)
+        if self.trigger != "odom" or self.odom_period or self.odom_latency:
+            raise ConfigError(
+                "estimate_delays: not accepted with trigger 'timer', odom_period or odom_latency; "
+                "give odometry every step"
+            )
 
     def _check_schedule(self, nominal: tuple[float, ...]) -> None:
         """A delay schedule: its nominal delays are the scenario's; lockstep odometry only."""

@@ -23,6 +23,7 @@ from delay_comp_ros.core.metrics import (
 )
 from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.registry import SCHEDULE_PREDICTORS, make_predictor, make_system
+from delay_comp_ros.core.retargeting import estimating
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.timing import MeasurementBuffer, OdomSchedule, OdomStream, lookback_steps
@@ -92,12 +93,8 @@ def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
     if scenario.predictor in SCHEDULE_PREDICTORS:
         options["delay_schedule"] = scenario.make_schedule(system.m)
     actuators = scenario.make_actuators(system.m)
-    return (
-        system,
-        controller,
-        delays,
-        make_predictor(scenario.predictor, system, controller, delays, actuators, **options),
-    )
+    predictor = make_predictor(scenario.predictor, system, controller, delays, actuators, **options)
+    return system, controller, delays, estimating(predictor, scenario.estimate_delays)
 
 
 def make_plant(
