@@ -4,7 +4,7 @@ timers and side subscriptions served without an executor, the list of robot name
 A fleet process holds one node per robot (the single-robot node's class, in the robot's
 namespace, its parameters from the parameter file's section ``/<robot>/<node name>``) beside
 the fleet node, which takes the robots' hot messages from one bare wait set. The robot nodes
-are on no executor: ``serve_entities`` runs their due timers and their other subscriptions'
+are on no executor: ``SideEntities`` runs their due timers and their other subscriptions'
 messages. They start no parameter or type-description services (the parameters are set at
 start-up only) and do not use sim time.
 """
@@ -59,16 +59,21 @@ def robot_namespaces(node: Node) -> list[str]:
     return robots
 
 
-def serve_entities(node: Node, hot: Subscription | None) -> None:
-    """Run the node's due timers and hand the messages waiting on its subscriptions other than
-    ``hot`` to their callbacks (what an executor would do for them)."""
-    for timer in node.timers:
-        left = timer.time_until_next_call()
-        if not timer.is_canceled() and left is not None and left <= 0:
-            timer.reset()
-            timer.callback()
-    for sub in node.subscriptions:
-        if sub is hot:
-            continue
-        while (info := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-            sub.callback(info[0])
+class SideEntities:
+    """A node's timers and its subscriptions other than ``hot``, served without an executor:
+    ``serve`` runs the due timers and hands the waiting messages to their callbacks."""
+
+    def __init__(self, node: Node, hot: Subscription | None) -> None:
+        self.timers = list(node.timers)
+        self.subs = [sub for sub in node.subscriptions if sub is not hot]
+
+    def serve(self) -> None:
+        """What an executor would do for them now."""
+        for timer in self.timers:
+            left = timer.time_until_next_call()
+            if left is not None and left <= 0 and not timer.is_canceled():
+                timer.reset()
+                timer.callback()
+        for sub in self.subs:
+            while (info := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                sub.callback(info[0])

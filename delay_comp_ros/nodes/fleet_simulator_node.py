@@ -23,7 +23,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from delay_comp_ros.nodes.fleet import InNamespace, robot_namespaces, serve_entities
+from delay_comp_ros.nodes.fleet import InNamespace, SideEntities, robot_namespaces
 from delay_comp_ros.nodes.params import (
     STARTUP_TIMEOUT_PARAM,
     SUMMARY_FILE_PARAM,
@@ -65,6 +65,7 @@ class FleetSimulatorNode(Node):
                 "give every robot the same mode and dt"
             )
         self.mode, self.dt = modes.pop(), steps.pop()
+        self.sides = [SideEntities(r, r.cmd_sub) for r in self.robots]
         self._next_service = 0.0
         self.get_logger().info(
             f"fleet_simulator_node: {len(self.robots)} robots, {self.mode}, dt={self.dt:g} s"
@@ -128,8 +129,8 @@ class FleetSimulatorNode(Node):
         now = time.monotonic()
         if force or now >= self._next_service:
             self._next_service = now + SERVICE_PERIOD_S
-            for robot in self.robots:
-                serve_entities(robot, robot.cmd_sub)
+            for side in self.sides:
+                side.serve()
             self.service_executor.spin_once(timeout_sec=0.0)
 
     def finish(self, wall: float) -> None:
