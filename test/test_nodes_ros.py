@@ -113,7 +113,7 @@ BAD_PARAMETERS = [
     ("predictor_node", "odom_timeout:=-1.0", "odom_timeout"),
     ("predictor_node", "predictor:=magic", "predictor"),
     ("simulator_node", "dt:=5.0", "dt"),
-    ("simulator_node", "delays:=[0.25,0.6005]", "delays"),
+    ("simulator_node", "delays:=[0.6,0.25]", "delays"),
     ("simulator_node", "x0:=[1.0,2.0]", "x0"),
 ]
 
