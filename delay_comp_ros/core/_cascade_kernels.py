@@ -67,27 +67,10 @@ def cascade(
 
 
 @numba.njit(cache=CACHE)
-def actuate(w: Any, state: Any, prm: Any, dt: float, out: Any) -> None:
-    """The actuator model of core/actuators.py on one step (its arithmetic, in its order):
-    rate limit, saturation, lag, gain; state (2, m) advanced in place; prm: actuator_params."""
-    for i in range(w.size):
-        v = w[i]
-        if prm[i, 3] > 0.0:
-            v0 = state[0, i]
-            v = v0 + min(max(v - v0, prm[i, 4] * dt), prm[i, 5] * dt)
-        if prm[i, 6] > 0.0:
-            v = min(max(v, prm[i, 7]), prm[i, 8])
-        y = v
-        if prm[i, 1] > 0.0:
-            y = prm[i, 2] * state[1, i] + (1.0 - prm[i, 2]) * v
-        state[0, i] = v
-        state[1, i] = y
-        out[i] = y if prm[i, 0] == 1.0 else prm[i, 0] * y
-
-
-@numba.njit(cache=CACHE)
-def actuate_h(w: Any, state: Any, prm: Any, h: float, out: Any) -> None:
-    """``actuate`` over a piece of length h: the lag's pole exp(-h / tau) from prm's tau."""
+def actuate(w: Any, state: Any, prm: Any, h: float, on_dt: bool, out: Any) -> None:
+    """The actuator model of core/actuators.py over a step or piece of length h (its arithmetic,
+    in its order): rate limit, saturation, lag, gain; state (2, m) advanced in place; prm:
+    actuator_params (the lag's pole over dt when ``on_dt``, else exp(-h / tau))."""
     for i in range(w.size):
         v = w[i]
         if prm[i, 3] > 0.0:
@@ -97,7 +80,7 @@ def actuate_h(w: Any, state: Any, prm: Any, h: float, out: Any) -> None:
             v = min(max(v, prm[i, 7]), prm[i, 8])
         y = v
         if prm[i, 1] > 0.0:
-            a = math.exp(-h / prm[i, 9])
+            a = prm[i, 2] if on_dt else math.exp(-h / prm[i, 9])
             y = a * state[1, i] + (1.0 - a) * v
         state[0, i] = v
         state[1, i] = y
@@ -135,7 +118,7 @@ def cascade_actuated(
                     u[ll] = kap[ll] if mode == FUTURE_KAPPA else 0.0
                 else:
                     u[ll] = hist[length + j - steps[ll], ll]
-            actuate(u, state, prm, dt, applied)
+            actuate(u, state, prm, dt, True, applied)
             step_fn(x, applied, dt, x)
         p_out[i] = x
         start = steps[i]
@@ -192,7 +175,7 @@ def cascade_pieces(
                 u[i] = cur_v[i]
             h = ends[pc] - starts[pc]
             if prm.shape[0] > 0:
-                actuate_h(u, state, prm, h, applied)
+                actuate(u, state, prm, h, False, applied)
                 step_fn(x, applied, h, x)
             else:
                 step_fn(x, u, h, x)
