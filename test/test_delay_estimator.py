@@ -221,3 +221,23 @@ def test_bad_settings_are_one_line(options, needle):
 def test_the_timer_trigger_is_refused():
     with pytest.raises(ConfigError, match="estimate_delays: not accepted with trigger 'timer'"):
         Scenario(estimate_delays=True, trigger="timer")
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--T", "-1"], "--T: -1.0 not accepted"),
+        (["--schedules", "step,jump"], "--schedules: 'step,jump' not accepted"),
+        (["--estimator", "window=-1"], "estimate_delays.window: -1.0 not accepted"),
+        (["--estimator", "window"], "--estimator: 'window' not accepted"),
+        (["--T", "10"], "T: 10.0 s not accepted; give a run past the change at 15.0 s"),
+    ],
+)
+def test_the_study_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, capsys, args, needle):
+    from delay_comp_ros.cli import main
+
+    out = tmp_path / "out"
+    assert main(["varying", "--out", str(out), "--no-paper", "--no-goal", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+    assert not out.exists()

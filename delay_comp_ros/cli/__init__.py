@@ -26,6 +26,7 @@ SUBCOMMAND_MODULES = (
     "reproduce",
     "study",
     "physics",
+    "varying",
 )
 
 

@@ -51,6 +51,7 @@ from delay_comp_ros.core.timing import MeasurementBuffer, lookback_steps
 from delay_comp_ros.core.types import FloatArray, step_of_ns
 from delay_comp_ros.nodes.cdr import TwistWriter
 from delay_comp_ros.nodes.convert import OdometryWriter
+from delay_comp_ros.nodes.delay_estimate import NodeDelayEstimate
 from delay_comp_ros.nodes.odom_gate import OdomGate, odom_of
 from delay_comp_ros.nodes.odom_watchdog import OdomWatchdog
 from delay_comp_ros.nodes.params import config_call, declare_all, declare_system, on_change
@@ -141,6 +142,7 @@ class PredictorNode(Node):
         self.model_paths = list(values["model_paths"])
         self.predictor_name = str(values["predictor"])
         self.supervision = Supervision(self)
+        self.estimate = NodeDelayEstimate(self, values)
         self.predictor = config_call(
             lambda: self._make_predictor(self.predictor_name, self.dx), "predictor"
         )
@@ -162,14 +164,14 @@ class PredictorNode(Node):
         return values
 
     def _make_predictor(self, name: str, dx: float) -> Predictor:
-        options: dict[str, Any] = {"dx": dx}
+        options: dict[str, Any] = self.estimate.options({"dx": dx})
         paths = [p for p in self.model_paths if p]
         if paths:
             options["model_paths"] = paths
         args = (name, self.system, self.controller, self.delays, self.actuators)
         predictor = make_predictor(*args, **options)
         predictor.warmup()
-        return self.supervision.wrap(predictor)
+        return self.estimate.wrap(self.supervision.wrap(predictor))
 
     def _validate(self, values: dict[str, Any]) -> str | None:
         """The reason a live change is refused; a new predictor is built before it is accepted."""
@@ -262,6 +264,7 @@ class PredictorNode(Node):
         self.gate.passed(ns, x)
         self.watchdog.fed()
         self.tail.finish(k, ns, step, flags, start)
+        self.estimate.published(k, ns, self.delay_ns)
 
     def _publish_step(self, ns: int, u: FloatArray, p: FloatArray) -> None:
         self.cmd_pub.publish(self._cmd_cdr.write(u.tolist(), ns))
@@ -349,7 +352,7 @@ class PredictorNode(Node):
             self.predictor_name,
             self.counters,
             self.watchdog.timed_out,
-            self.supervision.values(self.fb.predictor),
+            {**self.supervision.values(self.fb.predictor), **self.estimate.values()},
             self.tail.errors,
             self.max_error,
         )

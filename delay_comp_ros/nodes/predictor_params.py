@@ -7,6 +7,7 @@ from delay_comp_ros.core.registry import CONTROLLERS, PREDICTORS
 from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.timing import TRIGGERS
+from delay_comp_ros.nodes.delay_estimate import estimate_params
 from delay_comp_ros.nodes.params import (
     BASE_FRAME_PARAM,
     DIAGNOSTICS_PERIOD_PARAM,
@@ -119,6 +120,7 @@ def parameter_table(system: System) -> list[Param]:
             float_range=(0.0, 3600.0),
         ).live(),
         *reference_params(),
+        *estimate_params(),
         DIAGNOSTICS_PERIOD_PARAM,
         SUMMARY_FILE_PARAM,
     ]
