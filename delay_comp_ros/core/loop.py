@@ -18,7 +18,7 @@ from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimiter, CommandLimits
 from delay_comp_ros.core.systems import System
-from delay_comp_ros.core.timing import carry, carry_actuated, carry_from, grid_step
+from delay_comp_ros.core.timing import carry, carry_from, grid_step
 from delay_comp_ros.core.types import FloatArray
 
 __all__ = ["DelayLine", "DelayedPlant", "Prediction", "PredictorFeedback", "Step"]
@@ -129,8 +129,8 @@ class PredictorFeedback:
             errors = np.full(self.delays.m, np.nan)
         if self._track is not None and self.actuators is not None:
             state = self._track.at(min(j_m, k), self.history)
-            args = (self.system, self.delays, self.history, x_m, t_m, k)
-            x = carry_actuated(*args, (self.actuators, state))
+            args = (self.system, self.delays, self.history, x_m, j_m, rest, k)
+            x = carry_from(*args, (self.actuators, state))
         else:
             x = carry(self.system, self.delays, self.history, x_m, t_m, k)
         return self._control(x, k, errors, resumed)

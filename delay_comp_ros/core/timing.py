@@ -58,22 +58,6 @@ def carry(
     return carry_from(system, delays, history, x_m, j_m, rest, k)
 
 
-def carry_actuated(
-    system: System,
-    delays: Delays,
-    history: CommandHistory,
-    x_m: ArrayLike,
-    t_m: float,
-    k: int,
-    actuated: tuple[ActuatorModel, FloatArray],
-) -> FloatArray:
-    """``carry`` through an actuator model from its (2, m) state at the start of step j_m: on
-    each piece the commands leaving the queues pass the model over the whole piece, and the
-    part of it after t_m is integrated."""
-    j_m, rest = grid_step(t_m, delays.dt)
-    return carry_from(system, delays, history, x_m, j_m, rest, k, actuated)
-
-
 def carry_from(
     system: System,
     delays: Delays,
