@@ -1,0 +1,224 @@
+"""The exact discrete-time cascade (``exact``) and the published code's variant (``published``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from delay_comp_ros.core import kernels
+from delay_comp_ros.core.actuator_params import actuator_params
+from delay_comp_ros.core.actuators import ActuatorModel, ActuatorTrack
+from delay_comp_ros.core.controllers import Controller
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.off_grid import cascade_off_grid, split_samples
+from delay_comp_ros.core.predictor_base import Prediction, Predictor
+from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.types import FloatArray
+
+#: the compiled off-grid cascade's actuator arguments without a model
+_NO_STATE, _NO_PARAMS = np.zeros((2, 0)), np.zeros((0, 10))
+
+
+def _split_windows(traj: FloatArray, steps: tuple[int, ...]) -> list[FloatArray]:
+    starts = (0, *steps[:-1])
+    return [traj[a : b + 1].copy() for a, b in zip(starts, steps, strict=True)]
+
+
+class ExactPredictor(Predictor):
+    """The exact discrete-time cascade; compiled when the system and controller give kernels.
+
+    ``actuators`` (the plant's actuator model, core/actuators.py): every input's values over the
+    horizon, the commands in flight and the future kappa_j along the prediction alike, pass the
+    model's filter from the actuator state at step k, which an ActuatorTrack keeps from the
+    command history (compiled: ``cascade_actuated``; numpy where windows are asked).
+    """
+
+    name = "exact"
+    mode = kernels.FUTURE_KAPPA
+
+    def __init__(
+        self,
+        system: System,
+        controller: Controller,
+        delays: Delays,
+        actuators: ActuatorModel | None = None,
+    ) -> None:
+        super().__init__(system, controller, delays)
+        if actuators is not None:
+            actuators.check_inputs(system.m, f"system {system.name!r}")
+        self.actuators = actuators if actuators is not None and actuators.active else None
+        step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
+        self.compiled = step_fn is not None and kappa_fn is not None
+        self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
+        self._fit_delays()
+
+    def retarget(self, delays: Delays) -> None:
+        """New window ends and trajectory buffer; the compiled kernels do not depend on delays;
+        the actuator state starts over from rest (as in a predictor built at ``delays``)."""
+        super().retarget(delays)
+        self._fit_delays()
+
+    def reset(self) -> None:
+        """The actuator state at rest again."""
+        if self._track is not None:
+            self._track.reset()
+
+    def _fit_delays(self) -> None:
+        d, pieces = self.delays, self.delays.pieces()
+        self._pieces = (
+            d.steps_array(),
+            d.seconds_array(),
+            np.asarray(d.offsets, dtype=np.float64),
+            np.array([p.start for p in pieces]),
+            np.array([p.end for p in pieces]),
+            np.array([p.lags for p in pieces], dtype=np.int64),
+            d.dt,
+        )
+        self._params = kernels.params_of(self.controller)
+        self._steps = self.delays.steps_array()
+        self._traj = np.empty((self.delays.max_steps + 1, self.system.n))
+        self._track = (
+            ActuatorTrack(self.actuators, self.delays) if self.actuators is not None else None
+        )
+        self._act = (
+            actuator_params(self.actuators, self.delays.dt) if self.actuators is not None else None
+        )
+
+    def predict(
+        self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
+    ) -> Prediction:
+        hist = history.window(k)
+        t0 = k * self.delays.dt
+        if not self.delays.on_grid:
+            return self._predict_off_grid(x, k, history, windows)
+        p = np.empty((self.system.m, self.system.n))
+        if self._k is not None and self._track is not None and not windows:
+            self._cascade_actuated(x, k, history, hist, p)
+        elif self._k is not None and self._track is None:
+            x = np.ascontiguousarray(x, dtype=np.float64)
+            self._k.cascade(
+                x,
+                t0,
+                hist,
+                self._steps,
+                self.delays.dt,
+                self.mode,
+                p,
+                self._traj,
+                windows,
+                kernels.params_of(self.controller),
+            )
+        else:
+            state = self._track.at(k, history) if self._track is not None else None
+            self._cascade_numpy(x, t0, hist, p, windows, state)
+        wins = _split_windows(self._traj, self.delays.steps) if windows else None
+        return Prediction(p, wins)
+
+    def _cascade_actuated(
+        self, x: FloatArray, k: int, history: CommandHistory, hist: FloatArray, p: FloatArray
+    ) -> None:
+        """The compiled cascade through the actuator model from its state at step k."""
+        assert self._k is not None and self._track is not None and self._act is not None
+        state = self._track.at(k, history)
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        dt = self.delays.dt
+        args = (self._steps, dt, self.mode, p, self._params, state, self._act)
+        self._k.cascade_actuated(x, k * dt, hist, *args)
+
+    def _predict_off_grid(
+        self, x: FloatArray, k: int, history: CommandHistory, windows: bool
+    ) -> Prediction:
+        """Delays off the dt grid (core/off_grid.py): compiled unless windows are asked; the
+        actuator model, if any, on every piece from its state at step k."""
+        hist = history.window(k)
+        state = self._track.at(k, history) if self._track is not None else None
+        if self._k is not None and not windows:
+            p = np.empty((self.system.m, self.system.n))
+            x = np.ascontiguousarray(x, dtype=np.float64)
+            acting = (state, self._act) if state is not None else (_NO_STATE, _NO_PARAMS)
+            self._k.cascade_pieces(x, k, hist, *self._pieces, self.mode, p, self._params, *acting)
+            return Prediction(p)
+        future = self.mode == kernels.FUTURE_KAPPA
+        model = None if self.actuators is None or state is None else (self.actuators, state)
+        args = (self.system, self.controller, self.delays, x, k, hist, future, model)
+        p, samples = cascade_off_grid(*args)
+        t0 = k * self.delays.dt
+        return Prediction(p, split_samples(samples, self.delays, t0) if windows else None)
+
+    def control(
+        self, x: FloatArray, k: int, history: CommandHistory
+    ) -> tuple[FloatArray, Prediction]:
+        if self._k is None:
+            return super().control(x, k, history)
+        if self._track is not None and self.delays.on_grid:
+            hist = history.window(k)
+            p = np.empty((self.system.m, self.system.n))
+            self._cascade_actuated(x, k, history, hist, p)
+            u = np.empty(self.system.m)
+            self._k.commands(p, k * self.delays.dt, self._delays_s, u, self._params)
+            return u, Prediction(p)
+        if not self.delays.on_grid:
+            prediction = self._predict_off_grid(x, k, history, False)
+            u = np.empty(self.system.m)
+            t0, params = k * self.delays.dt, self._params
+            self._k.commands(prediction.P, t0, self._delays_s, u, params)
+            return u, prediction
+        hist = history.window(k)
+        p = np.empty((self.system.m, self.system.n))
+        u = np.empty(self.system.m)
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        self._k.control_step(
+            x,
+            k * self.delays.dt,
+            hist,
+            self._steps,
+            self._delays_s,
+            self.delays.dt,
+            self.mode,
+            p,
+            u,
+            kernels.params_of(self.controller),
+        )
+        return u, Prediction(p)
+
+    def _cascade_numpy(
+        self,
+        x0: FloatArray,
+        t0: float,
+        hist: FloatArray,
+        p: FloatArray,
+        windows: bool,
+        state: FloatArray | None = None,
+    ) -> None:
+        """The cascade; ``state`` (2, m): the actuator state at step k (advanced in place)."""
+        m, dt, steps = self.system.m, self.delays.dt, self.delays.steps
+        length = hist.shape[0]
+        x = np.array(x0, dtype=np.float64)
+        self._traj[0] = x
+        u = np.empty(m)
+        start = 0
+        for i in range(m):
+            for j in range(start, steps[i]):
+                kap = self.controller(x, t0 + j * dt) if i > 0 else None
+                for ll in range(m):
+                    if ll < i:
+                        u[ll] = (
+                            kap[ll]
+                            if (kap is not None and self.mode == kernels.FUTURE_KAPPA)
+                            else 0.0
+                        )
+                    else:
+                        u[ll] = hist[length + j - steps[ll], ll]
+                if self.actuators is not None and state is not None:
+                    x = self.system.step(x, self.actuators.step(u, state, dt), dt)
+                else:
+                    x = self.system.step(x, u, dt)
+                self._traj[j + 1] = x
+            p[i] = x
+            start = steps[i]
+
+
+class PublishedPredictor(ExactPredictor):
+    """The published code's variant: undecided inputs on later windows are taken as zero."""
+
+    name = "published"
+    mode = kernels.FUTURE_ZERO
