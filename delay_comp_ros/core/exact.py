@@ -9,8 +9,9 @@ from delay_comp_ros.core.actuator_params import actuator_params
 from delay_comp_ros.core.actuators import ActuatorModel, ActuatorTrack
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
-from delay_comp_ros.core.off_grid import cascade_off_grid, split_samples
+from delay_comp_ros.core.off_grid import cascade_off_grid, limit_command, split_samples
 from delay_comp_ros.core.predictor_base import Prediction, Predictor
+from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.types import FloatArray
 
@@ -49,7 +50,19 @@ class ExactPredictor(Predictor):
         step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
         self.compiled = step_fn is not None and kappa_fn is not None
         self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
+        self._lim: FloatArray | None = None  # (m, 2) magnitude and rate of the command limiter
         self._fit_delays()
+
+    def limit_commands(self, limits: CommandLimits | None) -> None:
+        """Predict the future commands through the loop's command limiter (numpy path)."""
+        self._lim = None
+        if limits is not None and limits.active:
+            self._lim = np.array([limits.magnitude, limits.rate], dtype=np.float64).T.copy()
+
+    @property
+    def known_limits(self) -> FloatArray | None:
+        """(m, 2) magnitude and rate of the command limiter it predicts through (None: none)."""
+        return self._lim
 
     def retarget(self, delays: Delays) -> None:
         """New window ends and trajectory buffer; the compiled kernels do not depend on delays;
@@ -91,11 +104,12 @@ class ExactPredictor(Predictor):
         if not self.delays.on_grid:
             return self._predict_off_grid(x, k, history, windows)
         p = np.empty((self.system.m, self.system.n))
-        if self._k is not None and self._track is not None and not windows:
+        kern = self._k if self._lim is None else None  # a command limiter: the numpy path
+        if kern is not None and self._track is not None and not windows:
             self._cascade_actuated(x, k, history, hist, p)
-        elif self._k is not None and self._track is None:
+        elif kern is not None and self._track is None:
             x = np.ascontiguousarray(x, dtype=np.float64)
-            self._k.cascade(
+            kern.cascade(
                 x,
                 t0,
                 hist,
@@ -131,7 +145,7 @@ class ExactPredictor(Predictor):
         actuator model, if any, on every piece from its state at step k."""
         hist = history.window(k)
         state = self._track.at(k, history) if self._track is not None else None
-        if self._k is not None and not windows:
+        if self._k is not None and not windows and self._lim is None:
             p = np.empty((self.system.m, self.system.n))
             x = np.ascontiguousarray(x, dtype=np.float64)
             acting = (state, self._act) if state is not None else (_NO_STATE, _NO_PARAMS)
@@ -140,14 +154,14 @@ class ExactPredictor(Predictor):
         future = self.mode == kernels.FUTURE_KAPPA
         model = None if self.actuators is None or state is None else (self.actuators, state)
         args = (self.system, self.controller, self.delays, x, k, hist, future, model)
-        p, samples = cascade_off_grid(*args)
+        p, samples = cascade_off_grid(*args, self._lim if future else None)
         t0 = k * self.delays.dt
         return Prediction(p, split_samples(samples, self.delays, t0) if windows else None)
 
     def control(
         self, x: FloatArray, k: int, history: CommandHistory
     ) -> tuple[FloatArray, Prediction]:
-        if self._k is None:
+        if self._k is None or self._lim is not None:
             return super().control(x, k, history)
         if self._track is not None and self.delays.on_grid:
             hist = history.window(k)
@@ -189,9 +203,12 @@ class ExactPredictor(Predictor):
         windows: bool,
         state: FloatArray | None = None,
     ) -> None:
-        """The cascade; ``state`` (2, m): the actuator state at step k (advanced in place)."""
+        """The cascade; ``state`` (2, m): the actuator state at step k (advanced in place); the
+        future commands through the command limiter, if one is set."""
         m, dt, steps = self.system.m, self.delays.dt, self.delays.steps
         length = hist.shape[0]
+        lim = self._lim if self.mode == kernels.FUTURE_KAPPA else None
+        prev = hist[-1].copy()  # each input's last command: what the limiter limits against
         x = np.array(x0, dtype=np.float64)
         self._traj[0] = x
         u = np.empty(m)
@@ -206,6 +223,8 @@ class ExactPredictor(Predictor):
                             if (kap is not None and self.mode == kernels.FUTURE_KAPPA)
                             else 0.0
                         )
+                        if lim is not None and kap is not None:
+                            u[ll] = prev[ll] = limit_command(u[ll], prev[ll], lim[ll], dt)
                     else:
                         u[ll] = hist[length + j - steps[ll], ll]
                 if self.actuators is not None and state is not None:

@@ -71,6 +71,7 @@ class PredictorFeedback:
         self.limiter = CommandLimiter(
             limits or CommandLimits.off(system.m), delays.dt, [0.0] * system.m
         )
+        self._told: tuple[Predictor, CommandLimits] | None = None  # what the predictor knows
         self.reset()
 
     def reset(self) -> None:
@@ -145,6 +146,10 @@ class PredictorFeedback:
         return resumed
 
     def _control(self, x: FloatArray, k: int, errors: FloatArray, resumed: bool) -> Step:
+        told = (self.predictor, self.limiter.limits)  # live changes of either reach it here
+        if self._told is None or any(a is not b for a, b in zip(told, self._told, strict=True)):
+            self.predictor.limit_commands(self.limiter.limits)
+            self._told = told
         u, prediction = self.predictor.control(x, k, self.history)
         safe = self.limiter.apply(np.asarray(u, dtype=np.float64))
         self.history.record(k, safe.u)

@@ -28,9 +28,11 @@ def cascade_off_grid(
     hist: FloatArray,
     future_kappa: bool = True,
     actuated: tuple[ActuatorModel, FloatArray] | None = None,
+    limits: FloatArray | None = None,
 ) -> tuple[FloatArray, list[tuple[float, FloatArray]]]:
     """(P (m, n), samples): P_i = X(t_k + D_i) and (t, X(t)) at every cut of the horizon;
-    ``actuated``: the actuator model and its (2, m) state at step k, applied on every piece."""
+    ``actuated``: the actuator model and its (2, m) state at step k, applied on every piece;
+    ``limits`` (m, 2): the command limiter's magnitude and rate the future commands pass."""
     model, state = (None, None) if actuated is None else (actuated[0], actuated[1].copy())
     m, dt, d_m = delays.m, delays.dt, delays.max_steps
     seconds, steps, offsets = delays.seconds, delays.steps, delays.offsets
@@ -53,6 +55,9 @@ def cascade_off_grid(
                     future[(i, q)] = (
                         float(controller(x, q * dt + seconds[i])[i]) if future_kappa else 0.0
                     )
+                    if limits is not None:
+                        last = future.get((i, q - 1), hist[-1, i])
+                        future[(i, q)] = limit_command(future[(i, q)], last, limits[i], dt)
                 u[i] = future[(i, q)]
             applied = u if model is None or state is None else model.step(u, state, piece.h)
             x = np.asarray(system.step(x, applied, piece.h), dtype=np.float64)
@@ -78,3 +83,13 @@ def split_samples(
         states[(times >= a - tol) & (times <= b + tol)].copy()
         for a, b in zip(starts, ends, strict=True)
     ]
+
+
+def limit_command(value: float, previous: float, lim: FloatArray, dt: float) -> float:
+    """A command through core/safety.CommandLimiter's arithmetic: lim = (magnitude, rate)."""
+    step = lim[1] * dt
+    if step > 0:
+        value = min(max(value, previous - step), previous + step)
+    if lim[0] > 0:
+        value = min(max(value, -lim[0]), lim[0])
+    return float(value)

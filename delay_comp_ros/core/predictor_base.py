@@ -10,6 +10,7 @@ import numpy as np
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.types import FloatArray
 
@@ -65,6 +66,10 @@ class Predictor(ABC):
 
     def reset(self) -> None:  # noqa: B027 (a no-op unless a predictor keeps state)
         """Start a new episode (predictors that keep state between steps clear it)."""
+
+    def limit_commands(self, limits: CommandLimits | None) -> None:  # noqa: B027
+        """The command limiter the loop applies to every command (exact predictors predict
+        the future commands through it; the others ignore it)."""
 
     def control(
         self, x: FloatArray, k: int, history: CommandHistory

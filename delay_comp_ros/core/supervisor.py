@@ -39,6 +39,7 @@ from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import RealisedErrors
+from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.training_region import TrainingRegion, training_region
 from delay_comp_ros.core.types import FloatArray
 
@@ -180,6 +181,11 @@ class SupervisedPredictor(Predictor):
     def reset(self) -> None:
         """Give control back to the primary on the next step (and forget the error window)."""
         self._reset_requested = True
+
+    def limit_commands(self, limits: CommandLimits | None) -> None:
+        """Both predictors learn the loop's command limiter."""
+        self.primary.limit_commands(limits)
+        self.fallback.limit_commands(limits)
 
     def pop_events(self) -> list[SupervisorEvent]:
         """The events since the previous call (for a node to publish)."""
