@@ -155,7 +155,8 @@ class NodeDelayEstimate:
         before = self._states or [OK] * len(states)
         for i, (was, now) in enumerate(zip(before, states, strict=True)):
             if now == STANDING and was != STANDING:
-                self.logger.info(f"delay estimate: u_{i + 1}: {self.predictor.estimate.reason(i)}")
+                reason = self.predictor.estimate.reason(i)
+                self.logger.info(f"delay estimate: u_{i + 1}: {reason}", throttle_duration_sec=5.0)
         self._states = states
         if retargets > self._retargets:
             used = [round(d, 4) for d in self.predictor.delays.seconds]

@@ -7,10 +7,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from delay_comp_ros.recording.figures import pyplot
-from delay_comp_ros.studies.varying import ERR_TOL, EST_TOL, METHODS, Run
+from delay_comp_ros.studies.varying import ERR_TOL, EST_TOL, METHODS, SCHEDULES, Run
 
+#: a note on the run over ROS kept beside the study's files and appended to its README
+ROS_NOTE = "ros_realtime.md"
 COLORS = {"oracle": "tab:green", "estimated": "tab:blue", "fixed": "tab:red"}
 
 
@@ -128,9 +131,13 @@ def write(
         "goal_with_step": goal,
     }
     (out / "results.json").write_text(json.dumps(data, indent=2) + "\n")
+    for name in dict.fromkeys(r.schedule for r in runs):  # the schedules, for delay-comp run
+        (out / f"schedule_{name}.yaml").write_text(yaml.safe_dump(SCHEDULES[name][0]))
     plot_delays(runs, out / "delays.png")
     plot_errors(runs, out / "realised_errors.png")
-    (out / "README.md").write_text(readme(runs, paper, goal, meta))
+    ros = out / ROS_NOTE  # the realtime run over ROS, measured apart (its command inside)
+    extra = ros.read_text() if ros.is_file() else ""
+    (out / "README.md").write_text(readme(runs, paper, goal, meta) + extra)
 
 
 def readme(
