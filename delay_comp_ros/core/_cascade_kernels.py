@@ -88,6 +88,17 @@ def actuate(w: Any, state: Any, prm: Any, h: float, on_dt: bool, out: Any) -> No
 
 
 @numba.njit(cache=CACHE)
+def limit_command(value: float, previous: float, lim: Any, i: int, dt: float) -> float:
+    """core/safety.CommandLimiter's arithmetic for input i: lim[i] = (magnitude, rate)."""
+    step = lim[i, 1] * dt
+    if step > 0:
+        value = min(max(value, previous - step), previous + step)
+    if lim[i, 0] > 0:
+        value = min(max(value, -lim[i, 0]), lim[i, 0])
+    return value
+
+
+@numba.njit(cache=CACHE)
 def cascade_actuated(
     x0: Any,
     t0: float,
@@ -99,12 +110,15 @@ def cascade_actuated(
     params: Any,
     state0: Any,
     prm: Any,
+    lim: Any,
 ) -> None:
-    """``cascade`` with every input through the actuator model from its state at step k."""
+    """``cascade`` with every input through the actuator model from its state at step k (prm
+    not empty) and the future commands through the command limiter (lim not empty)."""
     m = steps.size
     length = hist.shape[0]
     x = x0.copy()
     state = state0.copy()
+    prev = hist[length - 1].copy()
     u = np.empty(m)
     applied = np.empty(m)
     kap = np.zeros(m)
@@ -116,10 +130,16 @@ def cascade_actuated(
             for ll in range(m):
                 if ll < i:
                     u[ll] = kap[ll] if mode == FUTURE_KAPPA else 0.0
+                    if lim.shape[0] > 0 and mode == FUTURE_KAPPA:
+                        u[ll] = limit_command(u[ll], prev[ll], lim, ll, dt)
+                        prev[ll] = u[ll]
                 else:
                     u[ll] = hist[length + j - steps[ll], ll]
-            actuate(u, state, prm, dt, True, applied)
-            step_fn(x, applied, dt, x)
+            if prm.shape[0] > 0:
+                actuate(u, state, prm, dt, True, applied)
+                step_fn(x, applied, dt, x)
+            else:
+                step_fn(x, u, dt, x)
         p_out[i] = x
         start = steps[i]
 
@@ -141,10 +161,12 @@ def cascade_pieces(
     params: Any,
     state0: Any,
     prm: Any,
+    lim: Any,
 ) -> None:
     """The cascade off the dt grid (core/off_grid.py): the plant step's pieces [starts, ends)
     with lags (pieces, m); a future command of input i is kappa_i where it starts to act.
-    prm (rows: inputs) not empty: every piece passes the actuator model from state0."""
+    prm (rows: inputs) not empty: every piece passes the actuator model from state0; lim not
+    empty: the future commands pass the command limiter."""
     m = steps.size
     length = hist.shape[0]
     x = x0.copy()
@@ -153,7 +175,7 @@ def cascade_pieces(
     u = np.empty(m)
     kap = np.zeros(m)
     cur_q = np.full(m, k - 1)
-    cur_v = np.zeros(m)
+    cur_v = hist[length - 1].copy()  # each input's last command (what the limiter limits against)
     found = 0
     for j in range(length):
         for pc in range(starts.size):
@@ -167,10 +189,13 @@ def cascade_pieces(
                     u[i] = hist[length - (k - q), i]
                     continue
                 if q != cur_q[i]:
+                    last = cur_v[i]
                     cur_v[i] = 0.0
                     if mode == FUTURE_KAPPA:
                         kappa_p(x, q * dt + seconds[i], params, kap)
                         cur_v[i] = kap[i]
+                        if lim.shape[0] > 0:
+                            cur_v[i] = limit_command(cur_v[i], last, lim, i, dt)
                     cur_q[i] = q
                 u[i] = cur_v[i]
             h = ends[pc] - starts[pc]

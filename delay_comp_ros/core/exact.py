@@ -17,6 +17,8 @@ from delay_comp_ros.core.types import FloatArray
 
 #: the compiled off-grid cascade's actuator arguments without a model
 _NO_STATE, _NO_PARAMS = np.zeros((2, 0)), np.zeros((0, 10))
+#: the compiled cascades' command-limiter argument without a limiter
+_NO_LIMITS = np.zeros((0, 2))
 
 
 def _split_windows(traj: FloatArray, steps: tuple[int, ...]) -> list[FloatArray]:
@@ -30,7 +32,8 @@ class ExactPredictor(Predictor):
     ``actuators`` (the plant's actuator model, core/actuators.py): every input's values over the
     horizon, the commands in flight and the future kappa_j along the prediction alike, pass the
     model's filter from the actuator state at step k, which an ActuatorTrack keeps from the
-    command history (compiled: ``cascade_actuated``; numpy where windows are asked).
+    command history (compiled: ``cascade_actuated``; numpy where windows are asked). The loop's
+    command limiter, when told of one (``limit_commands``), acts on the future commands too.
     """
 
     name = "exact"
@@ -54,7 +57,7 @@ class ExactPredictor(Predictor):
         self._fit_delays()
 
     def limit_commands(self, limits: CommandLimits | None) -> None:
-        """Predict the future commands through the loop's command limiter (numpy path)."""
+        """Predict the future commands through the loop's command limiter."""
         self._lim = None
         if limits is not None and limits.active:
             self._lim = np.array([limits.magnitude, limits.rate], dtype=np.float64).T.copy()
@@ -104,10 +107,10 @@ class ExactPredictor(Predictor):
         if not self.delays.on_grid:
             return self._predict_off_grid(x, k, history, windows)
         p = np.empty((self.system.m, self.system.n))
-        kern = self._k if self._lim is None else None  # a command limiter: the numpy path
-        if kern is not None and self._track is not None and not windows:
+        kern = self._k
+        if kern is not None and self._general and not windows:
             self._cascade_actuated(x, k, history, hist, p)
-        elif kern is not None and self._track is None:
+        elif kern is not None and not self._general:
             x = np.ascontiguousarray(x, dtype=np.float64)
             kern.cascade(
                 x,
@@ -130,13 +133,26 @@ class ExactPredictor(Predictor):
     def _cascade_actuated(
         self, x: FloatArray, k: int, history: CommandHistory, hist: FloatArray, p: FloatArray
     ) -> None:
-        """The compiled cascade through the actuator model from its state at step k."""
-        assert self._k is not None and self._track is not None and self._act is not None
-        state = self._track.at(k, history)
+        """The compiled cascade through the actuator model from its state at step k and the
+        future commands through the command limiter (either, or both)."""
+        assert self._k is not None
+        state, prm = self._acting(k, history)
         x = np.ascontiguousarray(x, dtype=np.float64)
         dt = self.delays.dt
-        args = (self._steps, dt, self.mode, p, self._params, state, self._act)
+        lim = _NO_LIMITS if self._lim is None else self._lim
+        args = (self._steps, dt, self.mode, p, self._params, state, prm, lim)
         self._k.cascade_actuated(x, k * dt, hist, *args)
+
+    @property
+    def _general(self) -> bool:
+        """Whether an actuator model or a command limiter is in the compiled cascade."""
+        return self._track is not None or self._lim is not None
+
+    def _acting(self, k: int, history: CommandHistory) -> tuple[FloatArray, FloatArray]:
+        """The actuator state at step k and the model's numbers (empty without a model)."""
+        if self._track is None or self._act is None:
+            return _NO_STATE, _NO_PARAMS
+        return self._track.at(k, history), self._act
 
     def _predict_off_grid(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool
@@ -144,13 +160,14 @@ class ExactPredictor(Predictor):
         """Delays off the dt grid (core/off_grid.py): compiled unless windows are asked; the
         actuator model, if any, on every piece from its state at step k."""
         hist = history.window(k)
-        state = self._track.at(k, history) if self._track is not None else None
-        if self._k is not None and not windows and self._lim is None:
+        if self._k is not None and not windows:
             p = np.empty((self.system.m, self.system.n))
             x = np.ascontiguousarray(x, dtype=np.float64)
-            acting = (state, self._act) if state is not None else (_NO_STATE, _NO_PARAMS)
+            lim = _NO_LIMITS if self._lim is None else self._lim
+            acting = (*self._acting(k, history), lim)
             self._k.cascade_pieces(x, k, hist, *self._pieces, self.mode, p, self._params, *acting)
             return Prediction(p)
+        state = self._track.at(k, history) if self._track is not None else None
         future = self.mode == kernels.FUTURE_KAPPA
         model = None if self.actuators is None or state is None else (self.actuators, state)
         args = (self.system, self.controller, self.delays, x, k, hist, future, model)
@@ -161,9 +178,9 @@ class ExactPredictor(Predictor):
     def control(
         self, x: FloatArray, k: int, history: CommandHistory
     ) -> tuple[FloatArray, Prediction]:
-        if self._k is None or self._lim is not None:
+        if self._k is None:
             return super().control(x, k, history)
-        if self._track is not None and self.delays.on_grid:
+        if self._general and self.delays.on_grid:
             hist = history.window(k)
             p = np.empty((self.system.m, self.system.n))
             self._cascade_actuated(x, k, history, hist, p)
