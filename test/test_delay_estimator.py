@@ -241,3 +241,15 @@ def test_the_study_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
     assert not out.exists()
+
+
+def test_the_loop_tells_the_inner_predictor_its_command_limits():
+    from delay_comp_ros.core.loop import PredictorFeedback
+    from delay_comp_ros.core.safety import CommandLimits
+
+    scen = _figure8(1.0)
+    system, controller, delays, inner = build(scen)
+    est = EstimatingPredictor(inner)
+    limits = CommandLimits((2.0, 0.8), (5.0, 1.5))
+    PredictorFeedback(system, controller, delays, est, limits=limits).step(np.zeros(3), 0)
+    np.testing.assert_array_equal(inner.known_limits, [[2.0, 5.0], [0.8, 1.5]])

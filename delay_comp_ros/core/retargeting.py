@@ -29,6 +29,7 @@ from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import Forward, RealisedErrors
+from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.timing import carry_from
 from delay_comp_ros.core.types import FloatArray
 
@@ -155,6 +156,10 @@ class EstimatingPredictor(Predictor):
     def warmup(self) -> None:
         """The inner predictor's warm-up (the estimator is numpy only)."""
         self.inner.warmup()
+
+    def limit_commands(self, limits: CommandLimits | None) -> None:
+        """The loop's command limiter, told to the inner predictor."""
+        self.inner.limit_commands(limits)
 
     def retarget(self, delays: Delays) -> None:
         """Assume ``delays`` from the next call on (the inner predictor too)."""
