@@ -295,3 +295,16 @@ def test_timer_trigger_carries_through_the_actuators(reference: str | None) -> N
     summary = simulate(scenario).summary()
     assert max(summary["max_prediction_error"]) <= 1e-12, summary
     assert max(summary["max_realised_error"]) <= 1e-12, summary
+
+
+def test_the_actuator_study_rows() -> None:
+    from delay_comp_ros.studies import actuators as study
+
+    scenario = Scenario(dt=0.01, T=6.0, reference="figure8", x0=(0.0, 0.0, 0.785))
+    results = study.runs(scenario, study.MODELS["gain and lag"])
+    rows = {r["row"]: r for r in study.figures(scenario, results)}
+    assert set(rows) == {"exact, model known", "exact, model unknown", "none"}
+    assert max(rows["exact, model known"]["max_e"]) <= 1e-12
+    assert min(rows["exact, model unknown"]["max_e"]) > 1e-2
+    known, unknown = (rows[f"exact, model {w}"]["rms_position_error"] for w in ("known", "unknown"))
+    assert known < unknown
