@@ -62,14 +62,17 @@ def test_batch_equals_each_robots_own_control_step() -> None:
     assert len({tuple(np.round(row, 9)) for row in u}) == len(ROBOTS)
 
 
-def closed_loops(batched: bool, steps: int = 150) -> tuple[list[np.ndarray], list[int]]:
-    """Every robot's commands over its closed loop; the fleet's through one batch a tick."""
+def closed_loops(
+    batched: bool, limited: bool = False, steps: int = 150
+) -> tuple[list[np.ndarray], list[int]]:
+    """Every robot's commands over its closed loop; the fleet's through one batch a tick (with
+    ``limited``, command limits the exact predictor predicts through: no batch)."""
     feedbacks, plants, members = [], [], []
     for r, (delays_s, dt, ref, name) in enumerate(ROBOTS):
         fleet_member = member(delays_s, dt, ref, name)
         delays = fleet_member.delays
         predictor = fleet_member if batched else fleet_member.inner
-        limits = CommandLimits((2.0, 0.0), (0.0, 5.0))
+        limits = CommandLimits((2.0, 0.0), (0.0, 5.0)) if limited else None
         feedbacks.append(
             PredictorFeedback(SYSTEM, predictor.controller, delays, predictor, None, limits)
         )
@@ -82,8 +85,9 @@ def closed_loops(batched: bool, steps: int = 150) -> tuple[list[np.ndarray], lis
     for k in range(steps):
         if batched:
             for fb, plant, fleet_member in zip(feedbacks, plants, members, strict=True):
-                assert batch.add(fleet_member, plant.x, k, fb.history)
-            assert batch.run() == len(ROBOTS)
+                added = batch.add(fleet_member, plant.x, k, fb.history)
+                assert added is (k == 0 or not limited)  # step 0 tells it of the limits
+            batch.run()
         for r, (fb, plant) in enumerate(zip(feedbacks, plants, strict=True)):
             step = fb.step(plant.x, k)
             commands[r].append(step.u.copy())
@@ -91,12 +95,15 @@ def closed_loops(batched: bool, steps: int = 150) -> tuple[list[np.ndarray], lis
     return [np.array(c) for c in commands], [m.taken for m in members]
 
 
-def test_closed_loops_through_the_batch_equal_the_single_loops() -> None:
-    single, _ = closed_loops(False)
-    fleet, taken = closed_loops(True)
-    assert taken == [150] * len(ROBOTS)  # every step took the batch's command
+@pytest.mark.parametrize("limited", [False, True])
+def test_closed_loops_through_the_batch_equal_the_single_loops(limited: bool) -> None:
+    single, _ = closed_loops(False, limited)
+    fleet, taken = closed_loops(True, limited)
+    # every step took the batch's command; with limits none (its own cascade)
+    assert taken == [0 if limited else 150] * len(ROBOTS)
     for one, many in zip(single, fleet, strict=True):
         np.testing.assert_allclose(many, one, rtol=0, atol=1e-12)
+    assert np.abs(single[0][:, 1]).max() > 0.1  # the loops move
 
 
 def test_an_offer_for_other_inputs_is_not_taken() -> None:
@@ -124,3 +131,9 @@ def test_not_batchable_off_the_grid_or_numpy() -> None:
 def test_one_robot_or_a_few_share_one_call(count: int) -> None:
     members = [member(*ROBOTS[0]) for _ in range(count)]
     assert len({id(m.kernels) for m in members}) == 1
+
+
+def test_warmup_leaves_no_offer_and_the_robot_unchanged() -> None:
+    fleet_member = member(*ROBOTS[1])
+    fleet_member.warmup()
+    assert fleet_member.offer is None and fleet_member.taken == 0

@@ -16,12 +16,14 @@ import numpy as np
 from delay_comp_ros.core import kernels
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.predictors import ExactPredictor, Prediction, Predictor
+from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.types import FloatArray
 
 
 def batchable(predictor: Predictor) -> bool:
-    """Whether the batch computes this predictor's steps: the compiled exact cascade (or the
-    published variant) on the dt grid, without an actuator model."""
+    """Whether the batch can compute this predictor's steps: the compiled exact cascade (or the
+    published variant) on the dt grid, without an actuator model (and, step by step, while it
+    predicts through no command limiter: ``FleetMember.batched``)."""
     return (
         isinstance(predictor, ExactPredictor)
         and predictor.compiled
@@ -55,6 +57,16 @@ class FleetMember(Predictor):
         self.offer: Offer | None = None
         self.taken = 0  # steps that took the batch's command
 
+    @property
+    def batched(self) -> bool:
+        """Whether the batch computes its steps now: not while the inner predictor predicts
+        the future commands through a command limiter (its own cascade does that)."""
+        return self.inner.known_limits is None
+
+    def limit_commands(self, limits: CommandLimits | None) -> None:
+        """The inner predictor's (the loop's command limiter)."""
+        self.inner.limit_commands(limits)
+
     def retarget(self, delays: Delays) -> None:
         """Both at the new delays; an offer made at the old ones is dropped."""
         self.inner.retarget(delays)
@@ -66,7 +78,11 @@ class FleetMember(Predictor):
         self.offer = None
 
     def warmup(self) -> None:
+        """The inner predictor's, and the batch kernel compiled or loaded (so that the first
+        batch is not slow)."""
         self.inner.warmup()
+        window = np.zeros((self.delays.max_steps, self.system.m))
+        control_batch([self], [(np.zeros(self.system.n), 0, window)])
 
     def predict(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
@@ -79,6 +95,7 @@ class FleetMember(Predictor):
         offer, self.offer = self.offer, None
         if (
             offer is not None
+            and self.batched  # told of a command limiter since the offer: its own cascade
             and offer.k == k
             and history.next_step == k
             and np.array_equal(offer.x, x)
@@ -106,8 +123,9 @@ class FleetBatch:
 
     def add(self, member: FleetMember, x: FloatArray, k: int, history: CommandHistory) -> bool:
         """Robot ``member`` is due at step k from state x; False (not added) when its history
-        does not end at step k (a missed step: its own step fills the gap first)."""
-        if history.next_step != k:
+        does not end at step k (a missed step: its own step fills the gap first) or when it
+        predicts through a command limiter."""
+        if history.next_step != k or not member.batched:
             return False
         window = history.window(k).copy()
         self.rows.append(_Row(member, np.array(x, dtype=np.float64), k, window))

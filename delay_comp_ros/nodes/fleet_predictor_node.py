@@ -54,6 +54,7 @@ class RobotPredictor(PredictorNode, InNamespace):
         predictor = self.fb.predictor
         if isinstance(predictor, ExactPredictor) and batchable(predictor):
             self.fb.predictor = FleetMember(predictor)
+            self.fb.predictor.warmup()
 
     @property
     def member(self) -> FleetMember | None:
