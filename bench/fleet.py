@@ -6,10 +6,11 @@ one row: the CPU of the predictor and of the simulator process while the episode
 core, from /proc), the largest share of late ticks over the robots (ticks without a new
 command), the largest max realised e_1 / e_2 over the robots (from each robot's predictor),
 commands too late for their step, and the commands per second the simulator received in all.
-A rate's sweep stops after the first N at which a robot passes ``--limit`` late ticks; the
-largest N within it is printed per rate, with the load average.
+The largest N at which every robot stays within ``--limit`` late ticks is printed per rate, with
+the load average; a rate's sweep stops after an N past ``--give-up``.
 
     python bench/fleet.py [--rates 50 100] [--robots 1 10 25 50 100] [--T 10] [--out FILE]
+        [--param predictor_node:publish_predictions:=false]
 """
 
 from __future__ import annotations
@@ -80,6 +81,9 @@ def main() -> int:
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 10, 25, 50, 100])
     parser.add_argument("--T", type=float, default=10.0)
     parser.add_argument("--limit", type=float, default=0.01, help="late-tick share (0.01)")
+    parser.add_argument(
+        "--give-up", type=float, default=0.2, help="late-tick share that ends a rate's sweep"
+    )
     parser.add_argument("--param", action="append", default=[], help="passed to delay-comp run")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
@@ -113,9 +117,10 @@ def main() -> int:
                 f"{f['e1']:.1e} / {f['e2']:.1e} | {f['too_late']} | {f['rate']:.0f} |"
             )
             print(lines[-1], flush=True)
-            if f["late"] > args.limit:
+            if f["late"] <= args.limit:
+                best[rate] = n
+            elif f["late"] > args.give_up:
                 break
-            best[rate] = n
     load = os.getloadavg()
     for rate, n in best.items():
         lines.append(

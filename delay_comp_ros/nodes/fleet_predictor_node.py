@@ -26,7 +26,7 @@ from rclpy.node import Node
 from delay_comp_ros.core.fleet import FleetBatch, FleetMember, batchable
 from delay_comp_ros.core.predictors import ExactPredictor
 from delay_comp_ros.core.types import step_of_ns
-from delay_comp_ros.nodes.fleet import InNamespace, SideEntities, robot_namespaces
+from delay_comp_ros.nodes.fleet import FleetWaiter, InNamespace, SideEntities, robot_namespaces
 from delay_comp_ros.nodes.odom_gate import odom_of
 from delay_comp_ros.nodes.params import (
     DIAGNOSTICS_PERIOD_PARAM,
@@ -37,7 +37,6 @@ from delay_comp_ros.nodes.params import (
 from delay_comp_ros.nodes.predictor_node import PredictorNode
 from delay_comp_ros.nodes.spin import SERVICE_PERIOD_S, node_executor, run_node
 from delay_comp_ros.nodes.summary import write_summary
-from delay_comp_ros.nodes.timebase import TimerWaiter
 
 
 class RobotPredictor(PredictorNode, InNamespace):
@@ -107,40 +106,40 @@ class FleetPredictorNode(Node):
         k = step_of_ns(odom.stamp_ns, robot.dt_ns)
         self.batch.add(member, robot.gate.state(odom), k, robot.fb.history)
 
-    def tick(self, waiter: TimerWaiter) -> bool:
-        """One message per robot that has one: the batch, then each robot's step. False when
-        no robot had a message."""
+    def tick(self, waiter: FleetWaiter, ready: list[int]) -> None:
+        """One message of each robot with one (``ready``): the batch, then each robot's step."""
         due = []
-        for robot in self.robots:
-            msg = waiter.take(robot.odom_sub)
+        for i in ready:
+            robot = self.robots[i]
+            msg = waiter.take(i)
             if msg is None:
                 continue
             if robot.odom_backlog == "latest":
                 skipped = 0
-                while (newer := waiter.take(robot.odom_sub)) is not None:
+                while (newer := waiter.take(i)) is not None:
                     msg, skipped = newer, skipped + 1
                 robot.counters["odom_dropped"] += skipped
             self.offer(robot, msg)
             due.append((robot, msg))
         if not due:
-            return False
+            return
         self.ticks += 1
         self.batched += self.batch.run()
         for robot, msg in due:
             robot.on_odom(msg)
-        return True
 
     def serve(self) -> None:
         """Wait for any robot's odometry; serve the robots' timers and the fleet's own
         parameters every SERVICE_PERIOD_S."""
         executor = node_executor(self)
-        waiter = TimerWaiter(self, [r.odom_sub for r in self.robots])
+        waiter = FleetWaiter(self, [r.odom_sub for r in self.robots])
         next_service = 0.0
         try:
             while self.context.ok():
-                waiter.wait(0.01)
-                while self.tick(waiter):
-                    pass
+                ready = waiter.wait(0.01)
+                while ready:  # what arrived meanwhile: the next round (a robot's next step)
+                    self.tick(waiter, ready)
+                    ready = waiter.wait(0.0)
                 now = time.monotonic()
                 if now >= next_service:
                     next_service = now + SERVICE_PERIOD_S

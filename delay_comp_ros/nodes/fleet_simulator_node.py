@@ -23,7 +23,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from delay_comp_ros.nodes.fleet import InNamespace, SideEntities, robot_namespaces
+from delay_comp_ros.nodes.fleet import FleetWaiter, InNamespace, SideEntities, robot_namespaces
 from delay_comp_ros.nodes.params import (
     STARTUP_TIMEOUT_PARAM,
     SUMMARY_FILE_PARAM,
@@ -34,7 +34,6 @@ from delay_comp_ros.nodes.simulator_episode import ACKED_TIMEOUT_S, LINGER_S, Ep
 from delay_comp_ros.nodes.simulator_node import SimulatorNode
 from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SERVICE_PERIOD_S, node_executor, run_node
 from delay_comp_ros.nodes.summary import write_summary
-from delay_comp_ros.nodes.timebase import TimerWaiter
 
 
 class RobotSimulator(SimulatorNode, InNamespace):
@@ -79,7 +78,7 @@ class FleetSimulatorNode(Node):
     # -- the episode ----------------------------------------------------------------------------
     def run(self) -> None:
         """Wait for every robot's peers, run the episode, report, linger."""
-        waiter = TimerWaiter(self, [r.cmd_sub for r in self.robots])
+        waiter = FleetWaiter(self, [r.cmd_sub for r in self.robots])
         self.service_executor = node_executor(self)
         try:
             if not self.wait_for_peers():
@@ -155,16 +154,18 @@ class FleetSimulatorNode(Node):
         )
 
     # -- loops ----------------------------------------------------------------------------------
-    def take(self, waiter: TimerWaiter, robot: RobotSimulator, lockstep: bool) -> None:
-        """The robot's waiting commands to its plant; in lockstep those after the command of
-        this step are stale (dropped and counted)."""
-        while (msg := waiter.take(robot.cmd_sub)) is not None:
-            if lockstep and robot.cmd_ready:
-                robot.counters["stale"] += 1
-            else:
-                robot.on_cmd(msg)
+    def take(self, waiter: FleetWaiter, ready: list[int], lockstep: bool) -> None:
+        """The waiting commands of the robots ``ready`` to their plants; in lockstep those after
+        the command of this step are stale (dropped and counted)."""
+        for i in ready:
+            robot = self.robots[i]
+            while (msg := waiter.take(i)) is not None:
+                if lockstep and robot.cmd_ready:
+                    robot.counters["stale"] += 1
+                elif not robot.done:
+                    robot.on_cmd(msg)
 
-    def lockstep(self, waiter: TimerWaiter) -> None:
+    def lockstep(self, waiter: FleetWaiter) -> None:
         """Step every robot once each has the command of its step (or a miss)."""
         while self.context.ok():
             active = [r for r in self.robots if not r.done]
@@ -172,13 +173,12 @@ class FleetSimulatorNode(Node):
                 return
             deadline = time.monotonic() + max(r.lockstep_timeout for r in active)
             while True:
-                for robot in active:
-                    self.take(waiter, robot, True)
+                self.take(waiter, waiter.wait(0.0), True)
                 waiting = [r for r in active if not r.cmd_ready]
                 remaining = deadline - time.monotonic()
                 if not waiting or remaining <= 0.0:
                     break
-                waiter.wait(min(remaining, 0.01))
+                self.take(waiter, waiter.wait(min(remaining, 0.01)), True)
                 self.service()
             for robot in waiting:
                 robot.counters["misses"] += 1
@@ -186,11 +186,11 @@ class FleetSimulatorNode(Node):
                     f"lockstep: no command for step {robot.plant.k} in time; {robot.hold_policy}",
                     throttle_duration_sec=1.0,
                 )
+            self.take(waiter, waiter.wait(0.0), True)
             for robot in active:
-                self.take(waiter, robot, True)
                 robot.advance(robot.cmd_ready)
 
-    def realtime(self, waiter: TimerWaiter) -> None:
+    def realtime(self, waiter: FleetWaiter) -> None:
         """One wall-clock tick every dt for every robot; commands taken between ticks."""
         due = min(robot.start_ticks() for robot in self.robots) + self.dt
         linked = [r for r in self.robots if r.link_active]
@@ -202,13 +202,12 @@ class FleetSimulatorNode(Node):
             for robot in linked:
                 robot.release_link(now)
             if now < due:
-                waiter.wait(min(due - now, 0.001 if linked else 0.01))
-                for robot in active:
-                    self.take(waiter, robot, False)
+                wake = min(due - now, 0.001 if linked else 0.01)
+                self.take(waiter, waiter.wait(wake), False)
                 self.service()
                 continue
+            self.take(waiter, waiter.wait(0.0), False)  # what has arrived, before the tick
             for robot in active:
-                self.take(waiter, robot, False)
                 robot.realtime_tick(now - due)
             due += self.dt
             if now - due > 1.0:
