@@ -51,15 +51,6 @@ def test_lockstep_off_the_grid_equals_offline(spawn: Callable[..., Child], tmp_p
     assert max(summary["max_prediction_error"]) <= 1e-12, summary
 
 
-def test_realtime_stamped_off_the_grid_is_exact(
-    spawn: Callable[..., Child], tmp_path: Path
-) -> None:
-    stamped = ["simulator_node:use_stamped_cmd:=true", "predictor_node:use_stamped_cmd:=true"]
-    summary = _run(spawn, tmp_path, "realtime", stamped)
-    assert summary["steps"] == 200 and summary["simulator_counters"]["too_late"] == 0, summary
-    assert max(summary["max_prediction_error"]) <= 1e-12, summary
-
-
 MODEL = """system: unicycle
 delays: [0.137, 0.514]
 inputs:

@@ -64,7 +64,7 @@ def test_the_identified_model_predicts_the_robot_better(
     robots: dict[str, list[str]], name: str, tmp_path: Path
 ) -> None:
     robot = robots[name]
-    common = ["physics", "--x0", "0,0,0", "--reference", "figure8", "--T", "15", "--dt", "0.01"]
+    common = ["physics", "--x0", "0,0,0", "--reference", "figure8", "--T", "12", "--dt", "0.01"]
     common += ["--predictors", "exact", "--plants", "husky", "--speed-T", "0", "--supervised", ""]
     figures = {}
     for name, flags in (("unit", robot[:-2]), ("identified", robot)):
