@@ -97,17 +97,27 @@ class FleetWaiter:
         self._gc.destroy()
 
 
+#: timers of longer periods (diagnostics) are slow: run in the robot's own service slot
+FAST_TIMER_S = 0.1
+#: service passes over which the robots' slow timers are spread (one slot a pass)
+SLOTS = 20
+
+
 class SideEntities:
     """A node's timers and its subscriptions other than ``hot``, served without an executor:
-    ``serve`` runs the due timers and hands the waiting messages to their callbacks."""
+    ``serve`` runs the due timers and hands the waiting messages to their callbacks. Timers
+    slower than FAST_TIMER_S (diagnostics, summary files) run only when ``slow`` is given, so
+    that a fleet spreads them over its passes instead of running every robot's at once."""
 
     def __init__(self, node: Node, hot: Subscription | None) -> None:
-        self.timers = list(node.timers)
+        timers = list(node.timers)
+        self.fast = [t for t in timers if t.timer_period_ns <= FAST_TIMER_S * 1e9]
+        self.slow = [t for t in timers if t.timer_period_ns > FAST_TIMER_S * 1e9]
         self.subs = [sub for sub in node.subscriptions if sub is not hot]
 
-    def serve(self) -> None:
-        """What an executor would do for them now."""
-        for timer in self.timers:
+    def serve(self, slow: bool = True) -> None:
+        """What an executor would do for them now (the slow timers only if ``slow``)."""
+        for timer in self.fast + self.slow if slow else self.fast:
             left = timer.time_until_next_call()
             if left is not None and left <= 0 and not timer.is_canceled():
                 timer.reset()
@@ -115,3 +125,11 @@ class SideEntities:
         for sub in self.subs:
             while (info := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                 sub.callback(info[0])
+
+
+def serve_sides(sides: list[SideEntities], passes: int) -> None:
+    """One service pass over a fleet's robots: every robot's fast timers and subscriptions,
+    the slow timers of the robots in this pass's slot (robot i in slot i mod SLOTS)."""
+    slot = passes % SLOTS
+    for i, side in enumerate(sides):
+        side.serve(i % SLOTS == slot)

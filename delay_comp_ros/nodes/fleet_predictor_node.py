@@ -26,7 +26,13 @@ from rclpy.node import Node
 from delay_comp_ros.core.fleet import FleetBatch, FleetMember, batchable
 from delay_comp_ros.core.predictors import ExactPredictor
 from delay_comp_ros.core.types import step_of_ns
-from delay_comp_ros.nodes.fleet import FleetWaiter, InNamespace, SideEntities, robot_namespaces
+from delay_comp_ros.nodes.fleet import (
+    FleetWaiter,
+    InNamespace,
+    SideEntities,
+    robot_namespaces,
+    serve_sides,
+)
 from delay_comp_ros.nodes.odom_gate import odom_of
 from delay_comp_ros.nodes.params import (
     DIAGNOSTICS_PERIOD_PARAM,
@@ -75,6 +81,7 @@ class FleetPredictorNode(Node):
         for name in names:
             self.robots.append(RobotPredictor(name))
         self.sides = [SideEntities(r, r.odom_sub) for r in self.robots]
+        self.passes = 0
         self.batch = FleetBatch()
         self.ticks = self.batched = 0
         write_summary(self.summary_file, self.figures("ready"))
@@ -143,8 +150,8 @@ class FleetPredictorNode(Node):
                 now = time.monotonic()
                 if now >= next_service:
                     next_service = now + SERVICE_PERIOD_S
-                    for side in self.sides:
-                        side.serve()
+                    serve_sides(self.sides, self.passes)
+                    self.passes += 1
                     executor.spin_once(timeout_sec=0.0)
         finally:
             waiter.destroy()

@@ -10,7 +10,8 @@ first robot publishes ``/clock``. Every robot runs in the same mode at the same 
   k (or the longest ``lockstep_timeout`` passed: a miss for those without, their hold policy),
   then steps them all. A silent robot slows the fleet's wall clock, never another's commands.
 * ``realtime``: one wall-clock tick every dt steps every robot, each with its latest command
-  (or its stamp queue); late and missed ticks are counted per robot.
+  (or its stamp queue), each tick starting one robot further down the list (no robot's
+  odometry always goes out last); late and missed ticks are counted per robot.
 
 The fleet exits with code 0 once every robot has reached its T. Reference: docs/nodes.md,
 section Fleet.
@@ -23,7 +24,13 @@ from typing import Any
 
 from rclpy.node import Node
 
-from delay_comp_ros.nodes.fleet import FleetWaiter, InNamespace, SideEntities, robot_namespaces
+from delay_comp_ros.nodes.fleet import (
+    FleetWaiter,
+    InNamespace,
+    SideEntities,
+    robot_namespaces,
+    serve_sides,
+)
 from delay_comp_ros.nodes.params import (
     STARTUP_TIMEOUT_PARAM,
     SUMMARY_FILE_PARAM,
@@ -65,6 +72,7 @@ class FleetSimulatorNode(Node):
             )
         self.mode, self.dt = modes.pop(), steps.pop()
         self.sides = [SideEntities(r, r.cmd_sub) for r in self.robots]
+        self.passes = 0
         self._next_service = 0.0
         self.get_logger().info(
             f"fleet_simulator_node: {len(self.robots)} robots, {self.mode}, dt={self.dt:g} s"
@@ -128,8 +136,8 @@ class FleetSimulatorNode(Node):
         now = time.monotonic()
         if force or now >= self._next_service:
             self._next_service = now + SERVICE_PERIOD_S
-            for side in self.sides:
-                side.serve()
+            serve_sides(self.sides, self.passes)
+            self.passes += 1
             self.service_executor.spin_once(timeout_sec=0.0)
 
     def finish(self, wall: float) -> None:
@@ -194,6 +202,7 @@ class FleetSimulatorNode(Node):
         """One wall-clock tick every dt for every robot; commands taken between ticks."""
         due = min(robot.start_ticks() for robot in self.robots) + self.dt
         linked = [r for r in self.robots if r.link_active]
+        ticks = 0
         while self.context.ok():
             active = [r for r in self.robots if not r.done]
             if not active:
@@ -207,8 +216,10 @@ class FleetSimulatorNode(Node):
                 self.service()
                 continue
             self.take(waiter, waiter.wait(0.0), False)  # what has arrived, before the tick
-            for robot in active:
+            first = ticks % len(active)  # each tick starts one robot further: no robot last
+            for robot in active[first:] + active[:first]:
                 robot.realtime_tick(now - due)
+            ticks += 1
             due += self.dt
             if now - due > 1.0:
                 for robot in active:
