@@ -19,6 +19,7 @@ from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
 
 from delay_comp_ros.nodes.params import NodeConfigError, Param, declare_all
+from delay_comp_ros.nodes.timebase import TimerWaiter
 
 #: the fleet nodes' list of robots
 ROBOTS_PARAM = Param(
@@ -59,42 +60,24 @@ def robot_namespaces(node: Node) -> list[str]:
     return robots
 
 
-class FleetWaiter:
-    """One bare wait set over every robot's hot subscription: ``wait`` says which have messages,
-    so a wake takes only theirs (not a pass over all N robots per message)."""
+class FleetWaiter(TimerWaiter):
+    """One bare wait set over every robot's hot subscription: ``ready`` says which have
+    messages, so a wake takes only theirs (not a pass over all N robots per message)."""
 
     def __init__(self, node: Node, subs: list[Subscription]) -> None:
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        from rclpy.signals import SignalHandlerGuardCondition
-
-        self.subs = subs
+        super().__init__(node, subs)
         self._index = {sub.handle.pointer: i for i, sub in enumerate(subs)}
-        self._gc = SignalHandlerGuardCondition(context=node.context)
-        self._ws = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, node.context.handle)
 
-    def wait(self, timeout_s: float) -> list[int]:
+    def ready(self, timeout_s: float) -> list[int]:
         """Block until a message or a signal arrives, or timeout_s passes; the indexes of the
         subscriptions with messages, in order."""
-        ws = self._ws
-        ws.clear_entities()
-        for sub in self.subs:
-            ws.add_subscription(sub.handle)
-        ws.add_guard_condition(self._gc.handle)
-        ws.wait(max(int(timeout_s * 1e9), 0))
-        ready = ws.get_ready_entities("subscription")
-        return sorted(self._index[p] for p in ready if p in self._index)
+        self.wait(timeout_s)
+        found = self._ws.get_ready_entities("subscription")
+        return sorted(self._index[p] for p in found if p in self._index)
 
-    def take(self, i: int) -> Any | None:
+    def take_at(self, i: int) -> Any | None:
         """One message of subscription i if one is waiting."""
-        sub = self.subs[i]
-        info = sub.handle.take_message(sub.msg_type, sub.raw)
-        return None if info is None else info[0]
-
-    def destroy(self) -> None:
-        """Release the wait set and the guard condition (before the nodes and their context)."""
-        self._ws.clear_entities()
-        self._ws.destroy_when_not_in_use()
-        self._gc.destroy()
+        return self.take(self.subs[i])
 
 
 #: timers of longer periods (diagnostics) are slow: run in the robot's own service slot

@@ -118,12 +118,12 @@ class FleetPredictorNode(Node):
         due = []
         for i in ready:
             robot = self.robots[i]
-            msg = waiter.take(i)
+            msg = waiter.take_at(i)
             if msg is None:
                 continue
             if robot.odom_backlog == "latest":
                 skipped = 0
-                while (newer := waiter.take(i)) is not None:
+                while (newer := waiter.take_at(i)) is not None:
                     msg, skipped = newer, skipped + 1
                 robot.counters["odom_dropped"] += skipped
             self.offer(robot, msg)
@@ -143,10 +143,10 @@ class FleetPredictorNode(Node):
         next_service = 0.0
         try:
             while self.context.ok():
-                ready = waiter.wait(0.01)
+                ready = waiter.ready(0.01)
                 while ready:  # what arrived meanwhile: the next round (a robot's next step)
                     self.tick(waiter, ready)
-                    ready = waiter.wait(0.0)
+                    ready = waiter.ready(0.0)
                 now = time.monotonic()
                 if now >= next_service:
                     next_service = now + SERVICE_PERIOD_S

@@ -167,7 +167,7 @@ class FleetSimulatorNode(Node):
         the command of this step are stale (dropped and counted)."""
         for i in ready:
             robot = self.robots[i]
-            while (msg := waiter.take(i)) is not None:
+            while (msg := waiter.take_at(i)) is not None:
                 if lockstep and robot.cmd_ready:
                     robot.counters["stale"] += 1
                 elif not robot.done:
@@ -181,12 +181,12 @@ class FleetSimulatorNode(Node):
                 return
             deadline = time.monotonic() + max(r.lockstep_timeout for r in active)
             while True:
-                self.take(waiter, waiter.wait(0.0), True)
+                self.take(waiter, waiter.ready(0.0), True)
                 waiting = [r for r in active if not r.cmd_ready]
                 remaining = deadline - time.monotonic()
                 if not waiting or remaining <= 0.0:
                     break
-                self.take(waiter, waiter.wait(min(remaining, 0.01)), True)
+                self.take(waiter, waiter.ready(min(remaining, 0.01)), True)
                 self.service()
             for robot in waiting:
                 robot.counters["misses"] += 1
@@ -194,7 +194,7 @@ class FleetSimulatorNode(Node):
                     f"lockstep: no command for step {robot.plant.k} in time; {robot.hold_policy}",
                     throttle_duration_sec=1.0,
                 )
-            self.take(waiter, waiter.wait(0.0), True)
+            self.take(waiter, waiter.ready(0.0), True)
             for robot in active:
                 robot.advance(robot.cmd_ready)
 
@@ -212,10 +212,10 @@ class FleetSimulatorNode(Node):
                 robot.release_link(now)
             if now < due:
                 wake = min(due - now, 0.001 if linked else 0.01)
-                self.take(waiter, waiter.wait(wake), False)
+                self.take(waiter, waiter.ready(wake), False)
                 self.service()
                 continue
-            self.take(waiter, waiter.wait(0.0), False)  # what has arrived, before the tick
+            self.take(waiter, waiter.ready(0.0), False)  # what has arrived, before the tick
             first = ticks % len(active)  # each tick starts one robot further: no robot last
             for robot in active[first:] + active[:first]:
                 robot.realtime_tick(now - due)
