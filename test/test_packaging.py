@@ -12,7 +12,15 @@ from pathlib import Path
 import pytest
 from conftest import Child
 
-EXES = ("simulator_node", "predictor_node", "logger_node", "command_buffer_node")
+EXES = (
+    "simulator_node",
+    "predictor_node",
+    "logger_node",
+    "bag_player_node",
+    "command_buffer_node",
+    "fleet_predictor_node",
+    "fleet_simulator_node",
+)
 
 
 @pytest.fixture(scope="module")
