@@ -59,8 +59,24 @@ STATES = {
 }
 
 
+class PositiveSettings:
+    """A frozen dataclass of settings that must all be numbers > 0 (one-line ConfigError)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not ok or not math.isfinite(value) or value <= 0:
+                raise ConfigError(f"{WHERE}.{f.name}: {value!r} not accepted; give a number > 0")
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The settings' names."""
+        return tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
+
+
 @dataclass(frozen=True)
-class EstimatorConfig:
+class EstimatorConfig(PositiveSettings):
     """The estimator's settings (seconds unless stated)."""
 
     window: float = 0.5  # length of the sliding window
@@ -74,18 +90,6 @@ class EstimatorConfig:
     settle: float = 0.1  # a fit is taken once it has been good for this long ...
     stability: float = 0.002  # ... and has moved less than this meanwhile
     max_drift: float = 0.5  # s/s: the drift of a delay extrapolated over the window, at most
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or value <= 0:
-                raise ConfigError(f"{WHERE}.{f.name}: {value!r} not accepted; give a number > 0")
-
-    @classmethod
-    def names(cls) -> tuple[str, ...]:
-        """The settings' names."""
-        return tuple(f.name for f in fields(cls))
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> EstimatorConfig:

@@ -146,10 +146,10 @@ class PredictorFeedback:
         return resumed
 
     def _control(self, x: FloatArray, k: int, errors: FloatArray, resumed: bool) -> Step:
-        told = (self.predictor, self.limiter.limits)  # live changes of either reach it here
-        if self._told is None or any(a is not b for a, b in zip(told, self._told, strict=True)):
+        told = self._told  # live changes of the predictor or the limits reach it here
+        if told is None or told[0] is not self.predictor or told[1] is not self.limiter.limits:
             self.predictor.limit_commands(self.limiter.limits)
-            self._told = told
+            self._told = (self.predictor, self.limiter.limits)
         u, prediction = self.predictor.control(x, k, self.history)
         safe = self.limiter.apply(np.asarray(u, dtype=np.float64))
         self.history.record(k, safe.u)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -23,6 +23,7 @@ from delay_comp_ros.core.delay_estimator import (
     DelayEstimate,
     DelayEstimator,
     EstimatorConfig,
+    PositiveSettings,
     unicycle_inputs,
 )
 from delay_comp_ros.core.delays import CommandHistory, Delays
@@ -44,23 +45,11 @@ MEASURES: dict[str, Callable[[FloatArray, FloatArray, float], FloatArray]] = {
 
 
 @dataclass(frozen=True)
-class RetargetConfig:
+class RetargetConfig(PositiveSettings):
     """When the delays in use follow the estimate."""
 
     min_change: float = 0.001  # s: a smaller move of the estimate is not followed
     max_rate: float = 1.0  # s per s: how fast the delays in use may move
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or value <= 0:
-                raise ConfigError(f"{WHERE}.{f.name}: {value!r} not accepted; give a number > 0")
-
-    @classmethod
-    def names(cls) -> tuple[str, ...]:
-        """The settings' names."""
-        return tuple(f.name for f in fields(cls))
 
 
 def parse_options(options: Any) -> tuple[EstimatorConfig, RetargetConfig]:
