@@ -231,11 +231,35 @@ def test_timer_trigger_bad_timing_is_counted_and_recovered(
 def test_odom_trigger_clock_back_restarts_the_history(
     spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], ros_probe: RosProbe
 ) -> None:
-    settings = {"use_sim_time": "true", "dt": "0.01", "odom_timeout": "30.0"}
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    settings = {
+        "use_sim_time": "true",
+        "dt": "0.01",
+        "odom_timeout": "30.0",
+        "diagnostics_period": "0.05",  # stamped with the node's clock: when it has seen /clock
+    }
     args = [a for key, value in settings.items() for a in ("-p", f"{key}:={value}")]
     child = spawn(node_cmd("predictor_node", "--ros-args", *args), name="predictor")
     child.wait_for(r"predictor_node ready", timeout=60)
     robot = ClockAndOdometry(ros_probe)
+    diagnostics = ros_probe.collect(DiagnosticArray, "/diagnostics")
+
+    def node_clock_is(k: int) -> bool:
+        """/clock t_k once more (best effort, depth 1: one may be lost or overwritten), then
+        whether the node's latest diagnostics carry t_k."""
+        robot.publish_clock(k)
+        ros_probe.spin(0.02)
+        if not diagnostics:
+            return False
+        stamp = diagnostics[-1].header.stamp
+        return bool(stamp.sec * 10**9 + stamp.nanosec == k * DT_NS)
+
+    def restarted() -> bool:
+        robot.publish_clock(0)  # a simulation reset: the same odometry stamps again
+        ros_probe.spin(0.05)
+        return "command history restarted" in child.output()
+
     assert ros_probe.spin_until(lambda: robot.clock_pub.get_subscription_count() > 0, 30)
     ros_probe.spin(0.3)
     x = np.array([1.0, 1.0, 1.0])
@@ -249,9 +273,11 @@ def test_odom_trigger_clock_back_restarts_the_history(
         return [(c.angular.z, c.linear.x) for c in robot.cmds[start:]]
 
     first = episode(8)
-    robot.publish_clock(0)  # a simulation reset: the same odometry stamps again
-    # the node has seen the clock go back (however long that takes beside load)
-    child.wait_for(r"clock jumped back to 0\.000000 s: command history restarted", 30)
+    # the node's clock has reached the episode's end before the reset (it serves /clock beside
+    # its odometry loop, so the last /clock may still wait in its queue of one)
+    assert ros_probe.spin_until(lambda: node_clock_is(7), 30), diagnostics[-1:]
+    # the node sees the clock go back (however long that takes beside load)
+    assert ros_probe.spin_until(restarted, 30), child.tail()
     assert episode(8) == first  # from a new history: the very same commands
     assert child.stop(10) == 0, child.tail()
     output = child.output()
