@@ -41,7 +41,7 @@ from delay_comp_ros.nodes.params import (
     declare_all,
 )
 from delay_comp_ros.nodes.predictor_node import PredictorNode
-from delay_comp_ros.nodes.spin import SERVICE_PERIOD_S, node_executor, run_node
+from delay_comp_ros.nodes.spin import DRAIN_S, SERVICE_PERIOD_S, node_executor, run_node
 from delay_comp_ros.nodes.summary import write_summary
 
 
@@ -185,7 +185,7 @@ def spin(node: Node) -> None:
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(FleetPredictorNode, args, spin)
+    return run_node(FleetPredictorNode, args, spin, drain_s=DRAIN_S)
 
 
 if __name__ == "__main__":

@@ -65,7 +65,7 @@ from delay_comp_ros.nodes.predictor_status import StatusRows, report_stop
 from delay_comp_ros.nodes.predictor_step import StepTail
 from delay_comp_ros.nodes.references import NodeReferences
 from delay_comp_ros.nodes.robot_model_param import node_robot_model
-from delay_comp_ros.nodes.spin import run_node, spin_waiting
+from delay_comp_ros.nodes.spin import DRAIN_S, run_node, spin_waiting
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.supervision import Supervision
 from delay_comp_ros.nodes.timebase import spin_timer
@@ -390,7 +390,7 @@ def spin(node: Node) -> None:
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(PredictorNode, args, spin)
+    return run_node(PredictorNode, args, spin, drain_s=DRAIN_S)
 
 
 if __name__ == "__main__":

@@ -6,9 +6,8 @@ import time
 from typing import TYPE_CHECKING
 
 import numpy as np
-from rclpy.duration import Duration
 
-from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SubscriptionWaiter, node_executor
+from delay_comp_ros.nodes.spin import EXIT_RUNTIME, SubscriptionWaiter, node_executor, wait_acked
 
 if TYPE_CHECKING:
     from delay_comp_ros.nodes.simulator_node import SimulatorNode
@@ -103,20 +102,10 @@ class Episode:
             self.executor.spin_once(timeout_sec=0.02)
 
     def wait_acked(self, seconds: float) -> None:
-        """Wait, at most ``seconds`` in all, until every reliable reader (a lagging logger too)
-        has acknowledged every odometry, applied-command and /clock sample: exiting earlier
-        loses them. A reader that died without leaving (SIGKILL) never answers: hence the
-        bound."""
+        """Wait, at most ``seconds`` in all, until every reliable reader has acknowledged every
+        odometry, applied-command and /clock sample (``spin.wait_acked``)."""
         node = self.node
-        end = time.monotonic() + seconds
-        for pub in (node.odom_pub, node.applied_pub, node.clock_pub):
-            left = max(0.0, end - time.monotonic())
-            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-                node.get_logger().warning(
-                    f"{pub.topic_name}: not every sample acknowledged within {seconds:g} s at "
-                    "the end"
-                )
-                return
+        wait_acked(node, (node.odom_pub, node.applied_pub, node.clock_pub), seconds)
 
     # -- loops -------------------------------------------------------------------------------
     def realtime(self) -> None:

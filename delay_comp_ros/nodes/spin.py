@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from types import FrameType
 from typing import Any
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from delay_comp_ros.core.errors import ConfigError
@@ -31,6 +36,8 @@ SERVICE_PERIOD_S = 0.05
 #: subscriptions beside its hot loop (bench/executors.py; docs/benchmarks.md)
 EXECUTOR_PARAM = "executor"
 EXECUTORS = ("single", "events")
+#: s a predictor waits at exit for its readers to acknowledge what it published (run_node)
+DRAIN_S = 2.0
 
 
 def make_executor(name: str) -> Executor:
@@ -162,22 +169,52 @@ def spin_waiting(
         executor.shutdown()
 
 
+def wait_acked(node: Node, publishers: Iterable[Publisher], seconds: float) -> bool:
+    """Wait, at most ``seconds`` in all, until every reliable reader (a lagging logger too) has
+    acknowledged every sample of these publishers: a node that exits earlier loses them. A
+    reader that died without leaving (SIGKILL) never answers: hence the bound (warned)."""
+    end = time.monotonic() + seconds
+    for pub in publishers:
+        left = max(0.0, end - time.monotonic())
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            node.get_logger().warning(
+                f"{pub.topic_name}: not every sample acknowledged within {seconds:g} s at the end"
+            )
+            return False
+    return True
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    """SIGTERM as Ctrl-C: the spin loop ends with KeyboardInterrupt, the context still up."""
+    del signum, frame
+    raise KeyboardInterrupt
+
+
 def run_node(
     make: Callable[[], Node],
     args: list[str] | None = None,
     spin: Callable[[Node], None] | None = None,
+    drain_s: float = 0.0,
 ) -> int:
     """The Jazzy main() pattern: init, build, spin, clean shutdown on Ctrl-C / SIGTERM.
 
     ``spin`` defaults to rclpy.spin (a SingleThreadedExecutor). A
     NodeConfigError (or a core ConfigError) prints one line and returns exit code 2. The node's
-    ``exit_code`` attribute, if any, is returned otherwise.
+    ``exit_code`` attribute, if any, is returned otherwise. ``drain_s`` > 0 (a spin that wakes
+    at least every few ms): SIGINT / SIGTERM end the spin with the context still up, and the
+    node waits up to ``drain_s`` for its readers to acknowledge what it published
+    (``wait_acked``) before it is destroyed, so that a lagging logger loses nothing.
     """
     args = sys.argv if args is None else args
     if reason := check_ros_args(args):
         print(f"error: {reason}", file=sys.stderr, flush=True)
         return EXIT_CONFIG
-    rclpy.init(args=args)
+    if drain_s > 0.0:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, _interrupt)
+    else:
+        rclpy.init(args=args)
     node: Node | None = None
     code = EXIT_OK
     try:
@@ -194,6 +231,8 @@ def run_node(
     finally:
         if node is not None:
             code = code or int(getattr(node, "exit_code", EXIT_OK))
+            if drain_s > 0.0 and node.context.ok():
+                wait_acked(node, list(node.publishers), drain_s)
             node.destroy_node()
         rclpy.try_shutdown()
     return code
