@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from delay_comp_ros.cli import main
-from delay_comp_ros.core.actuators import Actuator, ActuatorModel, ActuatorTrack
+from delay_comp_ros.core.actuator_track import ActuatorTrack
+from delay_comp_ros.core.actuators import Actuator, ActuatorModel
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.limiter import DriveLimits, SpeedLimiter

@@ -4,13 +4,13 @@ Not imported as such: ``kernels.instantiate`` runs this text once per pair, as a
 own, and the pair is what ``kernels.pair_of`` gives for that module's name (see kernels.py).
 """
 
-import math
 from typing import Any
 
 import numba
 import numpy as np
 from numba import prange
 
+from delay_comp_ros.core.actuator_params import actuate
 from delay_comp_ros.core.kernels import FUTURE_KAPPA, pair_of
 
 #: this instance's system one-step map, controller kappa, whether numba caches on disk, and
@@ -64,27 +64,6 @@ def cascade(
                 traj[j + 1] = x
         p_out[i] = x
         start = steps[i]
-
-
-@numba.njit(cache=CACHE)
-def actuate(w: Any, state: Any, prm: Any, h: float, on_dt: bool, out: Any) -> None:
-    """The actuator model of core/actuators.py over a step or piece of length h (its arithmetic,
-    in its order): rate limit, saturation, lag, gain; state (2, m) advanced in place; prm:
-    actuator_params (the lag's pole over dt when ``on_dt``, else exp(-h / tau))."""
-    for i in range(w.size):
-        v = w[i]
-        if prm[i, 3] > 0.0:
-            v0 = state[0, i]
-            v = v0 + min(max(v - v0, prm[i, 4] * h), prm[i, 5] * h)
-        if prm[i, 6] > 0.0:
-            v = min(max(v, prm[i, 7]), prm[i, 8])
-        y = v
-        if prm[i, 1] > 0.0:
-            a = prm[i, 2] if on_dt else math.exp(-h / prm[i, 9])
-            y = a * state[1, i] + (1.0 - a) * v
-        state[0, i] = v
-        state[1, i] = y
-        out[i] = y if prm[i, 0] == 1.0 else prm[i, 0] * y
 
 
 @numba.njit(cache=CACHE)
@@ -142,6 +121,17 @@ def cascade_actuated(
                 step_fn(x, u, dt, x)
         p_out[i] = x
         start = steps[i]
+
+
+@numba.njit(cache=CACHE)
+def control_step_actuated(
+    x0: Any, t0: float, hist: Any, steps: Any, delays_s: Any, dt: float, mode: int, p_out: Any,
+    u_out: Any, params: Any, state0: Any, prm: Any, lim: Any,
+) -> None:  # fmt: skip
+    """One whole control step through the actuator model and the limiter: the cascade, then
+    the commands."""
+    cascade_actuated(x0, t0, hist, steps, dt, mode, p_out, params, state0, prm, lim)
+    commands(p_out, t0, delays_s, u_out, params)
 
 
 @numba.njit(cache=CACHE)

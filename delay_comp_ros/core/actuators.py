@@ -24,12 +24,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.limiter import SpeedLimiter
 from delay_comp_ros.core.types import FloatArray
 
-__all__ = ["Actuator", "ActuatorModel", "ActuatorTrack", "INPUT_KEYS"]
+__all__ = ["Actuator", "ActuatorModel", "INPUT_KEYS"]
 
 #: the keys of one input's entry in ``ActuatorModel.from_dict``
 INPUT_KEYS = ("name", "gain", "tau", "max_rate", "max_value", "min_rate", "min_value")
@@ -262,51 +261,3 @@ class ActuatorModel:
                 rows[:, i], float(state[0, i]), float(state[1, i]), dt
             )
         return out
-
-
-class ActuatorTrack:
-    """The actuator state at plant step k, kept in step with the command history it is shown.
-
-    Input i's state at step k is the filter over the commands of steps -d_i .. k-1-d_i from
-    rest (those that left its queue before step k; off the dt grid, piece by piece). Each call
-    filters the commands that left since the last call. Commands before the history's window
-    that were never seen are taken as held (the window's first row). A call for an earlier
-    step than the last starts over from rest (a new episode).
-    """
-
-    def __init__(self, model: ActuatorModel, delays: Delays) -> None:
-        model.check_inputs(delays.m, "delays")
-        self.model, self.delays = model, delays
-        self._pieces = [(p.h, p.lags) for p in delays.pieces()]  # one (dt, d) on the grid
-        self.reset()
-
-    def reset(self) -> None:
-        """At rest before step 0, no command seen."""
-        self._next = 0  # the next plant step whose commands are to be filtered
-        self._state = self.model.rest()
-
-    def _command(self, history: CommandHistory, window: FloatArray, c: int, i: int) -> float:
-        """Input i's command of step c."""
-        first = history.next_step - self.delays.max_steps
-        if c >= first:
-            return float(window[c - first, i])
-        try:
-            return float(history.span(c, c + 1)[0, i])
-        except ValueError:
-            return float(window[0, i])
-
-    def at(self, k: int, history: CommandHistory) -> FloatArray:
-        """The (2, m) state at plant step k (a new array)."""
-        if k < self._next:
-            self.reset()
-        window = history.window(max(k, history.next_step))
-        state = self._state
-        for i, actuator in enumerate(self.model.inputs):
-            limited, lag = float(state[0, i]), float(state[1, i])
-            for s in range(self._next, k):
-                for h, lags in self._pieces:
-                    command = self._command(history, window, s - lags[i], i)
-                    _, limited, lag = actuator.step(command, limited, lag, h)
-            state[0, i], state[1, i] = limited, lag
-        self._next = max(self._next, k)
-        return state.copy()

@@ -6,7 +6,8 @@ import numpy as np
 
 from delay_comp_ros.core import kernels
 from delay_comp_ros.core.actuator_params import actuator_params
-from delay_comp_ros.core.actuators import ActuatorModel, ActuatorTrack
+from delay_comp_ros.core.actuator_track import ActuatorTrack
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.off_grid import cascade_off_grid, limit_command, split_samples
@@ -183,9 +184,13 @@ class ExactPredictor(Predictor):
         if self._general and self.delays.on_grid:
             hist = history.window(k)
             p = np.empty((self.system.m, self.system.n))
-            self._cascade_actuated(x, k, history, hist, p)
             u = np.empty(self.system.m)
-            self._k.commands(p, k * self.delays.dt, self._delays_s, u, self._params)
+            state, prm = self._acting(k, history)
+            x = np.ascontiguousarray(x, dtype=np.float64)
+            lim = _NO_LIMITS if self._lim is None else self._lim
+            dt = self.delays.dt
+            args = (self._delays_s, dt, self.mode, p, u, self._params, state, prm, lim)
+            self._k.control_step_actuated(x, k * dt, hist, self._steps, *args)
             return u, Prediction(p)
         if not self.delays.on_grid:
             prediction = self._predict_off_grid(x, k, history, False)

@@ -39,6 +39,7 @@ FUTURE_ZERO = 1
 SOURCE = Path(__file__).with_name("_cascade_kernels.py")
 #: the files a reference-reading kappa kernel calls into (part of the cache digest)
 REFERENCES = Path(__file__).with_name("references.py")
+ACTUATE = Path(__file__).with_name("actuator_params.py")
 #: module name -> (step kernel, kappa kernel, whether numba caches it, whether kappa takes a
 #: parameter array): see pair_of
 _PAIRS: dict[str, tuple[Any, Any, bool, bool]] = {}
@@ -141,6 +142,7 @@ def instantiate(step_fn: Any, kappa_fn: Any) -> ModuleType:
     cached = refs[0] is not None and refs[1] is not None
     if cached:
         deps = _defining_text(step_fn) + _defining_text(kappa_fn) + REFERENCES.read_text()
+        deps += ACTUATE.read_text()
         digest = hashlib.sha1((repr(refs) + source + deps).encode()).hexdigest()[:16]
         name = f"delay_comp_cascade_{digest}"
     else:
@@ -163,6 +165,7 @@ class Kernels:
         self.control_step: Callable[..., None] = module.control_step
         self.cascade_pieces: Callable[..., None] = module.cascade_pieces
         self.cascade_actuated: Callable[..., None] = module.cascade_actuated
+        self.control_step_actuated: Callable[..., None] = module.control_step_actuated
         self.closed_loop: Callable[..., None] = module.closed_loop
         self.pairs: Callable[..., None] = module.pairs
         self.control_batch: Callable[..., None] = module.control_batch
