@@ -85,7 +85,9 @@ def run_varying(args: argparse.Namespace) -> int:
             reason = f"give a run past the change at {new} s"
             raise ConfigError(f"T: {args.T!r} s not accepted; {reason}")
     start = time.perf_counter()
-    total = 3 * len(names) + (0 if args.no_paper else 1) + (0 if args.no_goal else 1)
+    total = (
+        len(varying.METHODS) * len(names) + (0 if args.no_paper else 1) + (0 if args.no_goal else 1)
+    )
     with tqdm(total=total, desc="varying", unit="run") as bar:
 
         def progress(label: str) -> None:

@@ -45,8 +45,8 @@ Z2 = 3.84
 REFRESH_WINDOWS = 8
 #: the fit runs at most this often (s): every step at dt >= 10 ms
 FIT_PERIOD = 0.01
-#: the drift of a delay is fitted over this many windows of good fits (one at least)
-TREND_WINDOWS = 2
+#: the drift of a delay is fitted over the good fits of this span (s), once it holds half of it
+TREND_SPAN = 0.3
 #: the fit's states per input, in order of precedence
 OK, WARMING, STANDING, POOR_FIT, AMBIGUOUS, SETTLING = 0, 1, 2, 3, 4, 5
 STATES = {
@@ -79,7 +79,7 @@ class PositiveSettings:
 class EstimatorConfig(PositiveSettings):
     """The estimator's settings (seconds unless stated)."""
 
-    window: float = 0.5  # length of the sliding window
+    window: float = 0.1  # length of the sliding window
     max_delay: float = 1.0  # the longest dead time considered
     resolution: float = 1e-3  # noise of the measured inputs (their units): the residual floor
     excitation: float = 2e-4  # rms command change per step an input needs (its units)
@@ -87,8 +87,8 @@ class EstimatorConfig(PositiveSettings):
     max_residual: float = 3.0  # a residual rms above this many resolutions is a poor fit
     change_threshold: float = 0.005  # a change of the good estimate flagged beyond this ...
     change_hold: float = 0.2  # ... when it lasts this long
-    settle: float = 0.1  # a fit is taken once it has been good for this long ...
-    stability: float = 0.002  # ... and has moved less than this meanwhile
+    settle: float = 0.05  # a fit is taken once it has been good for this long ...
+    stability: float = 0.001  # ... and has moved less than this meanwhile
     max_drift: float = 0.5  # s/s: the drift of a delay extrapolated over the window, at most
 
     @classmethod
@@ -161,7 +161,7 @@ class DelayEstimator:
         fit_dt = self.every * self.dt
         self.hold = max(round(cfg.change_hold / fit_dt), 1)  # in fits, as the two below
         self.settle = max(round(cfg.settle / fit_dt), 1)
-        self.trend = max(round(cfg.window / fit_dt), 2)
+        self.trend = max(round(TREND_SPAN / fit_dt), 4)
         self._ring = self.rows + self.lags + 4
         self._initial = (
             np.zeros(self.m) if initial_command is None else np.array(initial_command, dtype=float)
@@ -188,7 +188,7 @@ class DelayEstimator:
         self._fine = np.zeros(self.m, dtype=np.int64)  # updates in a row with a good fit
         self._recent: deque[FloatArray] = deque(maxlen=self.settle)  # their raw estimates
         self._trend: list[deque[tuple[float, float]]] = [
-            deque(maxlen=TREND_WINDOWS * self.trend) for _ in range(self.m)
+            deque(maxlen=self.trend) for _ in range(self.m)
         ]  # (t_k, raw) per input over its run of good fits
         self._slope = np.zeros(self.m)
         if keep_estimate and hasattr(self, "estimate"):
@@ -333,13 +333,14 @@ class DelayEstimator:
         ``settle`` updates): the fit weighs the commands that arrived over the window, stamped
         about rows / 2 + D earlier."""
         for i, trend in enumerate(self._trend):
-            if state[i] in (POOR_FIT, WARMING):  # the delay changed inside the window
+            jump = state[i] == OK and trend and abs(raw[i] - trend[-1][1]) > self.config.max_width
+            if state[i] in (POOR_FIT, WARMING) or jump:  # the delay changed: a new run
                 trend.clear()
                 self._slope[i] = 0.0
             if state[i] != OK:
                 continue
             trend.append((k * self.dt, float(raw[i])))
-            if len(trend) >= self.trend and (k // self.every) % self.settle == 0:
+            if 2 * len(trend) >= self.trend and (k // self.every) % self.settle == 0:
                 t, d = np.array(trend).T
                 t = t - t.mean()
                 slope = float(t.dot(d - d.mean()) / t.dot(t))

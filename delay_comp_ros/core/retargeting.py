@@ -49,7 +49,7 @@ class RetargetConfig(PositiveSettings):
     """When the delays in use follow the estimate."""
 
     min_change: float = 0.001  # s: a smaller move of the estimate is not followed
-    max_rate: float = 1.0  # s per s: how fast the delays in use may move
+    max_rate: float = 10.0  # s per s: how fast the delays in use may move
 
 
 def parse_options(options: Any) -> tuple[EstimatorConfig, RetargetConfig]:

@@ -1,12 +1,15 @@
-"""Delays that change while the robot drives: the oracle, the estimated delays, the fixed ones.
+"""Delays that change while the robot drives: the oracle, its causal bound, the estimated delays,
+the fixed ones.
 
-Three methods on the kinematic plant behind a delay schedule (core/delay_schedule.py): the
-oracle ``varying_exact`` (it knows the schedule), ``estimated`` (the exact predictor following
-the online estimate, core/retargeting.py) and ``fixed`` (the exact predictor at the nominal
-delays). Per schedule and method: when the estimate comes within ``EST_TOL`` of the truth to
+Four methods on the kinematic plant behind a delay schedule (core/delay_schedule.py): the
+oracle ``varying_exact`` (it knows the schedule), ``first_effect`` (the oracle told each change
+only from the first sample after it first acts on the plant, core/varying_first_effect.py: the
+best any causal estimator could do), ``estimated`` (the exact predictor following the online
+estimate, core/retargeting.py) and ``fixed`` (the exact predictor at the nominal delays). Per
+schedule and method: when the estimate comes within ``EST_TOL`` of the truth to
 stay, when the realised e_2 = |P_2,k - X(t_k + D_2(t_k))| comes back below ``ERR_TOL`` to stay
 (seconds after the new delays hold: the step, the ramp's end, the walk's start), the RMS
-position error after the first lap and its ratio to the oracle's.
+position error after the first lap and its ratios to the oracle's and the bound's.
 """
 
 from __future__ import annotations
@@ -28,8 +31,12 @@ from delay_comp_ros.core.retargeting import EstimatingPredictor, parse_options
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, build, simulate
 from delay_comp_ros.core.types import FloatArray
+from delay_comp_ros.core.varying_exact import VaryingExactPredictor
+from delay_comp_ros.core.varying_first_effect import FirstEffectPredictor
 
-METHODS = ("oracle", "estimated", "fixed")
+METHODS = ("oracle", "first_effect", "estimated", "fixed")
+#: the methods that run the oracle's predictor (with the whole schedule or its known part)
+SCHEDULED = ("oracle", "first_effect")
 #: the estimate is "in" within this of the truth (s); the realised e_2 "back" below this
 EST_TOL, ERR_TOL = 0.005, 1e-3
 PAPER_L2 = 2.046503
@@ -124,7 +131,7 @@ def settle_time(t: FloatArray, ok: NDArray[np.bool_], since: float) -> float | N
 def scenario(name: str, method: str, dt: float, duration: float) -> Scenario:
     """The figure-eight behind schedule ``name`` for ``method``."""
     mapping = SCHEDULES[name][0]
-    predictor = "varying_exact" if method == "oracle" else "exact"
+    predictor = "varying_exact" if method in SCHEDULED else "exact"
     return Scenario(
         reference="figure8", dt=dt, T=duration, delay_schedule=mapping, predictor=predictor
     )
@@ -132,7 +139,7 @@ def scenario(name: str, method: str, dt: float, duration: float) -> Scenario:
 
 def run_method(
     name: str, method: str, dt: float, duration: float, options: Any, goal: bool = False
-) -> tuple[SimResult, RecordingEstimator | None, Scenario]:
+) -> tuple[SimResult, RecordingEstimator | FirstEffectPredictor | None, Scenario]:
     """One closed loop (``goal``: to GOAL in place of the figure-eight)."""
     scen = scenario(name, method, dt, duration)
     if goal:
@@ -144,16 +151,24 @@ def run_method(
             predictor=scen.predictor,
         )
     _, _, _, predictor = build(scen)
-    recorder = None
+    recorder: RecordingEstimator | FirstEffectPredictor | None = None
+    estimator, policy = parse_options(options)
     if method == "estimated":
-        estimator, policy = parse_options(options)
         recorder = RecordingEstimator(predictor, estimator, policy)
         predictor = recorder
+    elif method == "first_effect":  # the delays the estimator considers, over the whole run
+        assert isinstance(predictor, VaryingExactPredictor)
+        steps = round(duration / dt) + predictor.length + 1
+        recorder = predictor = FirstEffectPredictor(predictor, steps, estimator.max_delay)
     return simulate(scen, predictor=predictor), recorder, scen
 
 
 def analyse(
-    name: str, method: str, result: SimResult, recorder: RecordingEstimator | None, scen: Scenario
+    name: str,
+    method: str,
+    result: SimResult,
+    recorder: RecordingEstimator | FirstEffectPredictor | None,
+    scen: Scenario,
 ) -> Run:
     """The figures of one run."""
     schedule = scen.make_schedule()
@@ -167,6 +182,8 @@ def analyse(
         assumed = truth.copy()
     elif recorder is None:
         assumed = np.tile(schedule.nominal, (n, 1))
+    elif isinstance(recorder, FirstEffectPredictor):
+        assumed = np.array([recorder.known(k).delays_at(k) for k in range(n)])
     else:
         assumed = np.array([e.delay for _, e, _ in recorder.trace])
         interval = np.stack(
@@ -192,9 +209,11 @@ def analyse(
         "dropped_commands": int(result.extra.get("dropped", 0)),
         "wall_s": result.wall_time,
     }
-    if recorder is not None:
+    if isinstance(recorder, RecordingEstimator):
         figures["retargets"] = recorder.policy.retargets
         figures["changes_flagged"] = recorder.estimate.changes.tolist()
+    elif isinstance(recorder, FirstEffectPredictor):
+        figures["known_from_s"] = [[r * scen.dt for r in steps] for steps in recorder.reveal]
     return Run(name, method, figures, t, truth, assumed, interval, errors)
 
 
@@ -205,7 +224,7 @@ def compare(
     options: Any,
     progress: Callable[[str], None] | None = None,
 ) -> list[Run]:
-    """Every method on every schedule; ``rms_ratio_to_oracle`` added."""
+    """Every method on every schedule; ``rms_ratio_to_oracle`` and ``_first_effect`` added."""
     runs = []
     for name in names:
         for method in METHODS:
@@ -213,12 +232,12 @@ def compare(
             runs.append(analyse(name, method, result, recorder, scen))
             if progress is not None:
                 progress(f"{name} {method}")
-        oracle = next(r for r in runs if r.schedule == name and r.method == "oracle")
-        base = oracle.figures["rms_position_error_after_first_lap"]
-        for r in runs:
-            if r.schedule == name:
+        mine = {r.method: r for r in runs if r.schedule == name}
+        for base_method in SCHEDULED:
+            base = mine[base_method].figures["rms_position_error_after_first_lap"]
+            for r in mine.values():
                 rms = r.figures["rms_position_error_after_first_lap"]
-                r.figures["rms_ratio_to_oracle"] = rms / base if base else None
+                r.figures[f"rms_ratio_to_{base_method}"] = rms / base if base else None
     return runs
 
 
@@ -258,7 +277,7 @@ def goal_with_step(dt: float, duration: float, options: Any) -> dict[str, dict[s
             "final_heading_error_deg": track["final_heading_error_deg"],
             "settled_s": track["settled_s"],
         }
-        if recorder is not None:
+        if isinstance(recorder, RecordingEstimator):
             figures["retargets"] = recorder.policy.retargets
             figures["estimate"] = recorder.estimate.delay.tolist()
             figures["state"] = [recorder.estimate.reason(i) for i in range(2)]

@@ -14,7 +14,14 @@ from delay_comp_ros.studies.varying import ERR_TOL, EST_TOL, METHODS, SCHEDULES,
 
 #: a note on the run over ROS kept beside the study's files and appended to its README
 ROS_NOTE = "ros_realtime.md"
-COLORS = {"oracle": "tab:green", "estimated": "tab:blue", "fixed": "tab:red"}
+COLORS = {
+    "oracle": "tab:green",
+    "first_effect": "tab:orange",
+    "estimated": "tab:blue",
+    "fixed": "tab:red",
+}
+#: issue 24: RMS within this of the oracle's, and this many times better than fixed delays
+ORACLE_FACTOR, FIXED_FACTOR = 1.2, 3.0
 
 
 def _num(value: Any, digits: int = 3) -> str:
@@ -30,8 +37,9 @@ def table_markdown(runs: list[Run]) -> str:
     head = (
         "| schedule | method | estimate within 5 ms (s after) | max estimate "
         "error after the change (ms) | e_2 below 1e-3 (s after) | max e_2 after the change | "
-        "RMS position error after lap 1 (m) | ratio to oracle | retargets |\n"
-        "|---|---|---|---|---|---|---|---|---|"
+        "RMS position error after lap 1 (m) | ratio to oracle | ratio to first_effect | "
+        "retargets |\n"
+        "|---|---|---|---|---|---|---|---|---|---|"
     )
     rows = [head]
     for r in runs:
@@ -41,9 +49,48 @@ def table_markdown(runs: list[Run]) -> str:
             f"{_num(f['max_estimate_error_ms_after_change'])} | {_num(f['e2_below_1e-3_s'])} | "
             f"{_num(f['max_e2_after_change'])} | "
             f"{_num(f['rms_position_error_after_first_lap'])} | "
-            f"{_num(f['rms_ratio_to_oracle'])} | {f.get('retargets', '-')} |"
+            f"{_num(f['rms_ratio_to_oracle'])} | {_num(f['rms_ratio_to_first_effect'])} | "
+            f"{f.get('retargets', '-')} |"
         )
     return "\n".join(rows)
+
+
+def acceptance(runs: list[Run]) -> list[str]:
+    """Issue 24's two lines per schedule, and whether the causal bound can meet the first."""
+    lines = [
+        "## The acceptance lines",
+        "",
+        f"RMS position error after lap 1 within {ORACLE_FACTOR:g}x of the oracle's, and at "
+        f"least {FIXED_FACTOR:g}x better than the fixed-delay predictor's. `first_effect` is "
+        "the oracle told each piece of the schedule (a step; a ramp's start and its end; every "
+        "knot of the walk) only from the first sample after that piece first acts on the plant "
+        '(docs/timing.md, "The first effect of a change"): the best a causal estimator could '
+        "do.",
+        "",
+    ]
+    for name in dict.fromkeys(r.schedule for r in runs):
+        f = {r.method: r.figures for r in runs if r.schedule == name}
+        if not {"first_effect", "estimated", "fixed"} <= f.keys():
+            continue
+        rms = {m: v["rms_position_error_after_first_lap"] for m, v in f.items()}
+        bound, est = f["first_effect"]["rms_ratio_to_oracle"], f["estimated"]["rms_ratio_to_oracle"]
+        better = rms["fixed"] / rms["estimated"]
+        verdict = "met" if est <= ORACLE_FACTOR else "not met"
+        line = (
+            f"- {name}: `estimated` {est:.3g}x the oracle ({verdict}), {better:.3g}x better than "
+            f"`fixed` ({'met' if better >= FIXED_FACTOR else 'not met'}); the bound "
+            f"`first_effect` {bound:.3g}x the oracle"
+        )
+        if bound > ORACLE_FACTOR:
+            line += (
+                f": above {ORACLE_FACTOR:g}x, so no causal estimator can meet the first line "
+                f"here; `estimated` is {f['estimated']['rms_ratio_to_first_effect']:.3g}x the "
+                "bound."
+            )
+        else:
+            line += f"; `estimated` is {f['estimated']['rms_ratio_to_first_effect']:.3g}x it."
+        lines.append(line)
+    return [*lines, ""]
 
 
 def goal_markdown(goal: dict[str, dict[str, Any]]) -> str:
@@ -69,6 +116,10 @@ def plot_delays(runs: list[Run], path: Path) -> None:
             ax = axes[row][i]
             oracle = mine["oracle"]
             ax.plot(oracle.t, oracle.truth[:, i], color="k", lw=2.0, label="true D_i(t)")
+            bound = mine.get("first_effect")
+            if bound is not None:
+                ax.plot(bound.t, bound.estimate[:, i], ":", color=COLORS["first_effect"],
+                        lw=1.5, label="first_effect knows")  # fmt: skip
             est = mine.get("estimated")
             if est is not None:
                 ax.plot(est.t, est.estimate[:, i], color=COLORS["estimated"], label="estimate")
@@ -155,7 +206,9 @@ def readme(
         f"Figure-eight (size 1 m, 0.5 m/s), kinematic unicycle, dt = {meta['dt']:g} s, "
         f"T = {meta['T']:g} s, offline (`simulate`). Methods: "
         + ", ".join(f"`{m}`" for m in METHODS)
-        + " = the oracle `varying_exact` (knows the schedule), the exact predictor following "
+        + " = the oracle `varying_exact` (knows the schedule), the oracle told each piece of the "
+        "schedule from the first sample after it first acts (the causal bound), the exact "
+        "predictor following "
         "the online estimate (`Scenario.estimate_delays`, settings "
         f"`{json.dumps(meta['estimator'])}`), the exact predictor at the nominal delays "
         "(0.25, 0.6) s. Schedules (docs/timing.md): step at t = 15 s (D_1 0.25 -> 0.35, "
@@ -172,6 +225,7 @@ def readme(
         "",
         table_markdown(runs),
         "",
+        *acceptance(runs),
         "![true and estimated delays](delays.png)",
         "",
         "![realised errors](realised_errors.png)",
