@@ -18,7 +18,7 @@ from delay_comp_ros.recording.messages import read_bag_topics
 
 pytestmark = [pytest.mark.ros, pytest.mark.timing]
 DELAY_COMP = [sys.executable, "-m", "delay_comp_ros.cli"]
-#: both delays step at t = 1.5 s; the estimator (window 0.5 s) follows before t = 3.5 s
+#: both delays step at t = 1.5 s; the estimator (window 0.1 s) follows before t = 3.5 s
 STEP = {
     "inputs": [
         {"nominal": 0.25, "changes": [{"kind": "step", "at": 1.5, "to": 0.35}]},
