@@ -85,7 +85,7 @@ def modules_of(layer: str) -> str:
     )
     lines, line = [], ""
     for name in names:
-        if line and len(line) + len(name) + 2 > 50:
+        if line and len(line) + len(name) + 2 > 68:
             lines.append(line + ",")
             line = name
         else:
@@ -117,7 +117,7 @@ def draw() -> None:
         title = f"{layer}/" if layer != "conventions" else "conventions.py"
         ax.text(x, y + 0.75, title, ha="center", va="center", fontsize=12, weight="bold")
         ax.text(x, y + 0.45, ROLE[layer], ha="center", va="center", fontsize=8.5, style="italic")
-        ax.text(x, y + 0.25, modules_of(layer), ha="center", va="top", fontsize=7.5)
+        ax.text(x, y + 0.25, modules_of(layer), ha="center", va="top", fontsize=6.5)
     for a, b in sorted(reduced(allowed)):
         (xa, ya), (xb, yb) = POSITION[a], POSITION[b]
         start = (xa + 0.25 * (xb - xa) / 2.4, ya - HEIGHT / 2)
