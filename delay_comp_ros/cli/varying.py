@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from delay_comp_ros.cli.provenance import command_line
 from delay_comp_ros.core.errors import ConfigError
-from delay_comp_ros.core.retargeting import parse_options
+from delay_comp_ros.core.retargeting import RetargetConfig, parse_options
 from delay_comp_ros.studies import varying, varying_report
 
 
@@ -44,7 +44,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="an estimate_delays setting (repeatable; docs/timing.md), e.g. window=0.5",
+        help="an estimate_delays setting (repeatable; docs/timing.md), e.g. window=0.5 or "
+        "in_flight=sent",
     )
     p.add_argument("--no-paper", action="store_true", help="skip the paper scenario")
     p.add_argument("--no-goal", action="store_true", help="skip the goal run")
@@ -55,6 +56,9 @@ def _settings(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
+        if sep and key.strip() in RetargetConfig.CHOICES:
+            out[key.strip()] = value.strip()
+            continue
         try:
             out[key.strip()] = float(value)
         except ValueError:

@@ -28,7 +28,7 @@ import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -60,11 +60,21 @@ STATES = {
 
 
 class PositiveSettings:
-    """A frozen dataclass of settings that must all be numbers > 0 (one-line ConfigError)."""
+    """A frozen dataclass of settings that must all be numbers > 0, except those named in
+    ``CHOICES``: one of their words (one-line ConfigError)."""
+
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {}
 
     def __post_init__(self) -> None:
         for f in fields(self):  # type: ignore[arg-type]
             value = getattr(self, f.name)
+            words = self.CHOICES.get(f.name)
+            if words is not None:
+                if value not in words:
+                    raise ConfigError(
+                        f"{WHERE}.{f.name}: {value!r} not accepted; give one of {', '.join(words)}"
+                    )
+                continue
             ok = isinstance(value, int | float) and not isinstance(value, bool)
             if not ok or not math.isfinite(value) or value <= 0:
                 raise ConfigError(f"{WHERE}.{f.name}: {value!r} not accepted; give a number > 0")
@@ -208,6 +218,11 @@ class DelayEstimator:
         )
         self._level = self.nominal.copy()
         self._run = np.zeros(self.m, dtype=np.int64)
+
+    @property
+    def drift(self) -> FloatArray:
+        """dD/dt per input (s per s) from its run of good fits; 0 until there is one."""
+        return self._slope.copy()
 
     # -- data ------------------------------------------------------------------------------
     def command(self, j: int, u: ArrayLike) -> None:

@@ -6,7 +6,11 @@ most ``max_rate`` s per s of run time (the delays slew, so the command moves by 
 horizon changes in one step; the loop's command limiter bounds it as any other command), never
 outside (0, ``max_delay``] or out of order. ``EstimatingPredictor`` wraps any predictor: on every
 control step it feeds the estimator from the state and the command history, asks the policy,
-calls ``retarget`` and predicts from a history as long as the new delays need.
+calls ``retarget`` and predicts from a history as long as the new delays need. ``in_flight``
+says how the commands in flight act: ``retarget``, the inner predictor's way (every one at the
+delays in use now), or ``sent``, each at the delays in use when it was sent (the future ones on
+the estimate's drift: core/varying_sent.py), through the oracle's arrivals
+(core/varying_exact.py); while those delays are all one, the inner predictor.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -33,6 +37,8 @@ from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.timing import carry_from
 from delay_comp_ros.core.types import FloatArray
+from delay_comp_ros.core.varying_exact import VaryingExactPredictor
+from delay_comp_ros.core.varying_sent import SentDelays
 
 __all__ = ["EstimatingPredictor", "RetargetConfig", "RetargetPolicy", "estimating"]
 
@@ -50,6 +56,9 @@ class RetargetConfig(PositiveSettings):
 
     min_change: float = 0.001  # s: a smaller move of the estimate is not followed
     max_rate: float = 10.0  # s per s: how fast the delays in use may move
+    in_flight: str = "retarget"  # the delays the commands in flight act at (IN_FLIGHT)
+
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"in_flight": ("retarget", "sent", "current")}
 
 
 def parse_options(options: Any) -> tuple[EstimatorConfig, RetargetConfig]:
@@ -132,6 +141,14 @@ class EstimatingPredictor(Predictor):
         self.policy = RetargetPolicy(policy or RetargetConfig(), dt, config.max_delay)
         self.bound = math.ceil(config.max_delay / dt - 1e-9) + 1
         self.history_keep = self.bound + 2 + int(getattr(inner, "history_keep", 0))
+        self.sent: SentDelays | None = None
+        self.scheduled: VaryingExactPredictor | None = None
+        if self.policy.config.in_flight != "retarget":
+            self.sent = SentDelays(inner.delays.seconds, dt, config.max_delay, self.bound + 3)
+            known = self.sent.schedule(np.zeros(inner.delays.m))
+            self.scheduled = VaryingExactPredictor(
+                inner.system, inner.controller, inner.delays, known
+            )
         self.estimate = self.estimator.estimate
         self._last: tuple[int, FloatArray] | None = None
         self._seen: int | None = None  # the newest step whose command the estimator has
@@ -141,6 +158,8 @@ class EstimatingPredictor(Predictor):
         self.inner.reset()
         self.estimator.reset()
         self._last, self._seen = None, None
+        if self.sent is not None:
+            self.sent.reset(self.delays.seconds)
 
     def warmup(self) -> None:
         """The inner predictor's warm-up (the estimator is numpy only)."""
@@ -191,8 +210,19 @@ class EstimatingPredictor(Predictor):
     def predict(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
     ) -> Prediction:
-        """The inner prediction at the delays in use."""
-        return self.inner.predict(x, k, self._view(k, history), windows)
+        """The inner prediction at the delays in use (``sent``: unless a command in flight
+        was sent under other delays, or they drift)."""
+        sent, scheduled = self.sent, self.scheduled
+        if sent is None or scheduled is None:
+            return self.inner.predict(x, k, self._view(k, history), windows)
+        sent.record(k, self.delays.seconds)
+        drift = self.estimator.drift
+        drift[np.abs(drift) * self.estimator.config.max_delay < self.policy.config.min_change] = 0
+        current = self.policy.config.in_flight == "current"
+        if (current or sent.constant_since(k) > self.bound) and not drift.any():
+            return self.inner.predict(x, k, self._view(k, history), windows)
+        scheduled.schedule = sent.schedule(drift, k - self.bound - 1 if current else None)
+        return scheduled.predict(x, k, history)
 
     def commands(self, p: FloatArray, k: int) -> FloatArray:
         """The inner commands at the delays in use."""
@@ -210,7 +240,10 @@ class EstimatingPredictor(Predictor):
                 self.policy.retargets += 1
             except ConfigError:
                 self.policy.refused += 1  # e.g. a predictor that takes the dt grid only
-        return self.inner.control(x, k, self._view(k, history))
+        if self.sent is None:
+            return self.inner.control(x, k, self._view(k, history))
+        prediction = self.predict(x, k, history)
+        return self.commands(prediction.P, k), prediction
 
 
 class FollowingRealisedErrors(RealisedErrors):
