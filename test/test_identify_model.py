@@ -20,7 +20,7 @@ from delay_comp_ros.core.excitation import Excitation, drive_open_loop
 from delay_comp_ros.core.registry import make_system
 from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.recording.identify import identify
-from delay_comp_ros.recording.identify_model import Shape, actuator_filter
+from delay_comp_ros.recording.identify_forward import Shape, actuator_filter
 from delay_comp_ros.recording.run import read_run
 from delay_comp_ros.recording.synthetic import write_simulation_bag
 

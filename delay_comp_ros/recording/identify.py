@@ -222,12 +222,11 @@ def identify(
     ]
     result = Identification(run.path, sig.h, sig.cmd_times, int(sig.end.size), inputs)
     if model and not result.reasons:
-        from tqdm import tqdm
+        from delay_comp_ros.recording.identify_model import fit_models
 
-        from delay_comp_ros.recording.identify_model import fit_model
-
-        for e in tqdm(inputs, desc="actuator models", unit="input", disable=not progress):
-            keep = samples(sig, e.index, max_samples)
-            start = (e.delay_fine, e.lag)
-            result.models.append(fit_model(sig, e.index, e.name, keep, start, seed))
+        given = [
+            (e.index, e.name, samples(sig, e.index, max_samples), (e.delay_fine, e.lag))
+            for e in inputs
+        ]
+        result.models = fit_models(sig, given, seed, progress)
     return result

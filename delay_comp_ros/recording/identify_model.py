@@ -6,118 +6,52 @@ For a model (D, tau, max_rate, max_value) the commands pass the actuator's filte
 measures them (identify_cost.DelayCost); the gain is the least-squares factor of that
 prediction (closed form), the cost 1 - R^2. The search starts at the dead time and lag of
 identify.identify_input, scans each limit over the range the commands span, and ends with a
-Nelder-Mead search over all of them. A limit the fitted model never reaches, or one whose
-removal leaves the fit as good, is not excited: it is left out with a sentence saying what to
-record. The intervals are a bootstrap over contiguous segments, linearised at the fit (one
-Gauss-Newton step per draw).
+Nelder-Mead search over all of them. Then the kinematic plant's own forward model takes over
+(identify_forward.PlantInput: where a dead time is off the command grid the plant cuts every
+step where a command starts to act, and the actuator acts on each piece): the dead time's
+offset is scanned and all refined, each input on the cuts of the others' dead times, in rounds
+until none moves. A limit the fitted model never reaches, or one whose removal leaves the fit
+as good, is not excited: it is left out with a sentence saying what to record. The intervals
+are a bootstrap over contiguous segments, linearised at the fit (one Gauss-Newton step per
+draw).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from delay_comp_ros.core.types import FloatArray
-from delay_comp_ros.recording.identify_cost import DelayCost
-from delay_comp_ros.recording.identify_search import golden, nelder_mead, segment_weights
+from delay_comp_ros.recording.identify_forward import ModelCost, Shape, off_grid
+from delay_comp_ros.recording.identify_refine import (
+    PIECE_STEP,
+    on_pieces,
+    present,
+    refine,
+    scan,
+    tidy,
+    with_value,
+)
+from delay_comp_ros.recording.identify_search import segment_weights
 from delay_comp_ros.recording.identify_signals import Signals
 
 #: the units of the inputs the shipped systems name
 UNITS = {"omega": "rad/s", "v": "m/s"}
 #: ... and of their rates
 RATE_UNITS = {"omega": "rad/s^2", "v": "m/s^2"}
-#: candidate limits scanned per limit, from this fraction of the commands' range to all of it
-SCAN, SCAN_FROM = 16, {"max_rate": 1.0 / 300.0, "max_value": 1.0 / 20.0}
 #: a limit is kept when leaving it out raises the cost 1 - R^2 by this much (relative, absolute)
 KEEP_RELATIVE, KEEP_ABSOLUTE = 0.05, 1e-7
+#: a 1 - R^2 below this is taken as this (the fit is exact but for the search's tolerance)
+TINY = 1e-9
+#: at most this many rounds refine each input on the cuts of the others' latest dead times
+PIECE_ROUNDS = 4
 #: the model's parameters in the order of the YAML entry
 PARAMETERS = ("delay", "gain", "tau", "max_rate", "max_value")
-
-
-@dataclass(frozen=True)
-class Shape:
-    """What shapes the unit-gain prediction: dead time, lag and limits (None: none)."""
-
-    delay: float
-    tau: float = 0.0
-    max_rate: float | None = None
-    max_value: float | None = None
-
-
-def _limited_lag(
-    u: FloatArray, a: float, limited: bool, step: float, limit: float, initial: float
-) -> FloatArray:  # compiled by numba below
-    out = np.empty(u.size)
-    r = initial
-    y = initial
-    b = 1.0 - a
-    for k in range(u.size):
-        if limited:
-            dv = u[k] - r
-            if dv > step:
-                dv = step
-            elif dv < -step:
-                dv = -step
-            r = r + dv
-            if r > limit:
-                r = limit
-            elif r < -limit:
-                r = -limit
-        else:
-            r = u[k]
-        y = a * y + b * r
-        out[k] = y
-    return out
-
-
-_Kernel = Callable[[FloatArray, float, bool, float, float, float], FloatArray]
-_compiled: _Kernel = numba.njit(cache=True)(_limited_lag)
-
-
-def actuator_filter(u: FloatArray, shape: Shape, h: float, initial: float = 0.0) -> FloatArray:
-    """Rate limit, saturation and lag of the held commands u (core Actuator.step, unit gain),
-    from the state (initial, initial)."""
-    a = math.exp(-h / shape.tau) if shape.tau > 0.0 else 0.0
-    limited = shape.max_rate is not None or shape.max_value is not None
-    if not limited and not a:
-        return u
-    step = shape.max_rate * h if shape.max_rate is not None else math.inf
-    limit = shape.max_value if shape.max_value is not None else math.inf
-    return _compiled(u, a, limited, step, limit, float(initial))
-
-
-class ModelCost:
-    """The cost 1 - R^2 of a Shape against one input's measurements, the gain profiled out."""
-
-    def __init__(self, sig: Signals, i: int, keep: NDArray[np.bool_]) -> None:
-        self.delay_cost = DelayCost(sig, i, keep)
-        self.u = np.ascontiguousarray(sig.u[:, i], dtype=np.float64)
-        self.h = sig.h
-        self.initial = self.delay_cost.initial
-        self.y = self.delay_cost.y
-        self.sst = max(self.delay_cost.sst, 1e-300)
-        self.evals = 0
-
-    def predict(self, shape: Shape) -> FloatArray:
-        """(J,) the unit-gain prediction of the measurements."""
-        self.evals += 1
-        self.delay_cost.use(actuator_filter(self.u, shape, self.h, self.initial))
-        out: FloatArray = self.delay_cost.predict(np.array([max(shape.delay, 0.0)]))[:, 0]
-        return out
-
-    def cost(self, shape: Shape) -> tuple[float, float]:
-        """(1 - R^2, gain) at the least-squares gain."""
-        p = self.predict(shape)
-        pp = float(p @ p)
-        gain = float(self.y @ p) / pp if pp > 0 else 0.0
-        residual = self.y - gain * p
-        return float(residual @ residual) / self.sst, gain
 
 
 @dataclass
@@ -172,105 +106,178 @@ def _round(value: float) -> float:
     return float(f"{value:.6g}")
 
 
-def _vector(shape: Shape, free: tuple[str, ...]) -> FloatArray:
-    """The search coordinates: the dead time, then the logs of the others."""
-    return np.array([shape.delay] + [math.log(getattr(shape, key)) for key in free[1:]])
-
-
-def _shape(x: FloatArray, free: tuple[str, ...], base: Shape) -> Shape:
-    values = {"delay": float(x[0])} | {
-        k: math.exp(float(v)) for k, v in zip(free[1:], x[1:], strict=True)
-    }
-    return replace(base, **values)
-
-
-def _refine(model: ModelCost, shape: Shape) -> Shape:
-    """Nelder-Mead over the dead time, the lag and the limits present."""
-    free = ("delay", "tau") + tuple(
-        k for k in ("max_rate", "max_value") if getattr(shape, k) is not None
-    )
-    shape = replace(shape, tau=max(shape.tau, model.h))
-    x0 = _vector(shape, free)
-    steps = np.array([2.0 * model.h] + [0.3] * (len(free) - 1))
-
-    def f(x: FloatArray) -> float:
-        return model.cost(_shape(x, free, shape))[0] if x[0] >= 0 else math.inf
-
-    x, _ = nelder_mead(f, x0, steps, tol=1e-7, max_evals=200 * len(free))
-    x, _ = nelder_mead(f, x, steps / 20.0, tol=1e-9, max_evals=150 * len(free))
-    return _shape(x, free, shape)
-
-
-def _with(shape: Shape, key: str, value: float | None) -> Shape:
-    """The shape with one parameter changed (a limit None: off)."""
-    changes: dict[str, Any] = {key: value}
-    return replace(shape, **changes)
-
-
-def _scan(model: ModelCost, shape: Shape, key: str, top: float) -> Shape:
-    """The limit ``key`` that fits best with the lag refitted, None among the candidates."""
-    best, best_cost = _with(shape, key, None), math.inf
-    for value in [None, *np.geomspace(top * SCAN_FROM[key], top, SCAN).tolist()]:
-        trial = _with(shape, key, value)
-
-        def at(log_tau: float, trial: Shape = trial) -> float:
-            return model.cost(replace(trial, tau=math.exp(log_tau)))[0]
-
-        log_tau = golden(
-            at,
-            math.log(model.h / 4.0),
-            math.log(max(shape.tau, model.h) * 4.0),
-            0.05,
-        )
-        trial = replace(trial, tau=math.exp(log_tau))
-        cost = model.cost(trial)[0]
-        if cost < best_cost:
-            best, best_cost = trial, cost
-    return best
-
-
-def _tidy(model: ModelCost, shape: Shape) -> Shape:
-    """No lag where none fits better; the dead time on the command grid where it fits as well."""
-    cost = model.cost(shape)[0]
-    if model.cost(replace(shape, tau=0.0))[0] <= cost * (1 + 1e-6) + 1e-12:
-        shape = replace(shape, tau=0.0)
-        cost = model.cost(shape)[0]
-    on_grid = replace(shape, delay=round(shape.delay / model.h) * model.h)
-    if model.cost(on_grid)[0] <= cost + 1e-10:
-        shape = on_grid
-    return shape
-
-
-def fit_model(
-    sig: Signals,
-    i: int,
+def _unexcited(
+    model: ModelCost,
+    shape: Shape,
     name: str,
-    keep: NDArray[np.bool_],
-    start: tuple[float, float],
-    seed: int = 0,
-) -> ModelEstimate:
-    """Input i's model from the dead time and lag ``start`` (s) of the dead-time fit."""
+    tops: dict[str, float],
+    keys: tuple[str, ...],
+    refit: bool = False,
+) -> tuple[Shape, list[str]]:
+    """The shape without the limits among ``keys`` that it lacks or that fit no better than
+    none (without them as they are, or with ``refit`` refitted), refitted without them, and a
+    sentence for each."""
+    notes = []
+    for key in keys:
+        value = getattr(shape, key)
+        with_it = model.cost(shape)[0]
+        other = with_value(shape, key, None)
+        if refit:
+            other = refine(model, other, PIECE_STEP, shape.tau > 0.0)
+        without = model.cost(other)[0]
+        if value is None or without - with_it <= max(KEEP_RELATIVE * with_it, KEEP_ABSOLUTE):
+            binding = value is not None and without != with_it
+            notes.append(_not_excited(key, name, tops[key], model.h, value if binding else None))
+            if value is not None:
+                shape = other if refit else refine(model, other)
+    return shape, notes
+
+
+@dataclass
+class _Fit:
+    """One input's fit in progress: its cost, shape, the sentences and its commands' ranges."""
+
+    model: ModelCost
+    shape: Shape
+    notes: list[str]
+    tops: dict[str, float]
+    name: str
+
+
+def _coarse(sig: Signals, i: int, name: str, keep: NDArray[np.bool_], start: Any) -> _Fit:
+    """The model on the command grid (the commands filtered, then delayed): limits scanned,
+    all refined, the unexcited limits left out."""
     model = ModelCost(sig, i, keep)
     u = sig.u[:, i]
-    h = sig.h
     top_value = float(np.max(np.abs(u)))
-    top_rate = float(np.max(np.abs(np.diff(np.concatenate([[model.initial], u]))))) / h
+    top_rate = float(np.max(np.abs(np.diff(np.concatenate([[model.initial], u]))))) / sig.h
     tops = {"max_rate": top_rate, "max_value": top_value}
     shape = Shape(start[0], start[1])
     for key in ("max_rate", "max_value", "max_rate"):
-        shape = _scan(model, shape, key, tops[key])
-    shape = _refine(model, shape)
-    notes = []
-    for key in ("max_rate", "max_value"):
-        value = getattr(shape, key)
-        with_it = model.cost(shape)[0]
-        without = model.cost(_with(shape, key, None))[0]
-        if value is None or without - with_it <= max(KEEP_RELATIVE * with_it, KEEP_ABSOLUTE):
-            binding = value is not None and without != with_it
-            notes.append(_not_excited(key, name, tops[key], h, value if binding else None))
-            if value is not None:
-                shape = _refine(model, _with(shape, key, None))
-    shape = _tidy(model, shape)
+        shape = scan(model, shape, key, tops[key])
+    shape = refine(model, shape)
+    shape, notes = _unexcited(model, shape, name, tops, ("max_rate", "max_value"))
+    return _Fit(model, tidy(model, shape), notes, tops, name)
+
+
+def fit_models(
+    sig: Signals,
+    inputs: list[tuple[int, str, NDArray[np.bool_], tuple[float, float]]],
+    seed: int = 0,
+    progress: bool = False,
+) -> list[ModelEstimate]:
+    """Each input's model, (index, name, samples, the dead time and lag of the dead-time fit)
+    per input: on the command grid first, then on the plant's pieces with the other inputs'
+    dead times (they cut the steps too): from theirs on the grid, then refined from theirs on
+    the pieces."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=3 * len(inputs), desc="actuator models", unit="stage", disable=not progress)
+    fits = []
+    for i, name, keep, start in inputs:
+        fits.append(_coarse(sig, i, name, keep, start))
+        bar.update()
+    coarse = [f.shape.delay for f in fits]
+    for j, fit in enumerate(fits):
+        fit.model.pieces, fit.model.others = True, _others(coarse, j)
+        shape = on_pieces(fit.model, fit.shape)
+        shape, more = _unexcited(fit.model, shape, fit.name, fit.tops, present(shape), True)
+        fit.shape, fit.notes = tidy(fit.model, shape), fit.notes + more
+        bar.update()
+    _rounds(fits)
+    if any(off_grid(f.shape.delay, sig.h) for f in fits):
+        _on_the_grid(fits, coarse)
+    _cut(fits)
+    for fit in fits:
+        fit.notes += _within_a_period(fit)
+    bar.update(len(inputs))
+    bar.close()
+    return [_estimate(sig, i, f, seed) for (i, *_), f in zip(inputs, fits, strict=True)]
+
+
+def _others(delays: list[float], j: int) -> tuple[float, ...]:
+    """The dead times of the inputs other than j."""
+    return tuple(delays[:j] + delays[j + 1 :])
+
+
+def _cut(fits: list[_Fit]) -> list[float]:
+    """Each input's steps cut at every other input's dead time; their 1 - R^2."""
+    delays = [f.shape.delay for f in fits]
+    for j, fit in enumerate(fits):
+        fit.model.others = _others(delays, j)
+    return [max(f.model.cost(f.shape)[0], TINY) for f in fits]
+
+
+def _rounds(fits: list[_Fit]) -> None:
+    """Each input refined on the cuts of the others' latest dead times, until none moves."""
+    for _ in range(PIECE_ROUNDS):
+        found = [f.shape.delay for f in fits]
+        moved = False
+        for j, fit in enumerate(fits):
+            others = _others(found, j)
+            if any(abs(a - b) > 1e-7 for a, b in zip(others, fit.model.others, strict=True)):
+                fit.model.others, before = others, fit.shape.delay
+                shape = refine(fit.model, fit.shape, PIECE_STEP / 4.0, fit.shape.tau > 0.0)
+                fit.shape = tidy(fit.model, shape)
+                moved = moved or abs(fit.shape.delay - before) > 1e-7
+        if not moved:
+            break
+
+
+def _on_the_grid(fits: list[_Fit], coarse: list[float]) -> None:
+    """Some dead times on the multiple of the command period nearest the grid model's (no
+    cuts; the rest refitted) where that fits as well as the noise explains (Akaike's
+    criterion, one parameter per dead time held): each input's cuts move the others' fits, so
+    noise in one dead time can hold the rest away from the grid."""
+    h = fits[0].model.h
+    off = [j for j, f in enumerate(fits) if off_grid(f.shape.delay, h)]
+    found = [f.shape for f in fits]
+    sizes = np.array([f.model.y.size for f in fits], dtype=np.float64)
+
+    def criterion(costs: list[float], held: int) -> float:
+        return float(sizes @ np.log(costs)) - 2.0 * held
+
+    costs = _cut(fits)
+    if max(costs) <= TINY:  # no noise to explain
+        return
+    best, best_score = found, criterion(costs, 0)
+    for held in range(1, len(off) + 1):
+        for subset in itertools.combinations(off, held):
+            for j, (fit, shape) in enumerate(zip(fits, found, strict=True)):
+                k = round(coarse[j] / h)
+                fit.shape = replace(shape, delay=k * h) if j in subset and k > 0 else shape
+            _cut(fits)
+            for j, fit in enumerate(fits):
+                step = 0.0 if j in subset else PIECE_STEP / 4.0
+                fit.shape = refine(fit.model, fit.shape, step, fit.shape.tau > 0.0)
+            score = criterion(_cut(fits), held)
+            if score < best_score:
+                best, best_score = [f.shape for f in fits], score
+    for fit, shape in zip(fits, best, strict=True):
+        fit.shape = shape
+
+
+def _within_a_period(fit: _Fit) -> list[str]:
+    """A sentence where the twist shows the dead time to a command period only (the cost the
+    same half a period later): without a lag or a rate limit, what acts on a step's last piece
+    is the same command for every dead time within a period."""
+    model, shape, h = fit.model, fit.shape, fit.model.h
+    if not model.twist:
+        return []
+    cost = model.cost(shape)[0]
+    if abs(model.cost(replace(shape, delay=shape.delay + h / 2.0))[0] - cost) > 1e-9 * cost + 1e-15:
+        return []
+    return [
+        f"delay of {fit.name}: known to a command period only from the twist (one sample "
+        f"a period): any dead time from {shape.delay:.6g} to {shape.delay + h:.6g} s fits as "
+        "well, as no lag or rate limit shows where within the period it lies; identify from "
+        "the pose (--source pose)"
+    ]
+
+
+def _estimate(sig: Signals, i: int, fit: _Fit, seed: int) -> ModelEstimate:
+    """The fit's figures: values, intervals, R^2 and what the model predicts."""
+    model, shape, name, notes = fit.model, fit.shape, fit.name, fit.notes
     est = ModelEstimate(i, name, sig.source[i])
     cost, gain = model.cost(shape)
     est.fit = 1.0 - cost
@@ -280,12 +287,12 @@ def fit_model(
         values.pop("tau")
         notes.append(
             f"tau of {name}: no lag shows (the response follows the delayed commands within "
-            f"one command period, {h:g} s); the model has none"
+            f"one command period, {sig.h:g} s); the model has none"
         )
     est.params = _bootstrap(model, shape, values, seed)
     est.notes, est.evals = notes, model.evals
     est.t, est.measured = model.delay_cost.end - sig.t0, model.y
-    est.modelled, est.commands = gain * model.predict(shape), u
+    est.modelled, est.commands = gain * model.predict(shape), sig.u[:, i]
     return est
 
 
@@ -326,8 +333,8 @@ def _bootstrap(
             columns.append(p)
             continue
         step = 0.05 * model.h if key == "delay" else 1e-4 * values[key]
-        up = model.predict(_with(shape, key, values[key] + step))
-        down = model.predict(_with(shape, key, max(values[key] - step, 0.0)))
+        up = model.predict(with_value(shape, key, values[key] + step))
+        down = model.predict(with_value(shape, key, max(values[key] - step, 0.0)))
         columns.append(gain * (up - down) / (values[key] + step - max(values[key] - step, 0.0)))
     jac = np.stack(columns, axis=1)  # d(prediction)/d(parameter), (J, P)
     weights = segment_weights(model.y.size, seed)
