@@ -236,13 +236,15 @@ def make_guided(
     reference: Reference | None,
     goal_law: str = "polar",
     without: str = "origin",
+    gains: dict[str, float] | None = None,
 ) -> GuidedController:
-    """The unicycle's controller with a goal or reference (``name``: pomet, guided or None)."""
+    """The unicycle's controller with a goal or reference (``name``: pomet, guided or None);
+    ``gains``: its gains (default: controllers.DEFAULT_GAINS; core/limit_aware.py)."""
     if system.name != "unicycle" or (name or "pomet") not in ("pomet", "guided"):
         raise ConfigError(
             f"goal: not accepted with system {system.name!r}, controller {name!r}; goals and "
             "references need the unicycle with controller pomet or guided"
         )
-    controller = GuidedController(goal_law, without)
+    controller = GuidedController(goal_law, without, gains)
     controller.set_reference(reference)
     return controller

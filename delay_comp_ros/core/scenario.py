@@ -14,6 +14,7 @@ from delay_comp_ros.core.defaults import T as T_END
 from delay_comp_ros.core.delay_schedule import DelaySchedule
 from delay_comp_ros.core.delays import Delays, validate_dt
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.limit_aware import limit_aware_gains
 from delay_comp_ros.core.references import Reference
 from delay_comp_ros.core.registry import (
     PREDICTORS,
@@ -167,7 +168,8 @@ class Scenario:
         reference = self.make_reference()
         if reference is None:
             return make_controller(self.controller, system)
-        return make_guided(self.controller, system, reference, self.goal_law)
+        gains = limit_aware_gains(self.make_actuators(system.m))  # within the robot's limits
+        return make_guided(self.controller, system, reference, self.goal_law, gains=gains)
 
     def make_actuators(self, m: int | None = None) -> ActuatorModel | None:
         """The plant's actuator model (known to the exact predictor), or None."""

@@ -44,6 +44,7 @@ from delay_comp_ros.conventions import (
     prediction_topic,
 )
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.limit_aware import limit_aware_gains
 from delay_comp_ros.core.loop import PredictorFeedback
 from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.registry import make_controller, make_predictor
@@ -134,9 +135,11 @@ class PredictorNode(Node):
         self.controller = config_call(
             lambda: make_controller(values["controller"], self.system), "controller"
         )
-        self.references = NodeReferences(self, values, self.system, str(values["controller"]))
-        self.controller = self.references.controller or self.controller  # goals, references
         self.delays, self.actuators, self.model_source = node_robot_model(values, self.system)
+        gains = limit_aware_gains(self.actuators)  # the laws within the robot's limits
+        name = str(values["controller"])
+        self.references = NodeReferences(self, values, self.system, name, gains)
+        self.controller = self.references.controller or self.controller  # goals, references
         self.initial_history = np.array(values["initial_history"], dtype=np.float64)
         self.dx = float(values["dx"])
         self.model_paths = list(values["model_paths"])

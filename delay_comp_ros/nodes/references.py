@@ -123,7 +123,14 @@ def path_of(msg: Path, frame: str, now: float, speed: float) -> refs.Reference:
 class NodeReferences:
     """The node's side of goals and references: parameters, subscriptions, the controller."""
 
-    def __init__(self, node: Node, values: dict[str, Any], system: System, name: str) -> None:
+    def __init__(
+        self,
+        node: Node,
+        values: dict[str, Any],
+        system: System,
+        name: str,
+        gains: dict[str, float] | None = None,
+    ) -> None:
         self.node = node
         self.enabled = system.name == "unicycle" and name in ("pomet", "guided")
         self.path_speed = float(values["path_speed"])
@@ -154,9 +161,8 @@ class NodeReferences:
                 data = list(built.data)
                 data[4] = start
                 built = refs.Reference(built.kind, tuple(data), built.label)
-        self.guided = make_guided(
-            name, system, built, str(values["goal_law"]), str(values["without_goal"])
-        )
+        law, without = str(values["goal_law"]), str(values["without_goal"])
+        self.guided = make_guided(name, system, built, law, without, gains)
         self.controller = self.guided
 
     @property
