@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,7 @@ from delay_comp_ros.core.excitation import Excitation, drive_open_loop
 from delay_comp_ros.core.registry import make_system
 from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.recording.identify import identify
-from delay_comp_ros.recording.identify_forward import Shape, actuator_filter
+from delay_comp_ros.recording.identify_forward import PlantInput, Shape, actuator_filter
 from delay_comp_ros.recording.run import read_run
 from delay_comp_ros.recording.synthetic import write_simulation_bag
 
@@ -39,6 +40,15 @@ SETS: dict[str, tuple[tuple[float, float], list[dict[str, Any]]]] = {
     "rate only, no lag": (
         (0.2, 0.2),
         [{"gain": 1.2, "max_rate": 4.0}, {"gain": 0.9, "tau": 0.15, "max_value": 0.35}],
+    ),
+}
+#: dead times off the 10 ms grid (the plant cuts its steps where a command starts to act)
+OFF_GRID: dict[str, tuple[tuple[float, float], list[dict[str, Any]]]] = {
+    "gain and lag": ((0.137, 0.514), SETS["gain and lag"][1]),
+    "rate limit; lag and saturation": ((0.2037, 0.2037), SETS["rate only, no lag"][1]),
+    "lag and rate limit": (
+        (0.333, 0.3367),
+        [{"gain": 1.0, "tau": 0.05, "max_rate": 3.0}, {"gain": 1.0, "tau": 0.1, "max_rate": 1.0}],
     ),
 }
 LIMITS = ("max_rate", "max_value")
@@ -91,6 +101,54 @@ def test_known_actuators_from_pose_only_odometry(tmp_path: Path) -> None:
     result = identify(read_run(bag), model=True)
     assert [e.source for e in result.models] == ["pose", "pose"]
     _check(result.models, delays, inputs)
+
+
+@pytest.mark.parametrize("name", list(OFF_GRID))
+def test_known_actuators_off_the_grid_from_pose_only_odometry(tmp_path: Path, name: str) -> None:
+    delays, inputs = OFF_GRID[name]
+    result = identify(read_run(_bag(tmp_path / "o", delays, inputs, twist=False)), model=True)
+    assert [e.source for e in result.models] == ["pose", "pose"]
+    _check(result.models, delays, inputs)
+
+
+def test_known_actuators_off_the_grid_from_the_twist(tmp_path: Path) -> None:
+    delays, inputs = OFF_GRID["lag and rate limit"]
+    result = identify(read_run(_bag(tmp_path / "t", delays, inputs)), model=True)
+    assert [e.source for e in result.models] == ["twist", "twist"]
+    _check(result.models, delays, inputs)
+
+
+def test_the_forward_model_is_the_plant() -> None:
+    """PlantInput predicts what the kinematic plant applies, piece by piece, cut at both
+    inputs' dead times (the yaw rate from the poses: its integral over each step)."""
+    inputs = SETS["all limits"][1]
+    truth = ActuatorModel.from_dict({"inputs": inputs}, 2)
+    omega = Shape(0.0, inputs[0]["tau"], inputs[0]["max_rate"], inputs[0]["max_value"])
+    u = Excitation((1.5, 0.5), T=3.0, dt=DT, seed=1).commands()
+    for delays in ((0.0537, 0.2071), (0.05, 0.2071), (0.0537, 0.2)):
+        x = drive_open_loop(UNICYCLE, Delays(delays, DT), u, truth).x
+        rate = np.diff(x[:, 2]) / DT
+        plant = PlantInput(u[:, 0], DT, 0.0, 0.0, rate.size * DT)
+        end, span = DT * np.arange(1, rate.size + 1), np.full(rate.size, DT)
+        cut = plant.predict(
+            replace(omega, delay=delays[0]), plant.pieces(delays[0], delays[1:]), end, span
+        )
+        assert np.max(np.abs(cut - rate)) < 1e-12, delays
+        own = plant.predict(replace(omega, delay=delays[0]), plant.pieces(delays[0]), end, span)
+        if delays[1] != 0.2:  # the other input's cut matters (a ramp's held values move)
+            assert np.max(np.abs(own - rate)) > 1e-3, delays
+
+
+def test_a_dead_time_the_twist_shows_to_a_period_only(tmp_path: Path) -> None:
+    delays = (0.137, 0.514)
+    bag = _bag(tmp_path / "d", delays, [{}, {}])
+    twist = identify(read_run(bag), model=True).models
+    assert [e.params["delay"].value for e in twist] == pytest.approx([0.13, 0.51], abs=1e-9)
+    note = "delay of omega: known to a command period only from the twist (one sample a period)"
+    assert any(n.startswith(note + ": any dead time from 0.13 to 0.14 s") for n in twist[0].notes)
+    pose = identify(read_run(bag), model=True, source="pose").models
+    assert [e.params["delay"].value for e in pose] == pytest.approx(delays, abs=1e-6)
+    assert not any(n.startswith("delay of") for e in pose for n in e.notes)
 
 
 def test_pose_only_with_the_disturbance_has_intervals(tmp_path: Path) -> None:

@@ -48,8 +48,10 @@ RATE_UNITS = {"omega": "rad/s^2", "v": "m/s^2"}
 KEEP_RELATIVE, KEEP_ABSOLUTE = 0.05, 1e-7
 #: a 1 - R^2 below this is taken as this (the fit is exact but for the search's tolerance)
 TINY = 1e-9
+#: the dead times' offsets scanned this many times, on the cuts of the others' latest
+PIECE_SCANS = 2
 #: at most this many rounds refine each input on the cuts of the others' latest dead times
-PIECE_ROUNDS = 4
+PIECE_ROUNDS = 8
 #: the model's parameters in the order of the YAML entry
 PARAMETERS = ("delay", "gain", "tau", "max_rate", "max_value")
 
@@ -178,10 +180,13 @@ def fit_models(
         fits.append(_coarse(sig, i, name, keep, start))
         bar.update()
     coarse = [f.shape.delay for f in fits]
-    for j, fit in enumerate(fits):
-        fit.model.pieces, fit.model.others = True, _others(coarse, j)
-        shape = on_pieces(fit.model, fit.shape)
-        shape, more = _unexcited(fit.model, shape, fit.name, fit.tops, present(shape), True)
+    for _ in range(PIECE_SCANS):
+        latest = [f.shape.delay for f in fits]
+        for j, fit in enumerate(fits):
+            fit.model.pieces, fit.model.others = True, _others(latest, j)
+            fit.shape = on_pieces(fit.model, fit.shape)
+    for fit in fits:
+        shape, more = _unexcited(fit.model, fit.shape, fit.name, fit.tops, present(fit.shape), True)
         fit.shape, fit.notes = tidy(fit.model, shape), fit.notes + more
         bar.update()
     _rounds(fits)
@@ -225,22 +230,22 @@ def _rounds(fits: list[_Fit]) -> None:
 
 
 def _on_the_grid(fits: list[_Fit], coarse: list[float]) -> None:
-    """Some dead times on the multiple of the command period nearest the grid model's (no
-    cuts; the rest refitted) where that fits as well as the noise explains (Akaike's
-    criterion, one parameter per dead time held): each input's cuts move the others' fits, so
-    noise in one dead time can hold the rest away from the grid."""
+    """Some dead times held on the multiple of the command period nearest the grid model's
+    (no cuts; the rest refitted) where that fits all inputs better (the sum over the inputs of
+    samples times log(1 - R^2), the Gaussian likelihood): each input's cuts move the others'
+    fits, so noise in one dead time can hold the rounds away from the grid."""
     h = fits[0].model.h
     off = [j for j, f in enumerate(fits) if off_grid(f.shape.delay, h)]
     found = [f.shape for f in fits]
     sizes = np.array([f.model.y.size for f in fits], dtype=np.float64)
 
-    def criterion(costs: list[float], held: int) -> float:
-        return float(sizes @ np.log(costs)) - 2.0 * held
+    def criterion(costs: list[float]) -> float:
+        return float(sizes @ np.log(costs))
 
     costs = _cut(fits)
     if max(costs) <= TINY:  # no noise to explain
         return
-    best, best_score = found, criterion(costs, 0)
+    best, best_score = found, criterion(costs)
     for held in range(1, len(off) + 1):
         for subset in itertools.combinations(off, held):
             for j, (fit, shape) in enumerate(zip(fits, found, strict=True)):
@@ -250,7 +255,7 @@ def _on_the_grid(fits: list[_Fit], coarse: list[float]) -> None:
             for j, fit in enumerate(fits):
                 step = 0.0 if j in subset else PIECE_STEP / 4.0
                 fit.shape = refine(fit.model, fit.shape, step, fit.shape.tau > 0.0)
-            score = criterion(_cut(fits), held)
+            score = criterion(_cut(fits))
             if score < best_score:
                 best, best_score = [f.shape for f in fits], score
     for fit, shape in zip(fits, best, strict=True):
