@@ -169,9 +169,10 @@ def fit_models(
     progress: bool = False,
 ) -> list[ModelEstimate]:
     """Each input's model, (index, name, samples, the dead time and lag of the dead-time fit)
-    per input: on the command grid first, then on the plant's pieces with the other inputs'
-    dead times (they cut the steps too): from theirs on the grid, then refined from theirs on
-    the pieces."""
+    per input: on the command grid first, then on the plant's pieces, where the other inputs'
+    dead times cut the steps too: the offsets scanned on the others' latest cuts (twice), the
+    unexcited limits left out, rounds on the others' latest until none moves, and dead times
+    held on the grid where that fits better (``_on_the_grid``)."""
     from tqdm import tqdm
 
     bar = tqdm(total=3 * len(inputs), desc="actuator models", unit="stage", disable=not progress)
