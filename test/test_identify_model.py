@@ -129,7 +129,7 @@ def test_the_forward_model_is_the_plant() -> None:
         x = drive_open_loop(UNICYCLE, Delays(delays, DT), u, truth).x
         rate = np.diff(x[:, 2]) / DT
         plant = PlantInput(u[:, 0], DT, 0.0, 0.0, rate.size * DT)
-        end, span = DT * np.arange(1, rate.size + 1), np.full(rate.size, DT)
+        end, span = np.linspace(DT, rate.size * DT, rate.size), np.full(rate.size, DT)
         cut = plant.predict(
             replace(omega, delay=delays[0]), plant.pieces(delays[0], delays[1:]), end, span
         )
