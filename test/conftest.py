@@ -175,6 +175,7 @@ SLOW_FILES = frozenset(
         "test_retarget.py", "test_robot_side.py", "test_robots.py", "test_run_summaries.py",
         "test_summary_files.py", "test_off_grid_ros.py", "test_robot_model_physics.py",
         "test_delay_estimate_ros.py", "test_drain_ros.py", "test_varying_sent.py",
+        "test_identify_model.py",
         "test_varying_delays_ros.py", "test_executors_ros.py", "test_fleet_ros.py",
         "test_supervisor.py", "test_timing_ros.py", "test_user_system.py", "test_walkthrough.py",
     }
