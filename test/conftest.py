@@ -175,7 +175,8 @@ SLOW_FILES = frozenset(
         "test_retarget.py", "test_robot_side.py", "test_robots.py", "test_run_summaries.py",
         "test_summary_files.py", "test_off_grid_ros.py", "test_robot_model_physics.py",
         "test_delay_estimate_ros.py", "test_drain_ros.py", "test_varying_sent.py",
-        "test_identify_model.py",
+        "test_identify_model.py", "test_nodes_faults.py", "test_varying_delays.py",
+        "test_varying_first_effect.py",
         "test_varying_delays_ros.py", "test_executors_ros.py", "test_fleet_ros.py",
         "test_supervisor.py", "test_timing_ros.py", "test_user_system.py", "test_walkthrough.py",
     }
@@ -187,6 +188,7 @@ SLOW_TESTS = frozenset(
         "test_cdr_parse_equals_deserialised",
         "test_comparison_rows_and_files",
         "test_ten_goals_reached_within_15_s_exact_paper_delays",
+        "test_the_paper_scenario_is_not_disturbed",
     }
 )
 #: the files whose tests run networks in float32 (marked neural: make test-cpu runs them on
