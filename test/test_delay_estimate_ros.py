@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -44,13 +45,25 @@ def _run(
         *(p.replace("SCHEDULE", str(schedule)) for p in predictor),
     ]
     args = ["run", "--mode", "lockstep", "--T", str(T), "--bag-dir", str(tmp_path / "bags")]
-    args += ["--json", str(out), *(f"--param={p}" for p in params)]
+    args += ["--json", str(out), "--keep-logs", *(f"--param={p}" for p in params)]
     child = spawn([*DELAY_COMP, *args], name="run")
     assert child.wait(300) == 0, child.tail(60)
     summary = json.loads(out.read_text())
     data = read_bag_topics(Path(summary["bag"]), ["cmd_vel"])
     u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"]])
-    return summary, u[: round(T / 0.01) - 1]  # the last step's command may miss the bag
+    n = round(T / 0.01)
+    assert len(u) >= n - 2, f"{len(u)} of {n} commands in the bag\n{node_logs(child.output())}"
+    return summary, u[: n - 1]  # the last step's command may miss the bag
+
+
+def node_logs(output: str, lines: int = 25) -> str:
+    """The tails of the nodes' logs that ``delay-comp run --keep-logs`` names in its output."""
+    found = re.search(r"node output in (\S+)\)", output)
+    logs = sorted(Path(found.group(1)).glob("*.log")) if found else []
+    return "".join(
+        f"--- {log.name}:\n" + "\n".join(log.read_text().splitlines()[-lines:]) + "\n"
+        for log in logs
+    )
 
 
 def _offline(**kw) -> Scenario:

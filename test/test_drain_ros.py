@@ -11,6 +11,7 @@ import pytest
 from conftest import Child, RosProbe
 
 from delay_comp_ros.nodes.convert import fill_odometry, make_odometry
+from delay_comp_ros.nodes.spin import DRAIN_S
 
 pytestmark = [pytest.mark.ros]
 
@@ -56,5 +57,6 @@ def test_stop_waits_for_a_stalled_reader_then_exits(
     finally:
         reader.proc.send_signal(signal.SIGCONT)
     output = predictor.output()
-    assert "/cmd_vel: not every sample acknowledged within 2 s at the end" in output, output
+    warned = f"/cmd_vel: not every sample acknowledged within {DRAIN_S:g} s at the end"
+    assert warned in output, output
     assert "predictor_node stopped: 20 steps" in output, output

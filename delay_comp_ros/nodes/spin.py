@@ -37,7 +37,7 @@ SERVICE_PERIOD_S = 0.05
 EXECUTOR_PARAM = "executor"
 EXECUTORS = ("single", "events")
 #: s a predictor waits at exit for its readers to acknowledge what it published (run_node)
-DRAIN_S = 2.0
+DRAIN_S = 5.0
 
 
 def make_executor(name: str) -> Executor:
