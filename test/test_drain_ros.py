@@ -22,7 +22,7 @@ import rclpy
 from geometry_msgs.msg import Twist
 rclpy.init()
 node = rclpy.create_node("stalled_reader")
-node.create_subscription(Twist, "cmd_vel", lambda msg: None, 1000)
+node.create_subscription(Twist, "cmd_vel", lambda msg: print("got", flush=True), 1000)
 print("reader ready", flush=True)
 rclpy.spin(node)
 """
@@ -44,13 +44,19 @@ def test_stop_waits_for_a_stalled_reader_then_exits(
     assert ros_probe.spin_until(lambda: ros_probe.node.count_subscribers("cmd_vel") >= 2, 30)
     assert ros_probe.spin_until(lambda: odom_pub.get_subscription_count() > 0, 30)
     ros_probe.spin(0.3)
+    msg = make_odometry("odom", "base_link")
+
+    def step(k: int) -> None:
+        fill_odometry(msg, k * 10_000_000, np.array([1.0, 1.0, 1.0]))
+        odom_pub.publish(msg)
+        ros_probe.spin(0.01)
+
+    step(0)  # the reader has its first command: the predictor's writer has matched it
+    reader.wait_for(r"got", timeout=30)
     reader.proc.send_signal(signal.SIGSTOP)
     try:
-        msg = make_odometry("odom", "base_link")
-        for k in range(20):
-            fill_odometry(msg, k * 10_000_000, np.array([1.0, 1.0, 1.0]))
-            odom_pub.publish(msg)
-            ros_probe.spin(0.01)
+        for k in range(1, 20):
+            step(k)
         assert ros_probe.spin_until(lambda: len(cmds) == 20, 20), len(cmds)
         # the stalled reader never acknowledges: the predictor waits (bounded), says so, exits
         assert predictor.stop(20) == 0, predictor.tail()
