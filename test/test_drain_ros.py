@@ -51,13 +51,18 @@ def test_stop_waits_for_a_stalled_reader_then_exits(
         odom_pub.publish(msg)
         ros_probe.spin(0.01)
 
-    step(0)  # the reader has its first command: the predictor's writer has matched it
-    reader.wait_for(r"got", timeout=30)
+    # steps until the reader has a command: the predictor's writer has matched it
+    k = 0
+    while "got" not in reader.output():
+        assert k < 1000, reader.tail()
+        step(k)
+        k += 1
+        ros_probe.spin(0.05)
     reader.proc.send_signal(signal.SIGSTOP)
     try:
-        for k in range(1, 20):
-            step(k)
-        assert ros_probe.spin_until(lambda: len(cmds) == 20, 20), len(cmds)
+        for j in range(k, k + 20):
+            step(j)
+        assert ros_probe.spin_until(lambda: len(cmds) == k + 20, 20), (len(cmds), k)
         # the stalled reader never acknowledges: the predictor waits (bounded), says so, exits
         assert predictor.stop(20) == 0, predictor.tail()
     finally:
@@ -65,4 +70,4 @@ def test_stop_waits_for_a_stalled_reader_then_exits(
     output = predictor.output()
     warned = f"/cmd_vel: not every sample acknowledged within {DRAIN_S:g} s at the end"
     assert warned in output, output
-    assert "predictor_node stopped: 20 steps" in output, output
+    assert f"predictor_node stopped: {k + 20} steps" in output, output
