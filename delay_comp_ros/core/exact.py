@@ -137,11 +137,9 @@ class ExactPredictor(Predictor):
         """The compiled cascade through the actuator model from its state at step k and the
         future commands through the command limiter (either, or both)."""
         assert self._k is not None
-        state, prm = self._acting(k, history)
         x = np.ascontiguousarray(x, dtype=np.float64)
         dt = self.delays.dt
-        lim = _NO_LIMITS if self._lim is None else self._lim
-        args = (self._steps, dt, self.mode, p, self._params, state, prm, lim)
+        args = (self._steps, dt, self.mode, p, self._params, *self._acting(k, history))
         self._k.cascade_actuated(x, k * dt, hist, *args)
 
     @property
@@ -149,11 +147,13 @@ class ExactPredictor(Predictor):
         """Whether an actuator model or a command limiter is in the compiled cascade."""
         return self._track is not None or self._lim is not None
 
-    def _acting(self, k: int, history: CommandHistory) -> tuple[FloatArray, FloatArray]:
-        """The actuator state at step k and the model's numbers (empty without a model)."""
+    def _acting(self, k: int, history: CommandHistory) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The actuator state at step k, the model's numbers and the command limits, as the
+        compiled kernels take them (empty where there is none)."""
+        lim = _NO_LIMITS if self._lim is None else self._lim
         if self._track is None or self._act is None:
-            return _NO_STATE, _NO_PARAMS
-        return self._track.at(k, history), self._act
+            return _NO_STATE, _NO_PARAMS, lim
+        return self._track.at(k, history), self._act, lim
 
     def _predict_off_grid(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool
@@ -164,8 +164,7 @@ class ExactPredictor(Predictor):
         if self._k is not None and not windows:
             p = np.empty((self.system.m, self.system.n))
             x = np.ascontiguousarray(x, dtype=np.float64)
-            lim = _NO_LIMITS if self._lim is None else self._lim
-            acting = (*self._acting(k, history), lim)
+            acting = self._acting(k, history)
             self._k.cascade_pieces(x, k, hist, *self._pieces, self.mode, p, self._params, *acting)
             return Prediction(p)
         state = self._track.at(k, history) if self._track is not None else None
@@ -185,11 +184,9 @@ class ExactPredictor(Predictor):
             hist = history.window(k)
             p = np.empty((self.system.m, self.system.n))
             u = np.empty(self.system.m)
-            state, prm = self._acting(k, history)
             x = np.ascontiguousarray(x, dtype=np.float64)
-            lim = _NO_LIMITS if self._lim is None else self._lim
             dt = self.delays.dt
-            args = (self._delays_s, dt, self.mode, p, u, self._params, state, prm, lim)
+            args = (self._delays_s, dt, self.mode, p, u, self._params, *self._acting(k, history))
             self._k.control_step_actuated(x, k * dt, hist, self._steps, *args)
             return u, Prediction(p)
         if not self.delays.on_grid:
