@@ -33,6 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from delay_comp_ros.core.delay_drift import DelayDrift
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.types import FloatArray
 
@@ -197,10 +198,9 @@ class DelayEstimator:
         self._added = 0
         self._fine = np.zeros(self.m, dtype=np.int64)  # updates in a row with a good fit
         self._recent: deque[FloatArray] = deque(maxlen=self.settle)  # their raw estimates
-        self._trend: list[deque[tuple[float, float]]] = [
-            deque(maxlen=self.trend) for _ in range(self.m)
-        ]  # (t_k, raw) per input over its run of good fits
-        self._slope = np.zeros(self.m)
+        self._trend = DelayDrift(
+            self.m, self.trend, self.settle, self.config.max_width, self.config.max_drift
+        )
         if keep_estimate and hasattr(self, "estimate"):
             return
         half = np.full(self.m, np.inf)
@@ -222,7 +222,7 @@ class DelayEstimator:
     @property
     def drift(self) -> FloatArray:
         """dD/dt per input (s per s) from its run of good fits; 0 until there is one."""
-        return self._slope.copy()
+        return self._trend.slope.copy()
 
     # -- data ------------------------------------------------------------------------------
     def command(self, j: int, u: ArrayLike) -> None:
@@ -347,20 +347,8 @@ class DelayEstimator:
         """dD/dt per input from its run of good fits (0 until a window of them; refitted every
         ``settle`` updates): the fit weighs the commands that arrived over the window, stamped
         about rows / 2 + D earlier."""
-        for i, trend in enumerate(self._trend):
-            jump = state[i] == OK and trend and abs(raw[i] - trend[-1][1]) > self.config.max_width
-            if state[i] in (POOR_FIT, WARMING) or jump:  # the delay changed: a new run
-                trend.clear()
-                self._slope[i] = 0.0
-            if state[i] != OK:
-                continue
-            trend.append((k * self.dt, float(raw[i])))
-            if 2 * len(trend) >= self.trend and (k // self.every) % self.settle == 0:
-                t, d = np.array(trend).T
-                t = t - t.mean()
-                slope = float(t.dot(d - d.mean()) / t.dot(t))
-                self._slope[i] = min(max(slope, -self.config.max_drift), self.config.max_drift)
-        return self._slope
+        broken = (state == POOR_FIT) | (state == WARMING)  # the delay changed: a new run
+        return self._trend.update(k // self.every, k * self.dt, raw, state == OK, broken)
 
     def _settle(
         self,
