@@ -10,7 +10,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from delay_comp_ros.core.actuator_params import actuate
+from delay_comp_ros.core.actuator_params import actuate, actuate_one, advance_track, in_flight
 from delay_comp_ros.core.kernels import FUTURE_KAPPA, pair_of
 
 #: this instance's system one-step map, controller kappa, whether numba caches on disk, and
@@ -79,27 +79,22 @@ def limit_command(value: float, previous: float, lim: Any, i: int, dt: float) ->
 
 @numba.njit(cache=CACHE)
 def cascade_actuated(
-    x0: Any,
-    t0: float,
-    hist: Any,
-    steps: Any,
-    dt: float,
-    mode: int,
-    p_out: Any,
-    params: Any,
-    state0: Any,
-    prm: Any,
-    lim: Any,
-) -> None:
+    x0: Any, t0: float, hist: Any, steps: Any, dt: float, mode: int, p_out: Any, params: Any,
+    lim: Any, k: int, prm: Any, state0: Any, memo: Any, seen: Any, at: Any,
+) -> None:  # fmt: skip
     """``cascade`` with every input through the actuator model from its state at step k (prm
-    not empty) and the future commands through the command limiter (lim not empty)."""
+    not empty; the commands in flight by ``in_flight``, with its memory memo, seen, at) and the
+    future commands through the command limiter (lim not empty)."""
     m = steps.size
     length = hist.shape[0]
     x = x0.copy()
     state = state0.copy()
     prev = hist[length - 1].copy()
+    acts = prm.shape[0] > 0
+    if acts:
+        in_flight(hist, steps, k, state, prm, dt, memo, seen, at)
+    applied, first = memo[0], at[2:]
     u = np.empty(m)
-    applied = np.empty(m)
     kap = np.zeros(m)
     start = 0
     for i in range(m):
@@ -108,29 +103,35 @@ def cascade_actuated(
                 kappa_p(x, t0 + j * dt, params, kap)
             for ll in range(m):
                 if ll < i:
-                    u[ll] = kap[ll] if mode == FUTURE_KAPPA else 0.0
+                    c = kap[ll] if mode == FUTURE_KAPPA else 0.0
                     if lim.shape[0] > 0 and mode == FUTURE_KAPPA:
-                        u[ll] = limit_command(u[ll], prev[ll], lim, ll, dt)
-                        prev[ll] = u[ll]
+                        c = limit_command(c, prev[ll], lim, ll, dt)
+                        prev[ll] = c
+                    u[ll] = actuate_one(c, ll, state, prm, dt, True) if acts else c
+                elif acts:
+                    u[ll] = applied[ll, first[ll] + j]
                 else:
                     u[ll] = hist[length + j - steps[ll], ll]
-            if prm.shape[0] > 0:
-                actuate(u, state, prm, dt, True, applied)
-                step_fn(x, applied, dt, x)
-            else:
-                step_fn(x, u, dt, x)
+            step_fn(x, u, dt, x)
         p_out[i] = x
         start = steps[i]
 
 
 @numba.njit(cache=CACHE)
 def control_step_actuated(
-    x0: Any, t0: float, hist: Any, steps: Any, delays_s: Any, dt: float, mode: int, p_out: Any,
-    u_out: Any, params: Any, state0: Any, prm: Any, lim: Any,
+    x0: Any, hist: Any, steps: Any, delays_s: Any, dt: float, mode: int, p_out: Any, u_out: Any,
+    params: Any, lim: Any, k: int, rows: Any, first: int, start: int, prm: Any, state: Any,
+    memo: Any, seen: Any, at: Any,
 ) -> None:  # fmt: skip
-    """One whole control step through the actuator model and the limiter: the cascade, then
-    the commands."""
-    cascade_actuated(x0, t0, hist, steps, dt, mode, p_out, params, state0, prm, lim)
+    """One whole control step at step k on the dt grid through the actuator model and the
+    limiter: the actuator track's state (advanced in place over plant steps start .. k-1 from
+    rows, as ``advance_track`` with the grid's one piece), the cascade from it, the commands."""
+    t0 = k * dt
+    advance_track(
+        rows, first, start, k, np.full(1, dt), steps.reshape(1, steps.size), state, prm, dt
+    )
+    args = (lim, k, prm, state, memo, seen, at)
+    cascade_actuated(x0, t0, hist, steps, dt, mode, p_out, params, *args)
     commands(p_out, t0, delays_s, u_out, params)
 
 

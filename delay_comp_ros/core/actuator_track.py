@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from delay_comp_ros.core.actuator_params import actuator_params, advance_track
+from delay_comp_ros.core.actuator_params import actuator_params, advance_track, flight_memo
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.types import FloatArray
 
 __all__ = ["ActuatorTrack"]
+
+#: ``pending``'s commands when the compiled step has none to filter
+_NO_ROWS = np.zeros((0, 0))
 
 
 class ActuatorTrack:
@@ -19,7 +22,9 @@ class ActuatorTrack:
     rest (those that left its queue before step k; off the dt grid, piece by piece). Each call
     filters the commands that left since the last call. Commands before the history's window
     that were never seen are taken as held (the window's first row). A call for an earlier
-    step than the last starts over from rest (a new episode).
+    step than the last starts over from rest (a new episode). ``kernel_args`` and ``pending``
+    are what the compiled control step takes to advance it and to filter the commands in flight
+    (``actuator_params.in_flight``, with their memory of the last call).
     """
 
     def __init__(self, model: ActuatorModel, delays: Delays) -> None:
@@ -32,12 +37,32 @@ class ActuatorTrack:
         )
         self._lag_range = int(self._lags.min()), int(self._lags.max())
         self._prm = actuator_params(model, delays.dt)
+        self._state = model.rest()
+        memo, seen, self._memo_at = flight_memo(delays.m, delays.max_steps)
+        #: the model's numbers, the state (advanced in place) and the memory of the commands in
+        #: flight, as the compiled control step on the dt grid takes them
+        self.kernel_args = (self._prm, self._state, memo, seen, self._memo_at)
         self.reset()
 
     def reset(self) -> None:
         """At rest before step 0, no command seen."""
         self._next = 0  # the next plant step whose commands are to be filtered
-        self._state = self.model.rest()
+        self._state[:] = self.model.rest()
+        self._memo_at[0] = 0
+
+    def pending(self, k: int, history: CommandHistory) -> tuple[FloatArray, int, int]:
+        """(rows, first, start): the compiled step filters plant steps start .. k-1 from the
+        commands of steps first .. (rows) to bring the state to step k (from here on it counts
+        as there); what the history does not hold in one piece is filtered here (start = k)."""
+        if k < self._next:
+            self.reset()
+        rows = self._rows(k, history)
+        if rows is None:
+            self.at(k, history)
+            return _NO_ROWS, 0, k
+        first, start = self._next - self._lag_range[1], self._next
+        self._next = k
+        return rows, first, start
 
     def _command(self, history: CommandHistory, window: FloatArray, c: int, i: int) -> float:
         """Input i's command of step c."""

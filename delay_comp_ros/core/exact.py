@@ -20,6 +20,15 @@ from delay_comp_ros.core.types import FloatArray
 _NO_STATE, _NO_PARAMS = np.zeros((2, 0)), np.zeros((0, 10))
 #: the compiled cascades' command-limiter argument without a limiter
 _NO_LIMITS = np.zeros((0, 2))
+#: ``control_step_actuated``'s actuator arguments without a model (ActuatorTrack.kernel_args)
+_NO_TRACK = (
+    _NO_PARAMS,
+    _NO_STATE,
+    np.zeros((3, 0, 1)),
+    np.zeros((0, 0)),
+    np.zeros(2, dtype=np.int64),
+)
+_NO_ROWS = np.zeros((0, 0))
 
 
 def _split_windows(traj: FloatArray, steps: tuple[int, ...]) -> list[FloatArray]:
@@ -55,6 +64,7 @@ class ExactPredictor(Predictor):
         self.compiled = step_fn is not None and kappa_fn is not None
         self._k = kernels.build(step_fn, kappa_fn) if self.compiled else None
         self._lim: FloatArray | None = None  # (m, 2) magnitude and rate of the command limiter
+        self._lim_k = _NO_LIMITS  # the same as the kernels take it
         self._fit_delays()
 
     def limit_commands(self, limits: CommandLimits | None) -> None:
@@ -62,6 +72,7 @@ class ExactPredictor(Predictor):
         self._lim = None
         if limits is not None and limits.active:
             self._lim = np.array([limits.magnitude, limits.rate], dtype=np.float64).T.copy()
+        self._lim_k = _NO_LIMITS if self._lim is None else self._lim
 
     @property
     def known_limits(self) -> FloatArray | None:
@@ -90,7 +101,6 @@ class ExactPredictor(Predictor):
             np.array([p.lags for p in pieces], dtype=np.int64),
             d.dt,
         )
-        self._params = kernels.params_of(self.controller)
         self._steps = self.delays.steps_array()
         self._traj = np.empty((self.delays.max_steps + 1, self.system.n))
         self._track = (
@@ -99,13 +109,15 @@ class ExactPredictor(Predictor):
         self._act = (
             actuator_params(self.actuators, self.delays.dt) if self.actuators is not None else None
         )
+        self._flight = self._track.kernel_args if self._track is not None else _NO_TRACK
+        self._on_grid = d.on_grid
 
     def predict(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool = False
     ) -> Prediction:
         hist = history.window(k)
         t0 = k * self.delays.dt
-        if not self.delays.on_grid:
+        if not self._on_grid:
             return self._predict_off_grid(x, k, history, windows)
         p = np.empty((self.system.m, self.system.n))
         kern = self._k
@@ -138,8 +150,10 @@ class ExactPredictor(Predictor):
         future commands through the command limiter (either, or both)."""
         assert self._k is not None
         x = np.ascontiguousarray(x, dtype=np.float64)
-        dt = self.delays.dt
-        args = (self._steps, dt, self.mode, p, self._params, *self._acting(k, history))
+        dt, params = self.delays.dt, kernels.params_of(self.controller)
+        state = self._track.at(k, history) if self._track is not None else _NO_STATE
+        prm, _, memo, seen, at = self._flight
+        args = (self._steps, dt, self.mode, p, params, self._lim_k, k, prm, state, memo, seen, at)
         self._k.cascade_actuated(x, k * dt, hist, *args)
 
     @property
@@ -150,10 +164,9 @@ class ExactPredictor(Predictor):
     def _acting(self, k: int, history: CommandHistory) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The actuator state at step k, the model's numbers and the command limits, as the
         compiled kernels take them (empty where there is none)."""
-        lim = _NO_LIMITS if self._lim is None else self._lim
         if self._track is None or self._act is None:
-            return _NO_STATE, _NO_PARAMS, lim
-        return self._track.at(k, history), self._act, lim
+            return _NO_STATE, _NO_PARAMS, self._lim_k
+        return self._track.at(k, history), self._act, self._lim_k
 
     def _predict_off_grid(
         self, x: FloatArray, k: int, history: CommandHistory, windows: bool
@@ -165,7 +178,8 @@ class ExactPredictor(Predictor):
             p = np.empty((self.system.m, self.system.n))
             x = np.ascontiguousarray(x, dtype=np.float64)
             acting = self._acting(k, history)
-            self._k.cascade_pieces(x, k, hist, *self._pieces, self.mode, p, self._params, *acting)
+            params = kernels.params_of(self.controller)
+            self._k.cascade_pieces(x, k, hist, *self._pieces, self.mode, p, params, *acting)
             return Prediction(p)
         state = self._track.at(k, history) if self._track is not None else None
         future = self.mode == kernels.FUTURE_KAPPA
@@ -180,19 +194,12 @@ class ExactPredictor(Predictor):
     ) -> tuple[FloatArray, Prediction]:
         if self._k is None:
             return super().control(x, k, history)
-        if self._general and self.delays.on_grid:
-            hist = history.window(k)
-            p = np.empty((self.system.m, self.system.n))
-            u = np.empty(self.system.m)
-            x = np.ascontiguousarray(x, dtype=np.float64)
-            dt = self.delays.dt
-            args = (self._delays_s, dt, self.mode, p, u, self._params, *self._acting(k, history))
-            self._k.control_step_actuated(x, k * dt, hist, self._steps, *args)
-            return u, Prediction(p)
-        if not self.delays.on_grid:
+        if self._general and self._on_grid:
+            return self._control_actuated(x, k, history)
+        if not self._on_grid:
             prediction = self._predict_off_grid(x, k, history, False)
             u = np.empty(self.system.m)
-            t0, params = k * self.delays.dt, self._params
+            t0, params = k * self.delays.dt, kernels.params_of(self.controller)
             self._k.commands(prediction.P, t0, self._delays_s, u, params)
             return u, prediction
         hist = history.window(k)
@@ -211,6 +218,23 @@ class ExactPredictor(Predictor):
             u,
             kernels.params_of(self.controller),
         )
+        return u, Prediction(p)
+
+    def _control_actuated(
+        self, x: FloatArray, k: int, history: CommandHistory
+    ) -> tuple[FloatArray, Prediction]:
+        """The whole control step through the actuator model and/or the command limiter in one
+        compiled call (the actuator track advanced in it)."""
+        assert self._k is not None
+        hist = history.window(k)
+        p = np.empty((self.system.m, self.system.n))
+        u = np.empty(self.system.m)
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        dt, params = self.delays.dt, kernels.params_of(self.controller)
+        track = self._track
+        rows, first, start = track.pending(k, history) if track is not None else (_NO_ROWS, 0, k)
+        args = (self._delays_s, dt, self.mode, p, u, params, self._lim_k, k, rows, first, start)
+        self._k.control_step_actuated(x, hist, self._steps, *args, *self._flight)
         return u, Prediction(p)
 
     def _cascade_numpy(
