@@ -92,8 +92,9 @@ BENCH_ACTUATORS = {
 
 
 def variant_rows(system: str, samples: int) -> list[tuple[str, float]]:
-    """ms per control step of exact with an actuator model (consecutive steps, as in a loop)
-    and with dead times off the dt grid; the last column divides by plain exact's."""
+    """ms per control step of exact with an actuator model (consecutive steps, as in a loop),
+    of exact without it on the same steps, and with dead times off the dt grid; the last
+    column divides by plain exact's."""
     if system != "unicycle":
         return []
     rows = []
@@ -104,6 +105,10 @@ def variant_rows(system: str, samples: int) -> list[tuple[str, float]]:
     fresh = make_predictor("exact", system_, controller, delays, acting.make_actuators(2))
     rows.append(
         ("exact + actuators (gain, lag, rate limit, saturation)", time_predictor(fresh, every)[0])
+    )
+    same = make_predictor("exact", system_, controller, delays)
+    rows.append(
+        ("exact, the same consecutive steps without a model", time_predictor(same, every)[0])
     )
     off = Scenario(delays=(0.2505, 0.6005))
     system_, controller, delays, _ = build(off)
