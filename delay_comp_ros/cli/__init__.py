@@ -22,6 +22,7 @@ SUBCOMMAND_MODULES = (
     "report",
     "identify",
     "excite",
+    "record",
     "neural",
     "reproduce",
     "study",

@@ -9,10 +9,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from delay_comp_ros.cli import neural_data
+from delay_comp_ros.cli import neural_bags, neural_data
 from delay_comp_ros.cli.neural_options import add_device, floats, kv
 from delay_comp_ros.cli.provenance import command_line
 from delay_comp_ros.core import defaults
+from delay_comp_ros.core.errors import ConfigError
 
 COMMANDS = ("dataset", "train", "evaluate-models", "evaluate-grid")
 
@@ -33,7 +34,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--data",
-        required=True,
+        default=[],
         action="append",
         help="a p{i}.npz written by `delay-comp dataset`; repeat to train on several files of "
         "the same predictor (e.g. exact and on-policy rollouts)",
@@ -92,6 +93,7 @@ def register(sub: Any) -> None:
     )
     add_device(p, "where the training runs")
     p.add_argument("--no-progress", action="store_true")
+    neural_bags.add_arguments(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
@@ -154,6 +156,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     from delay_comp_ros.core.neural.fit import fit
     from delay_comp_ros.core.neural.train import TrainConfig
 
+    if args.from_bags:
+        return neural_bags.cmd_train_from_bags(args, command_line())
+    if not args.data:
+        raise ConfigError(
+            "data: none given; give --data (a p{i}.npz of delay-comp dataset) or --from-bags"
+        )
     resolve_device(args.device)
     cfg = TrainConfig(
         device=args.device,
@@ -241,8 +249,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """Run a parsed command; bad input exits 2 with one line."""
-    from delay_comp_ros.core.errors import ConfigError
-
     try:
         return int(args.func(args))
     except (ConfigError, UsageError) as exc:

@@ -43,7 +43,15 @@ NEURAL_PREDICTORS = ("fno", "deeponet", "deeponet_compact", "fno_generic")
 FRAME_PREDICTORS = tuple(f"{n}{SUFFIX}" for n in ("exact", "fixed_point", *NEURAL_PREDICTORS))
 #: predictors given the delay schedule (option ``delay_schedule``, core/delay_schedule.py)
 SCHEDULE_PREDICTORS = ("varying_exact",)
-PREDICTORS = NUMERICAL_PREDICTORS + NEURAL_PREDICTORS + FRAME_PREDICTORS + SCHEDULE_PREDICTORS
+#: a base predictor corrected by networks learned from recordings (core/learned.py)
+LEARNED_PREDICTORS = ("learned",)
+PREDICTORS = (
+    NUMERICAL_PREDICTORS
+    + NEURAL_PREDICTORS
+    + FRAME_PREDICTORS
+    + SCHEDULE_PREDICTORS
+    + LEARNED_PREDICTORS
+)
 
 
 def _unknown(kind: str, name: str, accepted: tuple[str, ...] | list[str]) -> ConfigError:
@@ -120,7 +128,8 @@ def make_predictor(
 
     Options: ``dx``, ``tol``, ``max_iter`` (fixed_point); the neural predictors take theirs.
     ``<name>_frame`` (FRAME_PREDICTORS) is ``<name>`` run in the measured state's frame.
-    ``actuators``: the plant's actuator model, known to ``exact`` and ``published``; the other
+    ``actuators``: the plant's actuator model, known to ``exact``, ``published`` and ``learned``
+    (option ``model_paths``: its checkpoint); the other
     predictors refuse an active one (``none`` ignores it). ``delay_schedule`` (a DelaySchedule,
     its mapping or a YAML file path): the schedule ``varying_exact`` knows; the others do not
     take it.
@@ -128,6 +137,10 @@ def make_predictor(
     schedule = options.pop("delay_schedule", None)
     if name in SCHEDULE_PREDICTORS:
         return _scheduled(name, system, controller, delays, actuators, schedule)
+    if name in LEARNED_PREDICTORS:
+        from delay_comp_ros.core.learned import make_learned_predictor
+
+        return make_learned_predictor(system, controller, delays, actuators, options)
     if name not in ("exact", "published", "none"):
         require_grid(delays, f"the predictor {name!r}")
         if actuators is not None and actuators.active:

@@ -23,7 +23,7 @@ from delay_comp_ros.physics.plants import make_plant, plant_factory
 #: the rows of the table (``delay_free``: the loop without delays, u = kappa(X(t), t))
 PREDICTORS = ("exact", "fno", "equalized", "none")
 #: the predictors that take a robot model (its dead times and actuator model)
-MODEL_PREDICTORS = ("exact", "published")
+MODEL_PREDICTORS = ("exact", "published", "learned")
 DELAY_FREE = "delay_free"
 PLANTS = ("kinematic", "husky")
 
@@ -64,6 +64,35 @@ def realised(result: SimResult) -> list[tuple[FloatArray, FloatArray]]:
     return out
 
 
+def loop_result(
+    scenario: Scenario,
+    plant: str,
+    options: PhysicsOptions | None = None,
+    predictor: Any = None,
+    model: RobotModel | None = None,
+) -> tuple[SimResult, str]:
+    """One delayed closed loop of ``scenario`` on ``plant`` and its predictor's name;
+    ``model``: the predictor's robot model (its dead times and actuators), the plant behind the
+    scenario's delays."""
+    factory = None if plant == "kinematic" else plant_factory(plant, options)
+    plant_delays = None
+    if model is not None and predictor is None and scenario.predictor in MODEL_PREDICTORS:
+        plant_delays = scenario.make_delays()
+        scenario = replace(scenario, delays=tuple(model.delays))
+        # simulate builds the scenario's own predictor too: the plain exact one, never used
+        plain = replace(scenario, predictor="exact", options={})
+        system, controller, delays, _ = build(plain)
+        actuators = model.actuators if model.actuators.active else None
+        predictor = make_predictor(
+            scenario.predictor, system, controller, delays, actuators, **scenario.options
+        )
+        scenario = plain
+    result = simulate(
+        scenario, predictor=predictor, plant_factory=factory, plant_delays=plant_delays
+    )
+    return result, scenario.predictor if predictor is None else str(predictor.name)
+
+
 def closed_loop(
     scenario: Scenario,
     plant: str,
@@ -71,25 +100,15 @@ def closed_loop(
     predictor: Any = None,
     model: RobotModel | None = None,
 ) -> Loop:
-    """One delayed closed loop of ``scenario`` on ``plant``; ``model``: the predictor's robot
-    model (its dead times and actuators), the plant behind the scenario's delays."""
-    factory = None if plant == "kinematic" else plant_factory(plant, options)
-    plant_delays = None
-    if model is not None and predictor is None and scenario.predictor in MODEL_PREDICTORS:
-        plant_delays = scenario.make_delays()
-        scenario = replace(scenario, delays=tuple(model.delays))
-        system, controller, delays, _ = build(scenario)
-        actuators = model.actuators if model.actuators.active else None
-        predictor = make_predictor(scenario.predictor, system, controller, delays, actuators)
+    """One delayed closed loop of ``scenario`` on ``plant`` as a row with its series
+    (``loop_result``)."""
     start = time.perf_counter()
-    result = simulate(
-        scenario, predictor=predictor, plant_factory=factory, plant_delays=plant_delays
-    )
+    result, name = loop_result(scenario, plant, options, predictor, model)
     wall = time.perf_counter() - start
     errors = realised(result)
     row = Row(
         plant,
-        scenario.predictor if predictor is None else predictor.name,
+        name,
         trajectory_l2(result.x, scenario.dt),
         float(np.linalg.norm(result.x[-1])),
         [float(e.max()) if e.size else float("nan") for _, e in errors],

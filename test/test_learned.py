@@ -1,0 +1,131 @@
+"""Predictors learned from recordings: the model's rollout, recorded pairs, a trained correction
+and the predictor that serves it (docs/learned.md)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from delay_comp_ros.cli import main
+from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.model_rollout import applied_pieces, rollout
+from delay_comp_ros.core.neural.correction import CorrectionConfig
+from delay_comp_ros.core.registry import make_predictor, make_system
+from delay_comp_ros.core.robot_model import RobotModel
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import build, simulate
+from delay_comp_ros.recording.recorded_pairs import recorded_pairs
+from delay_comp_ros.studies.learned_training import train_from_bags
+from delay_comp_ros.studies.physics import closed_loop
+from delay_comp_ros.studies.recordings import record
+
+ACTUATED = {
+    "inputs": [
+        {"name": "omega", "gain": 0.9, "tau": 0.05, "max_rate": 6.0, "max_value": 2.0},
+        {"name": "v", "gain": 1.1, "tau": 0.1, "max_rate": 1.5, "max_value": 0.8},
+    ]
+}
+#: the truth of the learning tests: the robot turns at 70 % of the command, drives at 100 %
+TRUTH = {"inputs": [{"name": "omega", "gain": 0.7}, {"name": "v", "gain": 1.0}]}
+UNIT = {"system": "unicycle", "delays": [0.25, 0.6], "inputs": [{"gain": 1.0}, {"gain": 1.0}]}
+
+
+def test_the_rollout_is_the_plant_off_the_grid_with_actuators() -> None:
+    sc = Scenario(dt=0.01, T=8.0, delays=(0.137, 0.514), actuators=ACTUATED, x0=(1.0, 1.0, 1.0))
+    result = simulate(sc)
+    system, _, delays, _ = build(sc)
+    pieces = applied_pieces(delays, result.u, sc.make_actuators(2))
+    ks = np.arange(60, 700, 7)
+    for q in (1, 13, 51, 60):
+        got = rollout(system, pieces, result.x[ks], ks, q * 0.01)
+        assert np.abs(got - result.x[ks + q]).max() < 1e-12
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Twelve recorded closed loops of the unit model's predictor on a plant that turns at 70 %."""
+    out = tmp_path_factory.mktemp("learned") / "bags"
+    base = Scenario(dt=0.01, T=12.0, delays=(0.25, 0.6), actuators=TRUTH)
+    index = record(base, "kinematic", out, 12, 3, model=RobotModel.from_dict(UNIT), progress=False)
+    assert len(index) == 12 and all(row["finite"] for row in index)
+    return out
+
+
+def test_pairs_of_the_true_model_have_no_error(bags: Path) -> None:
+    truth = RobotModel.from_dict({**UNIT, **TRUTH})
+    system, delays = make_system("unicycle"), Delays(truth.delays, 0.01)
+    pairs = recorded_pairs(sorted(bags.glob("run_*")), system, delays, truth.actuators, "model")
+    assert pairs.size > 12 * 500
+    for target in pairs.targets:
+        assert np.abs(target).max() < 1e-9
+    unit = RobotModel.from_dict(UNIT)
+    wrong = recorded_pairs(sorted(bags.glob("run_*")), system, delays, unit.actuators, "model")
+    assert all(np.abs(t[:, 2]).max() > 0.01 for t in wrong.targets)  # the heading it misses
+
+
+def test_a_correction_learns_what_the_model_misses(bags: Path, tmp_path: Path) -> None:
+    unit_path = tmp_path / "unit.yaml"
+    unit_path.write_text(yaml.safe_dump(UNIT))
+    cfg = CorrectionConfig(width=32, epochs=25, batch=256, seed=0, threads=1)
+    out = tmp_path / "corr.pt"
+    card = train_from_bags(
+        [bags], out, "model", RobotModel.from_dict(UNIT), str(unit_path), "unicycle", 0.01, cfg,
+        progress=False,
+    )
+    assert out.is_file() and out.with_suffix(".json").is_file()
+    assert card["bags"] == 12 and card["samples"] > 5000
+    for rec in card["records"]:
+        got, base = np.linalg.norm(rec["rmse_val"]), np.linalg.norm(rec["rmse_val_base"])
+        assert got < 0.3 * base
+    # in the loop, on a new reference: the learned prediction beats the model it corrects
+    sc = Scenario(dt=0.01, T=12.0, delays=(0.25, 0.6), actuators=TRUTH, reference="figure8")
+    model = RobotModel.from_dict(UNIT)
+    learned = closed_loop(
+        replace(sc, predictor="learned", options={"model_paths": [str(out)]}),
+        "kinematic",
+        model=model,
+    )
+    unit = closed_loop(sc, "kinematic", model=model)
+    assert learned.row.predictor == "learned" and unit.row.predictor == "exact"
+    # P_1 reads only commands already sent: corrected, it is several times closer in the loop
+    assert learned.row.mean_error[0] < 0.3 * unit.row.mean_error[0]
+    assert learned.row.max_error[0] < 0.5 * unit.row.max_error[0]
+    # the same checkpoint refuses another robot model, and other delays
+    system, controller, delays, _ = build(replace(sc, actuators=None))
+    truth = RobotModel.from_dict({**UNIT, **TRUTH})
+    with pytest.raises(ConfigError, match="corrects the robot model"):
+        make_predictor(
+            "learned", system, controller, delays, truth.actuators, model_paths=[str(out)]
+        )
+    other = Delays((0.3, 0.6), 0.01)
+    with pytest.raises(ConfigError, match="trained at delays"):
+        make_predictor("learned", system, controller, other, model_paths=[str(out)])
+    predictor = make_predictor("learned", system, controller, delays, model_paths=[str(out)])
+    p = predictor.predict(np.array([0.5, -0.2, 0.3]), 100, CommandHistory(delays)).P
+    assert p.shape == (2, 3) and np.all(np.isfinite(p))
+
+
+def test_bad_input_is_one_line_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    unit_path = tmp_path / "unit.yaml"
+    unit_path.write_text(yaml.safe_dump(UNIT))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    out = tmp_path / "x.pt"
+    args = ["train", "--from-bags", str(empty), "--robot-model", str(unit_path), "--out", str(out)]
+    assert main(args) == 2
+    assert "neither a bag nor a folder of bags" in capsys.readouterr().err
+    assert not out.exists()
+    assert main([*args[:3], "--out", str(out)]) == 2
+    assert "robot-model: none given" in capsys.readouterr().err
+    assert main(["train", "--out", str(out)]) == 2
+    assert "data: none given" in capsys.readouterr().err
+    assert main(["record", "--runs", "1", "--out", str(empty)]) == 2
+    assert "exists; give a new folder" in capsys.readouterr().err
+    assert not out.exists() and not list(empty.iterdir())
