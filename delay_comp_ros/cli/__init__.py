@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES = (
     "identify",
     "excite",
     "record",
+    "compare_learned",
     "neural",
     "reproduce",
     "study",

@@ -1,0 +1,135 @@
+"""The robot model against predictors learned from the robot's recordings: realised prediction
+errors on held-out recordings (each predictor fed the recorded states and commands) and in closed
+loops on held-out tasks (docs/learned.md)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from delay_comp_ros.core.delays import CommandHistory
+from delay_comp_ros.core.registry import make_predictor
+from delay_comp_ros.core.robot_model import RobotModel
+from delay_comp_ros.core.scenario import Scenario
+from delay_comp_ros.core.simulate import build
+from delay_comp_ros.physics.plant import PhysicsOptions
+from delay_comp_ros.recording.identify_signals import signals_from_run
+from delay_comp_ros.recording.run import read_run
+from delay_comp_ros.studies.physics import closed_loop
+
+#: the held-out tasks of the closed loops: (label, reference or None, goal or None)
+TASKS: tuple[tuple[str, str | None, tuple[float, float, float] | None], ...] = (
+    ("figure-eight", "figure8", None),
+    ("goal (2, 1, 0)", None, (2.0, 1.0, 0.0)),
+    ("goal (1, -1, 1.57)", None, (1.0, -1.0, 1.57)),
+    ("goal (-1, 1, 3.14)", None, (-1.0, 1.0, 3.14)),
+    ("goal (1.5, 0.5, -0.8)", None, (1.5, 0.5, -0.8)),
+)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A predictor of the comparison: its name, whether it takes the robot model, its file."""
+
+    label: str
+    predictor: str
+    with_model: bool
+    model_path: str = ""
+
+    def scenario(self, base: Scenario) -> Scenario:
+        """``base`` run by this variant (its checkpoint in the options)."""
+        options = {"model_paths": [self.model_path]} if self.model_path else {}
+        return replace(base, predictor=self.predictor, options=options)
+
+
+def variants(corrected: str, data_only: str) -> list[Variant]:
+    """The unit-gain unicycle, the robot model, and the learned ones given (paths; '' = skip)."""
+    out = [Variant("unit-gain unicycle", "exact", False), Variant("robot model", "exact", True)]
+    if data_only:
+        out.append(Variant("learned, data only", "learned", True, data_only))
+    if corrected:
+        out.append(Variant("robot model + learned correction", "learned", True, corrected))
+    return out
+
+
+def _scenario_of(entry: dict[str, Any], base: Scenario) -> Scenario:
+    """The task a recording drove (its entry in record's runs.json)."""
+    drives = str(entry["drives"])
+    if drives.startswith("goal "):
+        goal = tuple(float(v) for v in drives[5:].split(","))
+        return replace(base, goal=goal, reference=None)
+    return replace(base, reference=drives.removeprefix("reference "), goal=None)
+
+
+def replay(
+    folder: Path, chosen: list[Variant], model: RobotModel, base: Scenario
+) -> dict[str, dict[str, Any]]:
+    """Each variant's realised e_i = |P_i,k - X(t_k + D_i)| over the recordings of ``folder``
+    (record's bags and runs.json), fed the recorded odometry and commands step by step."""
+    index = json.loads((folder / "runs.json").read_text())
+    errors: dict[str, list[list[float]]] = {v.label: [[], []] for v in chosen}
+    for entry in index:
+        run = read_run(folder / entry["bag"])
+        sig = signals_from_run(run, source="pose")
+        t, x = run.odom.t, run.odom.values
+        task = _scenario_of(entry, base)
+        for v in chosen:
+            sc = replace(task, delays=tuple(model.delays)) if v.with_model else task
+            system, controller, delays, _ = build(replace(sc, predictor="exact"))
+            acts = model.actuators if v.with_model and model.actuators.active else None
+            options = {"model_paths": [v.model_path]} if v.model_path else {}
+            pred = make_predictor(v.predictor, system, controller, delays, acts, **options)
+            hist = CommandHistory(delays, capacity=sig.u.shape[0] + 8)
+            horizon = max(delays.seconds)
+            for k in range(min(sig.u.shape[0], t.size)):
+                if k >= delays.max_steps and t[k] + horizon <= t[-1]:
+                    p = pred.predict(x[k], k, hist).P
+                    for i, d in enumerate(delays.seconds):
+                        truth = [np.interp(t[k] + d, t, x[:, c]) for c in range(system.n)]
+                        errors[v.label][i].append(float(np.linalg.norm(p[i] - truth)))
+                hist.record(k, sig.u[k])
+    return {
+        label: {
+            "max_error": [max(e) for e in errs],
+            "mean_error": [float(np.mean(e)) for e in errs],
+            "samples": len(errs[0]),
+        }
+        for label, errs in errors.items()
+    }
+
+
+def closed_loops(
+    chosen: list[Variant],
+    model: RobotModel,
+    base: Scenario,
+    plant: str,
+    options: PhysicsOptions | None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Every variant on every held-out task, a closed loop each on ``plant``."""
+    rows = []
+    for label, reference, goal in TASKS:
+        task = replace(base, reference=reference, goal=goal, x0=(0.0, 0.0, 0.0))
+        for v in chosen:
+            loop = closed_loop(
+                v.scenario(task), plant, options, None, model if v.with_model else None
+            )
+            r = loop.row
+            rows.append(
+                {
+                    "task": label,
+                    "variant": v.label,
+                    "max_error": r.max_error,
+                    "mean_error": r.mean_error,
+                    "tracking": r.tracking,
+                    "finite": bool(all(math.isfinite(e) for e in r.max_error)),
+                }
+            )
+            if progress:
+                print(f"  {label:22s} {v.label:34s} max e_2 {r.max_error[-1]:.4f}", flush=True)
+    return rows
