@@ -184,8 +184,9 @@ def test_the_loop_retargets_after_a_step_and_its_errors_come_back():
     _, _, _, fixed = build(scen)
     est = EstimatingPredictor(fixed)
     on, off = simulate(scen, predictor=est), simulate(scen)
-    # at max_rate 10 s/s the delays in use move by at most 0.1 s a step: 0.1 s and 0.15 s in 5
-    assert est.policy.retargets == 5 and est.policy.refused == 0
+    # at max_rate 10 s/s the delays in use move by at most 0.1 s a step: D_1's 0.1 s in one,
+    # D_2's 0.15 s in two (its estimate settles 0.11 s later)
+    assert est.policy.retargets == 3 and est.policy.refused == 0
     assert est.delays.seconds == pytest.approx((0.35, 0.45), abs=1e-9)
     e_on, e_off = on.prediction_errors(), off.prediction_errors()
     t = np.arange(e_on[1].size) * DT

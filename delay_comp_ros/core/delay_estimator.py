@@ -18,8 +18,10 @@ Per input the fit gives an estimate, an interval (the D whose cost is within ``Z
 variances of the minimum, over every lag: two minima make it wide), and a state: ``ok``, or why
 the last good estimate is kept (warming up, no excitation: the input is standing still, a poor
 fit: the delay is changing inside the window, ambiguous: the interval is wider than
-``max_width``). A change of the good estimate by more than ``change_threshold`` for
-``change_hold`` s is flagged once (hysteresis).
+``max_width``; kept moving along its drift for up to ``max_delay``). A drifting delay is
+extrapolated from the fit's stamp (the rows' mean, weighted as the fit weighs them) to the
+newest with its slope over the latest good fits (core/delay_drift.py). A change of the good
+estimate by more than ``change_threshold`` for ``change_hold`` s is flagged once (hysteresis).
 """
 
 from __future__ import annotations
@@ -27,27 +29,26 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
-from typing import Any, ClassVar
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from delay_comp_ros.core.delay_drift import DelayDrift
-from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.positive_settings import PositiveSettings
 from delay_comp_ros.core.types import FloatArray
 
 __all__ = ["DelayEstimate", "DelayEstimator", "EstimatorConfig", "unicycle_inputs"]
 
-WHERE = "estimate_delays"
 #: the chi-square 95 % quantile of one parameter: the interval's cost margin in noise variances
 Z2 = 3.84
 #: the running sums are recomputed from the window's rows every this many windows
 REFRESH_WINDOWS = 8
 #: the fit runs at most this often (s): every step at dt >= 10 ms
 FIT_PERIOD = 0.01
-#: the drift of a delay is fitted over the good fits of this span (s), once it holds half of it
-TREND_SPAN = 0.3
+#: the drift of a delay is fitted over the good fits of this span (s), once it holds all of it
+TREND_SPAN = 0.1
 #: the fit's states per input, in order of precedence
 OK, WARMING, STANDING, POOR_FIT, AMBIGUOUS, SETTLING = 0, 1, 2, 3, 4, 5
 STATES = {
@@ -58,32 +59,6 @@ STATES = {
     AMBIGUOUS: "ambiguous: the interval is too wide; the last good estimate is kept",
     SETTLING: "settling: the fit is good but not for long enough or still moving",
 }
-
-
-class PositiveSettings:
-    """A frozen dataclass of settings that must all be numbers > 0, except those named in
-    ``CHOICES``: one of their words (one-line ConfigError)."""
-
-    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {}
-
-    def __post_init__(self) -> None:
-        for f in fields(self):  # type: ignore[arg-type]
-            value = getattr(self, f.name)
-            words = self.CHOICES.get(f.name)
-            if words is not None:
-                if value not in words:
-                    raise ConfigError(
-                        f"{WHERE}.{f.name}: {value!r} not accepted; give one of {', '.join(words)}"
-                    )
-                continue
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or value <= 0:
-                raise ConfigError(f"{WHERE}.{f.name}: {value!r} not accepted; give a number > 0")
-
-    @classmethod
-    def names(cls) -> tuple[str, ...]:
-        """The settings' names."""
-        return tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -218,6 +193,7 @@ class DelayEstimator:
         )
         self._level = self.nominal.copy()
         self._run = np.zeros(self.m, dtype=np.int64)
+        self._good_k = np.zeros(self.m, dtype=np.int64)  # the last update with a good fit
 
     @property
     def drift(self) -> FloatArray:
@@ -323,7 +299,25 @@ class DelayEstimator:
         state[residual > cfg.max_residual * cfg.resolution] = POOR_FIT
         state[~excited] = STANDING
         state[self._count < 0.5 * self.rows] = WARMING
-        return self._settle(k, raw, lower, upper, excited, state, residual)
+        ahead = self._ahead(k, best, raw)
+        return self._settle(k, raw, ahead, lower, upper, excited, state, residual)
+
+    def _ahead(self, k: int, best: NDArray[np.int64], raw: FloatArray) -> FloatArray:
+        """Per input, how far (s) stamp k is past the commands the fit weighs: the mean over the
+        rows of their stamps (row j: j + 1/2 - D / dt), weighted as the fit weighs the rows (by
+        the squared step of the commands at the lag); uniform weights: rows / 2 + D."""
+        if not self._window:
+            return 0.5 * self.rows * self.dt + raw
+        js = np.fromiter((row[0] for row in self._window), dtype=np.int64)
+        ws = np.array([row[2] for row in self._window])
+        cols = np.arange(self.m)
+        at = js[:, None] - best[None, :]
+        step = self._u[(at - 1) % self._ring, cols] - self._u[at % self._ring, cols]
+        weight = step * step * ws
+        total = weight.sum(axis=0)
+        mean = (weight * js[:, None]).sum(axis=0) / np.where(total > 0, total, 1.0)
+        mean = np.where(total > 0, mean, js.mean())
+        return (k - mean - 0.5) * self.dt + raw
 
     def _interval(
         self, a: FloatArray, b: FloatArray, c: FloatArray, limit: FloatArray
@@ -343,17 +337,20 @@ class DelayEstimator:
         upper = np.where(inside, (n + hi) * dt, -np.inf).max(axis=0)
         return lower, upper
 
-    def _drift(self, k: int, raw: FloatArray, state: NDArray[np.int64]) -> FloatArray:
-        """dD/dt per input from its run of good fits (0 until a window of them; refitted every
-        ``settle`` updates): the fit weighs the commands that arrived over the window, stamped
-        about rows / 2 + D earlier."""
+    def _drift(
+        self, k: int, raw: FloatArray, ahead: FloatArray, state: NDArray[np.int64]
+    ) -> FloatArray:
+        """dD/dt per input from its run of good fits against their stamps, ``ahead`` before k
+        (core/delay_drift.py; refitted every ``settle`` updates)."""
         broken = (state == POOR_FIT) | (state == WARMING)  # the delay changed: a new run
-        return self._trend.update(k // self.every, k * self.dt, raw, state == OK, broken)
+        stamp = k * self.dt - ahead
+        return self._trend.update(k // self.every, stamp, raw, state == OK, broken)
 
     def _settle(
         self,
         k: int,
         raw: FloatArray,
+        ahead: FloatArray,
         lower: FloatArray,
         upper: FloatArray,
         excited: NDArray[np.bool_],
@@ -364,15 +361,22 @@ class DelayEstimator:
         changes of them (hysteresis)."""
         last = self.estimate
         self._fine = np.where(state == OK, self._fine + 1, 0)
-        raw = raw + self._drift(k, raw, state) * (0.5 * self.rows * self.dt + raw)
+        raw = raw + self._drift(k, raw, ahead, state) * ahead
         self._recent.append(raw)
         recent = np.array(self._recent)
         moving = recent.max(axis=0) - recent.min(axis=0) > self.config.stability
         young = (self._fine < self.settle) | moving
         state = np.where((state == OK) & young, SETTLING, state)
         good = state == OK
-        delay = np.where(good, raw, last.delay)
-        lo, hi = np.where(good, lower, last.lower), np.where(good, upper, last.upper)
+        self._good_k = np.where(good, k, self._good_k)
+        fresh = (k - self._good_k) * self.dt <= self.config.max_delay
+        moved = np.where(fresh & (last.k >= 0), self._trend.slope * (k - last.k) * self.dt, 0.0)
+        held = np.where(
+            moved != 0, np.clip(last.delay + moved, self.dt, self.config.max_delay), last.delay
+        )
+        delay = np.where(good, raw, held)
+        lo = np.where(good, lower, last.lower + moved)
+        hi = np.where(good, upper, last.upper + moved)
         away = good & (np.abs(delay - self._level) > self.config.change_threshold)
         self._run = np.where(away, self._run + 1, np.where(good, 0, self._run))
         changed = self._run >= self.hold

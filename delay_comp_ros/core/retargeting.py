@@ -4,13 +4,16 @@
 moved by more than ``min_change`` from the delays in use (a dead band: the hysteresis), by at
 most ``max_rate`` s per s of run time (the delays slew, so the command moves by what the new
 horizon changes in one step; the loop's command limiter bounds it as any other command), never
-outside (0, ``max_delay``] or out of order. ``EstimatingPredictor`` wraps any predictor: on every
-control step it feeds the estimator from the state and the command history, asks the policy,
-calls ``retarget`` and predicts from a history as long as the new delays need. ``in_flight``
-says how the commands in flight act: ``retarget``, the inner predictor's way (every one at the
-delays in use now), or ``sent``, each at the delays in use when it was sent (the future ones on
-the estimate's drift: core/varying_sent.py), through the oracle's arrivals
-(core/varying_exact.py); while those delays are all one, the inner predictor.
+outside (0, ``max_delay``] or out of order; an estimate that drifts is followed by any move
+(good or held on its drift) and landed on once its drift ends. ``EstimatingPredictor`` wraps any
+predictor: on every control step it feeds the estimator from the state and the command history,
+asks the policy, calls ``retarget`` and predicts from a history as long as the new delays need.
+``in_flight`` says how the commands in flight act: ``current`` (the default), every stamp in
+flight and every future one at the delays in use now moved along the estimate's drift;
+``sent``, each at the delays in use when it was sent (the future ones on the drift:
+core/varying_sent.py); both through the oracle's arrivals (core/varying_exact.py), and while
+those delays are all one and none drifts, the inner predictor; or ``retarget``, the inner
+predictor's way (every one at the delays in use now; the policy ignores the drift).
 """
 
 from __future__ import annotations
@@ -23,15 +26,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from delay_comp_ros.core.delay_estimator import (
-    WHERE,
     DelayEstimate,
     DelayEstimator,
     EstimatorConfig,
-    PositiveSettings,
     unicycle_inputs,
 )
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.positive_settings import WHERE, PositiveSettings
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimits
@@ -56,7 +58,7 @@ class RetargetConfig(PositiveSettings):
 
     min_change: float = 0.001  # s: a smaller move of the estimate is not followed
     max_rate: float = 10.0  # s per s: how fast the delays in use may move
-    in_flight: str = "retarget"  # the delays the commands in flight act at (IN_FLIGHT)
+    in_flight: str = "current"  # the delays the commands in flight act at (CHOICES)
 
     CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"in_flight": ("retarget", "sent", "current")}
 
@@ -86,20 +88,34 @@ class RetargetPolicy:
         self.config, self.dt, self.max_delay = config, float(dt), float(max_delay)
         self.retargets = 0
         self.refused = 0
+        #: per input: when its estimate last drifted (s of run time, by the calls' dt)
+        self.drifted: FloatArray | None = None
+        self.clock = 0.0
 
     def decide(
-        self, current: tuple[float, ...], estimate: DelayEstimate
+        self,
+        current: tuple[float, ...],
+        estimate: DelayEstimate,
+        drift: FloatArray | None = None,
     ) -> tuple[float, ...] | None:
         """The next delays: each input with a good estimate that moved by more than
-        ``min_change`` steps towards it by at most ``max_rate`` dt; None if nothing moves."""
+        ``min_change`` steps towards it by at most ``max_rate`` dt; None if nothing moves.
+        With ``drift`` (per input, 0: none): an input whose estimate drifts follows it, good or
+        held, by any move, and for ``max_delay`` after its drift ends (no dead band: it lands
+        on the estimate)."""
         now = np.asarray(current, dtype=np.float64)
-        gap = np.where(estimate.good, estimate.delay - now, 0.0)
-        if not np.any(np.abs(gap) > self.config.min_change):
+        drifting = np.zeros(now.size, dtype=bool) if drift is None else np.asarray(drift) != 0
+        self.clock += self.dt
+        if self.drifted is None:
+            self.drifted = np.full(now.size, -np.inf)
+        self.drifted[drifting] = self.clock
+        gap = np.where(estimate.good | drifting, estimate.delay - now, 0.0)
+        landing = self.clock - self.drifted <= self.max_delay  # after a drift: no dead band
+        follow = (np.abs(gap) > self.config.min_change) | (landing & (np.abs(gap) > SNAP))
+        if not np.any(follow):
             return None
         most = self.config.max_rate * self.dt
-        target = now + np.clip(
-            np.where(np.abs(gap) > self.config.min_change, gap, 0.0), -most, most
-        )
+        target = now + np.clip(np.where(follow, gap, 0.0), -most, most)
         target = np.clip(target, 0.0, self.max_delay)
         grid = np.round(target / self.dt) * self.dt
         target = np.where(np.abs(target - grid) <= SNAP, grid, target)
@@ -216,13 +232,19 @@ class EstimatingPredictor(Predictor):
         if sent is None or scheduled is None:
             return self.inner.predict(x, k, self._view(k, history), windows)
         sent.record(k, self.delays.seconds)
-        drift = self.estimator.drift
-        drift[np.abs(drift) * self.estimator.config.max_delay < self.policy.config.min_change] = 0
+        drift = self.drift()
         current = self.policy.config.in_flight == "current"
         if (current or sent.constant_since(k) > self.bound) and not drift.any():
             return self.inner.predict(x, k, self._view(k, history), windows)
         scheduled.schedule = sent.schedule(drift, k - self.bound - 1 if current else None)
         return scheduled.predict(x, k, history)
+
+    def drift(self) -> FloatArray:
+        """The estimate's drift per input, 0 where it moves a delay by less than
+        ``min_change`` over ``max_delay``."""
+        drift = self.estimator.drift
+        drift[np.abs(drift) * self.estimator.config.max_delay < self.policy.config.min_change] = 0
+        return drift
 
     def commands(self, p: FloatArray, k: int) -> FloatArray:
         """The inner commands at the delays in use."""
@@ -233,7 +255,8 @@ class EstimatingPredictor(Predictor):
     ) -> tuple[FloatArray, Prediction]:
         """Observe, retarget if the policy says so, then the inner control step."""
         estimate = self.observe(x, k, history)
-        target = self.policy.decide(self.delays.seconds, estimate)
+        drift = None if self.sent is None else self.drift()
+        target = self.policy.decide(self.delays.seconds, estimate, drift)
         if target is not None:
             try:
                 self.retarget(Delays(target, self.delays.dt))

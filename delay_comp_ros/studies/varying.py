@@ -5,13 +5,14 @@ Four methods on the kinematic plant behind a delay schedule (core/delay_schedule
 oracle ``varying_exact`` (it knows the schedule), ``first_effect`` (the oracle told each change
 only from the first sample after it first acts on the plant, core/varying_first_effect.py: the
 best any causal estimator could do), ``estimated`` (the exact predictor following the online
-estimate, core/retargeting.py; ``estimated_sent``: each command in flight at the delays in use
-when it was sent, ``estimated_current``: at the current estimate on its drift, both through the
-oracle's arrivals) and ``fixed`` (the exact predictor at the nominal delays). Per
-schedule and method: when the estimate comes within ``EST_TOL`` of the truth to
-stay, when the realised e_2 = |P_2,k - X(t_k + D_2(t_k))| comes back below ``ERR_TOL`` to stay
-(seconds after the new delays hold: the step, the ramp's end, the walk's start), the RMS
-position error after the first lap and its ratios to the oracle's and the bound's.
+estimate, core/retargeting.py: the commands in flight at the current estimate on its drift,
+through the oracle's arrivals; ``estimated_sent``: each at the delays in use when it was sent,
+``estimated_retarget``: every one at the delays in use now) and ``fixed`` (the exact
+predictor at the nominal delays). Per schedule and method: when the estimate comes within
+``EST_TOL`` of the truth to stay, when the realised e_2 = |P_2,k - X(t_k + D_2(t_k))| comes
+back below ``ERR_TOL`` to stay (seconds after the new delays hold: the step, the ramp's end,
+the walk's start), the RMS position error after the first lap and its ratios to the oracle's
+and the bound's.
 """
 
 from __future__ import annotations
@@ -36,9 +37,9 @@ from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.core.varying_exact import VaryingExactPredictor
 from delay_comp_ros.core.varying_first_effect import FirstEffectPredictor
 
-METHODS = ("oracle", "first_effect", "estimated", "estimated_sent", "estimated_current", "fixed")
+METHODS = ("oracle", "first_effect", "estimated", "estimated_sent", "estimated_retarget", "fixed")
 #: the estimating methods past ``estimated`` (the settings given) and their ``in_flight``
-IN_FLIGHT = {"estimated_sent": "sent", "estimated_current": "current"}
+IN_FLIGHT = {"estimated_sent": "sent", "estimated_retarget": "retarget"}
 #: the methods that run the oracle's predictor (with the whole schedule or its known part)
 SCHEDULED = ("oracle", "first_effect")
 #: the estimate is "in" within this of the truth (s); the realised e_2 "back" below this

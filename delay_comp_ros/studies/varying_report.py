@@ -19,7 +19,7 @@ COLORS = {
     "first_effect": "tab:orange",
     "estimated": "tab:blue",
     "estimated_sent": "tab:purple",
-    "estimated_current": "tab:cyan",
+    "estimated_retarget": "tab:cyan",
     "fixed": "tab:red",
 }
 #: issue 24: RMS within this of the oracle's, and this many times better than fixed delays
@@ -92,7 +92,7 @@ def acceptance(runs: list[Run]) -> list[str]:
         else:
             line += f"; `estimated` is {f['estimated']['rms_ratio_to_first_effect']:.3g}x it."
         lines.append(line)
-        modes = [m for m in ("estimated_sent", "estimated_current") if m in f]
+        modes = [m for m in ("estimated_sent", "estimated_retarget") if m in f]
         if modes:
             lines.append(
                 "  - in flight: "
@@ -222,11 +222,12 @@ def readme(
         "schedule from the first sample after it first acts (the causal bound), the exact "
         "predictor following "
         "the online estimate (`Scenario.estimate_delays`, settings "
-        f"`{json.dumps(meta['estimator'])}`; after a retarget it takes every command in flight "
-        "to act at the new delays), the same with `in_flight: sent` (each command in flight at "
-        "the delays in use when it was sent) and with `in_flight: current` (at the current "
-        "estimate moved along its drift, the stamps in flight and the future ones), both "
-        "through the oracle's arrivals, the exact predictor at the nominal delays "
+        f"`{json.dumps(meta['estimator'])}`; `in_flight: current`: the stamps in flight and the "
+        "future ones at the current estimate moved along its drift, through the oracle's "
+        "arrivals), the same with `in_flight: sent` (each command in flight at the delays in use "
+        "when it was sent, through the oracle's arrivals) and with `in_flight: retarget` (after "
+        "a retarget every command in flight acts at the new delays), the exact predictor at the "
+        "nominal delays "
         "(0.25, 0.6) s. Schedules (docs/timing.md): step at t = 15 s (D_1 0.25 -> 0.35, "
         "D_2 0.60 -> 0.45); ramp of D_2 0.6 -> 0.8 over t = 10..30 s; bounded random walk "
         "of +-50 ms on both from t = 5 s (knots every 1 s, increments <= 5 ms, seeds 1, 2).",
