@@ -176,7 +176,7 @@ SLOW_FILES = frozenset(
         "test_summary_files.py", "test_off_grid_ros.py", "test_robot_model_physics.py",
         "test_delay_estimate_ros.py", "test_drain_ros.py", "test_varying_sent.py",
         "test_identify_model.py", "test_nodes_faults.py", "test_varying_delays.py",
-        "test_varying_first_effect.py",
+        "test_varying_first_effect.py", "test_learned.py", "test_learned_ros.py",
         "test_varying_delays_ros.py", "test_executors_ros.py", "test_fleet_ros.py",
         "test_supervisor.py", "test_timing_ros.py", "test_user_system.py", "test_walkthrough.py",
     }
@@ -200,7 +200,7 @@ NEURAL_FILES = frozenset(
         "test_mismatch.py", "test_neural_models.py", "test_neural_pipeline.py",
         "test_neural_resampling.py", "test_neural_shipped.py", "test_reference_channels.py",
         "test_reproduce.py", "test_retarget.py", "test_supervisor.py", "test_train_schedule.py",
-        "test_walkthrough.py",
+        "test_walkthrough.py", "test_learned.py",
     }
 )  # fmt: skip
 

@@ -74,7 +74,14 @@ def test_a_correction_learns_what_the_model_misses(bags: Path, tmp_path: Path) -
     cfg = CorrectionConfig(width=32, epochs=25, batch=256, seed=0, threads=1)
     out = tmp_path / "corr.pt"
     card = train_from_bags(
-        [bags], out, "model", RobotModel.from_dict(UNIT), str(unit_path), "unicycle", 0.01, cfg,
+        [bags],
+        out,
+        "model",
+        RobotModel.from_dict(UNIT),
+        str(unit_path),
+        "unicycle",
+        0.01,
+        cfg,
         progress=False,
     )
     assert out.is_file() and out.with_suffix(".json").is_file()

@@ -75,6 +75,8 @@ class LearnedPredictor(Predictor):
                     f"(its actuators: {meta['actuators']})"
                 )
             self.base = ExactPredictor(system, controller, delays, actuators)
+        #: the robot model's actuators the base predicts with (the supervisor's fallback's)
+        self.actuators = self.base.actuators if self.base is not None else None
         self.meta: dict[str, Any] = meta
         self.layers = [net.layers() for net in nets]
         self.block = int(meta.get("history_block", 1))

@@ -74,11 +74,15 @@ class Supervision:
 
     # -- predictors ---------------------------------------------------------------------------
     def wrap(self, predictor: Predictor) -> Predictor:
-        """The predictor itself, or supervised with the exact predictor as fallback."""
+        """The predictor itself, or supervised with the exact predictor as fallback (with the
+        primary's robot model where it has one: the grey-box model behind a learned one)."""
         primary = predictor.primary if isinstance(predictor, SupervisedPredictor) else predictor
         if not self.enabled or primary.name == "exact":
             return primary
-        fallback = make_predictor("exact", primary.system, primary.controller, primary.delays)
+        actuators = getattr(primary, "actuators", None)
+        fallback = make_predictor(
+            "exact", primary.system, primary.controller, primary.delays, actuators
+        )
         fallback.warmup()
         return SupervisedPredictor(primary, fallback, self.config)
 
