@@ -102,6 +102,8 @@ def test_a_correction_learns_what_the_model_misses(bags: Path, tmp_path: Path) -
     # P_1 reads only commands already sent: corrected, it is several times closer in the loop
     assert learned.row.mean_error[0] < 0.3 * unit.row.mean_error[0]
     assert learned.row.max_error[0] < 0.5 * unit.row.max_error[0]
+    # P_2 also reads the commands still to come: continued from the corrected P_1, it is closer
+    assert learned.row.mean_error[1] < 0.75 * unit.row.mean_error[1]
     # the same checkpoint refuses another robot model, and other delays
     system, controller, delays, _ = build(replace(sc, actuators=None))
     truth = RobotModel.from_dict({**UNIT, **TRUTH})

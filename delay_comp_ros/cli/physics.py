@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from delay_comp_ros.cli.plant import add_plant_arguments, options_from_args
@@ -71,6 +72,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--robot-model-out (its dead times and actuators); the plant stays behind --delays",
     )
     p.add_argument(
+        "--model-paths",
+        nargs="+",
+        default=None,
+        help="checkpoints of the learned or neural predictor in --predictors (learned: the one "
+        "file of train --from-bags)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -95,6 +103,8 @@ def run_physics(args: argparse.Namespace) -> int:
     model_path, args.robot_model = args.robot_model, None  # the predictor's, not the plant's
     scenario = scenario_from_args(args)
     args.robot_model = model_path
+    if args.model_paths:
+        scenario = replace(scenario, options={**scenario.options, "model_paths": args.model_paths})
     options = options_from_args(args)
     for name in args.predictors:
         if name not in PREDICTORS:

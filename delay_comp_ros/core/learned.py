@@ -3,8 +3,8 @@
 
 Base ``model``: the exact predictor with the robot model the networks were trained beside (its
 dead times and actuators), P_i = b_i corrected by net_i(history, b_i seen from X_k), where b_1 is
-the base's P_1 and b_i (i >= 2) the base's step from its P_{i-1} to its P_i taken from the
-corrected P_{i-1} (in training: from the measured state there).
+the base's P_1 and b_i (i >= 2) the base continued from the corrected P_{i-1} (in training: the
+model from the state measured there, driven by the recorded commands).
 Base ``none``: P_i = X_k corrected by net_i(history): the whole map learned from the data.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
-from delay_comp_ros.core.correction_features import base_features, chained, corrected
+from delay_comp_ros.core.correction_features import base_features, chained, corrected, relative
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.neural.correction import load_corrections
@@ -80,6 +80,7 @@ class LearnedPredictor(Predictor):
         self.meta: dict[str, Any] = meta
         self.layers = [net.layers() for net in nets]
         self.block = int(meta.get("history_block", 1))
+        self.last = np.zeros((delays.m, system.n))  # the base's P_i of the last call
 
     def retarget(self, delays: Delays) -> None:
         """Refused for other delays: the networks learned these."""
@@ -104,15 +105,35 @@ class LearnedPredictor(Predictor):
         hist = history.window(k)[None]
         m = self.delays.m
         base = self.base.predict(x, k, history).P if self.base is not None else np.tile(x, (m, 1))
+        self.last = base
         p = np.empty_like(base)
         for i in range(m):
             own = base[i][None]
-            if self.base is not None and i > 0:  # the base's step from P_{i-1}, as corrected
-                own = chained(self.system, p[i - 1][None], base[i - 1][None], own)
+            if self.base is not None and i > 0:
+                own = self._from_corrected(x, k, history, p[i - 1], base[i - 1], i)
             seen = own if self.base is not None else None
             f = base_features(self.system, hist, x[None], seen, self.block)
             p[i] = corrected(self.system, own, _mlp(self.layers[i], f))[0]
         return Prediction(p)
+
+    def _from_corrected(
+        self,
+        x: FloatArray,
+        k: int,
+        history: CommandHistory,
+        previous: FloatArray,
+        previous_base: FloatArray,
+        i: int,
+    ) -> FloatArray:
+        """The base's P_i continued from the corrected P_{i-1}: with a group action, the base
+        run from X_k moved by the map taking its P_{i-1} onto the corrected one (the commands
+        in flight act the same in any frame, so its P_{i-1} is the corrected one, and the future
+        commands are those the controller gives from there); else its own step moved there."""
+        assert self.base is not None
+        if not self.system.has_frame:
+            return chained(self.system, previous[None], previous_base[None], self.last[i][None])
+        moved = corrected(self.system, previous[None], relative(self.system, previous_base, x))
+        return np.asarray(self.base.predict(moved[0], k, history).P[i][None], dtype=np.float64)
 
 
 def make_learned_predictor(
