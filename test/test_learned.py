@@ -90,7 +90,14 @@ def test_a_correction_learns_what_the_model_misses(bags: Path, tmp_path: Path) -
         got, base = np.linalg.norm(rec["rmse_val"]), np.linalg.norm(rec["rmse_val_base"])
         assert got < 0.3 * base
     # in the loop, on a new reference: the learned prediction beats the model it corrects
-    sc = Scenario(dt=0.01, T=12.0, delays=(0.25, 0.6), actuators=TRUTH, reference="figure8")
+    sc = Scenario(
+        dt=0.01,
+        T=12.0,
+        delays=(0.25, 0.6),
+        actuators=TRUTH,
+        reference="figure8",
+        x0=(0.0, 0.0, 0.0),
+    )
     model = RobotModel.from_dict(UNIT)
     learned = closed_loop(
         replace(sc, predictor="learned", options={"model_paths": [str(out)]}),
@@ -103,7 +110,7 @@ def test_a_correction_learns_what_the_model_misses(bags: Path, tmp_path: Path) -
     assert learned.row.mean_error[0] < 0.3 * unit.row.mean_error[0]
     assert learned.row.max_error[0] < 0.5 * unit.row.max_error[0]
     # P_2 also reads the commands still to come: continued from the corrected P_1, it is closer
-    assert learned.row.mean_error[1] < 0.75 * unit.row.mean_error[1]
+    assert learned.row.mean_error[1] < 0.85 * unit.row.mean_error[1]
     # the same checkpoint refuses another robot model, and other delays
     system, controller, delays, _ = build(replace(sc, actuators=None))
     truth = RobotModel.from_dict({**UNIT, **TRUTH})

@@ -40,6 +40,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--block", type=int, default=4, help="from-bags: history steps averaged per feature (4)"
     )
+    p.add_argument(
+        "--motion-steps",
+        type=int,
+        default=2,
+        help="from-bags: the measured motion over this many steps before a sample (2; 0 = none)",
+    )
     p.add_argument("--width", type=int, default=128, help="from-bags: hidden units (128)")
     p.add_argument("--depth", type=int, default=2, help="from-bags: hidden layers (2)")
 
@@ -57,6 +63,8 @@ def cmd_train_from_bags(args: argparse.Namespace, command: str) -> int:
     for name in ("every", "block"):
         if getattr(args, name) < 1:
             raise ConfigError(f"{name}: {getattr(args, name)} not accepted; give an integer >= 1")
+    if args.motion_steps < 0:
+        raise ConfigError(f"motion-steps: {args.motion_steps} not accepted; give an integer >= 0")
     cfg = CorrectionConfig(
         width=args.width,
         depth=args.depth,
@@ -80,6 +88,7 @@ def cmd_train_from_bags(args: argparse.Namespace, command: str) -> int:
         cfg,
         every=args.every,
         block=args.block,
+        motion_steps=args.motion_steps,
         command=command,
         progress=not args.no_progress,
     )

@@ -24,24 +24,36 @@ def corrected(system: System, base: FloatArray, delta: FloatArray) -> FloatArray
     return np.asarray(base, dtype=np.float64) + np.asarray(delta, dtype=np.float64)
 
 
+def motion(system: System, recent: FloatArray) -> FloatArray:
+    """The measured motion over the last steps, (S, M n) from the states (S, M + 1, n) measured
+    at steps k - M .. k: each step's end seen from its start, oldest first."""
+    r = np.asarray(recent, dtype=np.float64)
+    steps = [relative(system, r[:, j], r[:, j + 1]) for j in range(r.shape[1] - 1)]
+    return np.concatenate(steps, axis=1) if steps else np.zeros((r.shape[0], 0))
+
+
 def base_features(
     system: System,
     hist: FloatArray,
     x: FloatArray,
     predicted: FloatArray | None,
     block: int = 1,
+    recent: FloatArray | None = None,
 ) -> FloatArray:
     """Features (S, F): the commands of the history (S, d, m) averaged over blocks of ``block``
-    steps from the newest back (a shorter oldest block is left out), flattened; then the base
-    prediction (S, n) seen from the measured state x (S, n) where there is one."""
+    steps from the newest back (a shorter oldest block is left out), flattened; the base
+    prediction (S, n) seen from the measured state x (S, n) where there is one; the measured
+    motion of ``recent`` states (S, M + 1, n) where given."""
     h = np.asarray(hist, dtype=np.float64)
     s, d, m = h.shape
     count = d // block
     blocks = h[:, d - count * block :].reshape(s, count, block, m).mean(axis=2)
-    flat = blocks.reshape(s, -1)
-    if predicted is None:
-        return flat
-    return np.concatenate([flat, relative(system, x, predicted)], axis=1)
+    parts = [blocks.reshape(s, -1)]
+    if predicted is not None:
+        parts.append(relative(system, x, predicted))
+    if recent is not None:
+        parts.append(motion(system, recent))
+    return np.concatenate(parts, axis=1)
 
 
 def chained(

@@ -80,6 +80,8 @@ class LearnedPredictor(Predictor):
         self.meta: dict[str, Any] = meta
         self.layers = [net.layers() for net in nets]
         self.block = int(meta.get("history_block", 1))
+        self.motion_steps = int(meta.get("motion_steps", 0))
+        self._measured: dict[int, FloatArray] = {}  # the states measured at recent steps
         self.last = np.zeros((delays.m, system.n))  # the base's P_i of the last call
 
     def retarget(self, delays: Delays) -> None:
@@ -91,8 +93,23 @@ class LearnedPredictor(Predictor):
             )
 
     def reset(self) -> None:
+        self._measured.clear()
         if self.base is not None:
             self.base.reset()
+
+    def _recent(self, x: FloatArray, k: int) -> FloatArray | None:
+        """The states measured at steps k - M .. k (M = motion_steps), (1, M + 1, n); a step
+        without one (the start, a gap) holds the next one measured (no motion)."""
+        if not self.motion_steps:
+            return None
+        self._measured[k] = x
+        for old in [j for j in self._measured if j < k - self.motion_steps or j > k]:
+            del self._measured[old]
+        rows, held = [], x
+        for j in range(k, k - self.motion_steps - 1, -1):
+            held = self._measured.get(j, held)
+            rows.append(held)
+        return np.array(rows[::-1])[None]
 
     def limit_commands(self, limits: CommandLimits | None) -> None:
         if self.base is not None:
@@ -103,6 +120,7 @@ class LearnedPredictor(Predictor):
     ) -> Prediction:
         x = np.asarray(x, dtype=np.float64)
         hist = history.window(k)[None]
+        recent = self._recent(x, k)
         m = self.delays.m
         base = self.base.predict(x, k, history).P if self.base is not None else np.tile(x, (m, 1))
         self.last = base
@@ -112,7 +130,7 @@ class LearnedPredictor(Predictor):
             if self.base is not None and i > 0:
                 own = self._from_corrected(x, k, history, p[i - 1], base[i - 1], i)
             seen = own if self.base is not None else None
-            f = base_features(self.system, hist, x[None], seen, self.block)
+            f = base_features(self.system, hist, x[None], seen, self.block, recent)
             p[i] = corrected(self.system, own, _mlp(self.layers[i], f))[0]
         return Prediction(p)
 

@@ -66,7 +66,8 @@ def rollout(
             h = min(float(hp), left)
             if h <= 0.0:
                 break
-            x = np.asarray(system.step(x, pieces.applied[rows, p], h), dtype=np.float64)
+            with np.errstate(invalid="ignore"):  # sinc's vectorised loop at a zero turn
+                x = np.asarray(system.step(x, pieces.applied[rows, p], h), dtype=np.float64)
             left -= h
         q += 1
     return x

@@ -52,13 +52,16 @@ def run_pairs(
     base: str,
     every: int = 1,
     block: int = 1,
+    motion_steps: int = 0,
 ) -> tuple[list[FloatArray], list[FloatArray]]:
-    """The pairs of one recording at every ``every``-th odometry sample with a full history
-    and a measured future; ``base`` 'model' (the model's open-loop prediction from the recorded
-    commands) or 'none' (the measured state itself); ``block``: history steps averaged per
-    feature."""
+    """The pairs of one recording at every ``every``-th odometry sample with a measured future
+    (the commands before the recording's first taken as zero: the robot standing); ``base``
+    'model' (the model's open-loop prediction from the recorded commands) or 'none' (the
+    measured state itself); ``block``: history steps averaged per feature; ``motion_steps``: the
+    measured motion over that many steps before each sample."""
     run = read_run(path)
-    sig = signals_from_run(run, source="pose")
+    with np.errstate(invalid="ignore", divide="ignore"):  # only the commands' grid is used
+        sig = signals_from_run(run, source="pose")
     if not math.isclose(sig.h, delays.dt, rel_tol=1e-6):
         raise ConfigError(
             f"from-bags: {str(path)!r} has commands every {sig.h:g} s; the model's dt is "
@@ -67,13 +70,22 @@ def run_pairs(
     t_od, x_od = run.odom.t, run.odom.values[:, : system.n]
     d_hist, horizon = delays.max_steps, max(delays.seconds)
     j = np.rint((t_od - sig.t0) / sig.h).astype(np.int64)
-    ok = (j >= d_hist) & (t_od + horizon <= t_od[-1]) & (j < sig.u.shape[0])
+    ok = (j >= 0) & (t_od + horizon <= t_od[-1]) & (j < sig.u.shape[0])
     idx = np.nonzero(ok)[0][:: max(int(every), 1)]
     if idx.size == 0:
         return [np.zeros((0, 0))] * delays.m, [np.zeros((0, system.n))] * delays.m
     js, xs = j[idx], x_od[idx]
-    hist = np.stack([sig.u[js - d_hist + r] for r in range(d_hist)], axis=1)  # (S, d, m)
+    # before the first command the robot stood (the plants' initial history: zero commands)
+    padded = np.concatenate([np.zeros((d_hist, sig.u.shape[1])), sig.u])
+    hist = np.stack([padded[js + r] for r in range(d_hist)], axis=1)  # (S, d, m)
     pieces = applied_pieces(delays, sig.u, actuators) if base == "model" else None
+    recent = (  # before the first sample: held (no motion), as the predictor holds it
+        np.stack(
+            [x_od[np.maximum(idx - motion_steps + r, 0)] for r in range(motion_steps + 1)], axis=1
+        )
+        if motion_steps
+        else None
+    )
     feats, targs = [], []
     last: tuple[FloatArray, FloatArray] | None = None  # P_{i-1}: measured, the base's
     for d in delays.seconds:
@@ -81,7 +93,7 @@ def run_pairs(
         own = xs if pieces is None else rollout(system, pieces, xs, js, d)
         predicted = own if last is None or pieces is None else chained(system, *last, own)
         seen = predicted if pieces is not None else None
-        feats.append(base_features(system, hist, xs, seen, block))
+        feats.append(base_features(system, hist, xs, seen, block, recent))
         targs.append(frame_error(system, predicted, measured))
         last = (measured, own)
     return feats, targs
@@ -95,13 +107,14 @@ def recorded_pairs(
     base: str,
     every: int = 1,
     block: int = 1,
+    motion_steps: int = 0,
 ) -> RecordedPairs:
     """The pairs of every recording in ``paths`` (bag folders), run by run."""
     feats: list[list[FloatArray]] = [[] for _ in range(delays.m)]
     targs: list[list[FloatArray]] = [[] for _ in range(delays.m)]
     runs = []
     for r, path in enumerate(paths):
-        f, g = run_pairs(path, system, delays, actuators, base, every, block)
+        f, g = run_pairs(path, system, delays, actuators, base, every, block, motion_steps)
         for i in range(delays.m):
             if f[i].shape[0]:
                 feats[i].append(f[i])

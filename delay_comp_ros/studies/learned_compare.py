@@ -75,7 +75,8 @@ def replay(
     errors: dict[str, list[list[float]]] = {v.label: [[], []] for v in chosen}
     for entry in index:
         run = read_run(folder / entry["bag"])
-        sig = signals_from_run(run, source="pose")
+        with np.errstate(invalid="ignore", divide="ignore"):  # only the commands' grid is used
+            sig = signals_from_run(run, source="pose")
         t, x = run.odom.t, run.odom.values
         task = _scenario_of(entry, base)
         for v in chosen:

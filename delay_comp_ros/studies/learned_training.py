@@ -68,6 +68,7 @@ def train_from_bags(
     cfg: CorrectionConfig,
     every: int = 2,
     block: int = 4,
+    motion_steps: int = 2,
     val_fraction: float = 0.15,
     command: str = "",
     progress: bool = True,
@@ -86,7 +87,7 @@ def train_from_bags(
     system = make_system(system_name)
     delays = Delays(tuple(model.delays), dt)
     actuators = model.actuators if (base == "model" and model.actuators.active) else None
-    pairs = recorded_pairs(bags, system, delays, actuators, base, every, block)
+    pairs = recorded_pairs(bags, system, delays, actuators, base, every, block, motion_steps)
     val = split_runs(len(bags), val_fraction, cfg.seed)
     train_sets = [_subset(pairs, ~val, i) for i in range(delays.m)]
     val_sets = [_subset(pairs, val, i) for i in range(delays.m)]
@@ -105,6 +106,7 @@ def train_from_bags(
         "samples": pairs.size,
         "every": every,
         "history_block": block,
+        "motion_steps": motion_steps,
         "records": records,
     }
     save_corrections(out, nets, meta, cfg)
