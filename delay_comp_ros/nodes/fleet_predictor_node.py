@@ -26,6 +26,7 @@ from rclpy.node import Node
 from delay_comp_ros.core.fleet import FleetBatch, FleetMember, batchable
 from delay_comp_ros.core.predictors import ExactPredictor
 from delay_comp_ros.core.types import step_of_ns
+from delay_comp_ros.nodes.convert import OdomSample
 from delay_comp_ros.nodes.fleet import (
     FleetWaiter,
     InNamespace,
@@ -102,12 +103,11 @@ class FleetPredictorNode(Node):
             "taken": {r.get_namespace(): r.member.taken for r in self.robots if r.member},
         }
 
-    def offer(self, robot: RobotPredictor, msg: Any) -> None:
-        """Put the robot in this wake's batch if its message will be a control step."""
+    def offer(self, robot: RobotPredictor, odom: OdomSample) -> None:
+        """Put the robot in this wake's batch if its odometry will be a control step."""
         member = robot.member
         if member is None:
             return
-        odom = odom_of(msg)
         if robot.gate.fault(odom, robot.tail.last_k) is not None:
             return  # its step rejects it (counted there)
         k = step_of_ns(odom.stamp_ns, robot.dt_ns)
@@ -126,14 +126,15 @@ class FleetPredictorNode(Node):
                 while (newer := waiter.take_at(i)) is not None:
                     msg, skipped = newer, skipped + 1
                 robot.counters["odom_dropped"] += skipped
-            self.offer(robot, msg)
-            due.append((robot, msg))
+            odom = odom_of(msg)  # parsed once: for the batch and the robot's step
+            self.offer(robot, odom)
+            due.append((robot, odom))
         if not due:
             return
         self.ticks += 1
         self.batched += self.batch.run()
-        for robot, msg in due:
-            robot.on_odom(msg)
+        for robot, odom in due:
+            robot.odom_step(odom, time.perf_counter())
 
     def serve(self) -> None:
         """Wait for any robot's odometry; serve the robots' timers and the fleet's own

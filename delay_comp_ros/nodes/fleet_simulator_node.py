@@ -3,8 +3,9 @@
 Parameter ``robots`` names the robots' namespaces. Each robot is a simulator_node of its own in
 its namespace (``/<robot>/simulator_node``: its parameters from that section of the parameter
 file; its plant, queues, seed, counters and summary), subscribing ``/<robot>/cmd_vel`` and
-publishing ``/<robot>/odom`` and ``/<robot>/applied_cmd`` as simulator_node does; only the
-first robot publishes ``/clock``. Every robot runs in the same mode at the same dt:
+publishing ``/<robot>/odom`` and ``/<robot>/applied_cmd`` as simulator_node does (applied_cmd
+only while a subscription to it is matched); only the first robot publishes ``/clock``. Every
+robot runs in the same mode at the same dt:
 
 * ``lockstep``: every robot publishes X_k; the fleet waits until each has the command of step
   k (or the longest ``lockstep_timeout`` passed: a miss for those without, their hold policy),
@@ -22,8 +23,10 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
 
+from delay_comp_ros.conventions import APPLIED_TOPIC
 from delay_comp_ros.nodes.fleet import (
     FleetWaiter,
     InNamespace,
@@ -31,6 +34,7 @@ from delay_comp_ros.nodes.fleet import (
     robot_namespaces,
     serve_sides,
 )
+from delay_comp_ros.nodes.listened import listened_publisher
 from delay_comp_ros.nodes.params import (
     STARTUP_TIMEOUT_PARAM,
     SUMMARY_FILE_PARAM,
@@ -50,6 +54,9 @@ class RobotSimulator(SimulatorNode, InNamespace):
         self.fleet_namespace = "/" + namespace
         SimulatorNode.__init__(self)
         self.publish_clock = self.publish_clock and clock
+        qos = self.applied_pub.qos_profile  # applied_cmd only while a subscription is matched
+        self.destroy_publisher(self.applied_pub)
+        self.applied_pub = listened_publisher(self, TwistStamped, APPLIED_TOPIC, qos)
 
 
 class FleetSimulatorNode(Node):

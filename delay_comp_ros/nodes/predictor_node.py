@@ -7,12 +7,13 @@ non-finite command), records what it sent in the history and publishes:
 
 * ``cmd_vel`` (Twist, or TwistStamped stamped t_k with ``use_stamped_cmd``);
 * ``prediction_1`` .. ``prediction_m`` (nav_msgs/Odometry stamped t_k + D_i: the state predicted
-  for that time), when ``publish_predictions``;
+  for that time), when ``publish_predictions``, each while a subscription to it is matched;
 * ``predictor/status`` (std_msgs/Float64MultiArray, one per step, labels
   ``t, compute_ms, e_1..e_m, fault_flags``): compute time of the step and the realised
   prediction errors e_i(t_k) = |P_i(t_k - D_i) - X(t_k)| (NaN until the first prediction for
-  t_k exists);
-* ``/diagnostics`` every ``diagnostics_period`` s (wall): compute time, errors, fault counters.
+  t_k exists), while a subscription is matched;
+* ``/diagnostics`` every ``diagnostics_period`` s (wall): compute time, errors, fault counters,
+  while a subscription is matched (``nodes/listened.py``: nothing is built for no subscriber).
 
 Odometry faults are rejected and counted (``nodes/odom_gate.py``); after ``odom_timeout`` s
 (wall) without sane odometry one zero command is sent (``nodes/odom_watchdog.py``). With
@@ -29,8 +30,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rclpy.clock import Clock, ClockType, JumpThreshold, TimeJump
-from rclpy.duration import Duration
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
@@ -41,7 +41,6 @@ from delay_comp_ros.conventions import (
     ODOM_TOPIC,
     STATUS_TOPIC,
     dt_to_ns,
-    prediction_topic,
 )
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.limit_aware import limit_aware_gains
@@ -51,11 +50,14 @@ from delay_comp_ros.core.registry import make_controller, make_predictor
 from delay_comp_ros.core.timing import MeasurementBuffer, lookback_steps
 from delay_comp_ros.core.types import FloatArray, step_of_ns
 from delay_comp_ros.nodes.cdr import TwistWriter
-from delay_comp_ros.nodes.convert import OdometryWriter
+from delay_comp_ros.nodes.clock_back import on_clock_back
+from delay_comp_ros.nodes.convert import OdomSample
 from delay_comp_ros.nodes.delay_estimate import NodeDelayEstimate
+from delay_comp_ros.nodes.listened import listened_publisher
 from delay_comp_ros.nodes.odom_gate import OdomGate, odom_of
 from delay_comp_ros.nodes.odom_watchdog import OdomWatchdog
 from delay_comp_ros.nodes.params import config_call, declare_all, declare_system, on_change
+from delay_comp_ros.nodes.predictor_out import PredictionOut
 from delay_comp_ros.nodes.predictor_params import (
     command_limits,
     initial_counters,
@@ -106,12 +108,9 @@ class PredictorNode(Node):
         self.buffer = MeasurementBuffer()
         self._make_io()
         self.new_episode()
-        self._jump_handle = None
-        if not self.timer_mode and self._sim_time:  # a /clock that goes back: a new episode
-            self._jump_handle = self.get_clock().create_jump_callback(
-                JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1)),
-                post_callback=self._on_time_jump,
-            )
+        self._jump_handle = None  # trigger odom, sim time: a /clock gone back is a new episode
+        if not self.timer_mode and self._sim_time:
+            self._jump_handle = on_clock_back(self, lambda: self.gate.last_ns, self.restart)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         watch = min(0.05, self.watchdog.odom_timeout / 4)
         self._watch_timer = self.create_timer(watch, self._watchdog, clock=steady)
@@ -153,8 +152,10 @@ class PredictorNode(Node):
         self.limit_values = {
             name: float(values[name]) for pair in limit_names(self.system) for name in pair
         }
-        self.publish_predictions = bool(values["publish_predictions"])
-        self.prediction_period = int(values["prediction_period"])
+        self.prediction_options = (
+            bool(values["publish_predictions"]),
+            int(values["prediction_period"]),
+        )
         self.status_period = int(values["status_period"])
         self.trigger = str(values["trigger"])
         self.timer_mode = self.trigger == "timer"
@@ -205,8 +206,9 @@ class PredictorNode(Node):
         gate.odom_frame = str(values.get("odom_frame", gate.odom_frame))
         gate.base_frame = str(values.get("base_frame", gate.base_frame))
         watchdog.odom_timeout = float(values.get("odom_timeout", watchdog.odom_timeout))
-        self.publish_predictions = bool(values.get("publish_predictions", self.publish_predictions))
-        self.prediction_period = int(values.get("prediction_period", self.prediction_period))
+        out = self.predictions
+        out.enabled = bool(values.get("publish_predictions", out.enabled))
+        out.period = int(values.get("prediction_period", out.period))
         gate.future_tolerance = float(values.get("future_tolerance", gate.future_tolerance))
         self.model_paths = list(values.get("model_paths", self.model_paths))
         self.fb.predictor = self.supervision.update(values, self.fb.predictor)
@@ -231,13 +233,11 @@ class PredictorNode(Node):
         cmd_type = TwistStamped if self.use_stamped else Twist
         self.cmd_pub = self.create_publisher(cmd_type, CMD_TOPIC, qos)
         self._cmd_cdr = TwistWriter(m, self.use_stamped)  # the per-step command, as CDR
-        self.pred_pubs = [
-            self.create_publisher(Odometry, prediction_topic(i), qos) for i in range(m)
-        ]
-        self._pred_msgs = [OdometryWriter(self.odom_frame, self.base_frame) for _ in range(m)]
-        status_pub = self.create_publisher(Float64MultiArray, STATUS_TOPIC, qos)
+        frames = (self.odom_frame, self.base_frame)
+        self.predictions = PredictionOut(self, frames, self.delay_ns, qos, *self.prediction_options)
+        status_pub = listened_publisher(self, Float64MultiArray, STATUS_TOPIC, qos)
         self.status = StatusRows(status_pub, m, self.dt_ns, self.status_period)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.diag_pub = listened_publisher(self, DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.odom_sub = self.create_subscription(Odometry, ODOM_TOPIC, self.on_odom, qos, raw=True)
         self.references.make_io(lambda: self.odom_frame, lambda: (self.gate.last_ns or 0) / 1e9)
         parts = (self.supervision, self.references, self.watchdog, self.status)
@@ -252,7 +252,10 @@ class PredictorNode(Node):
     def on_odom(self, msg: bytes | Odometry) -> None:
         """One control step (raw CDR from the subscription, or a deserialised message)."""
         start = time.perf_counter()
-        odom = odom_of(msg)
+        self.odom_step(odom_of(msg), start)
+
+    def odom_step(self, odom: OdomSample, start: float) -> None:
+        """The control step of a parsed odometry sample (``on_odom`` from perf_counter start)."""
         if self.timer is not None:
             self.timer.take(odom)
             return
@@ -271,18 +274,7 @@ class PredictorNode(Node):
 
     def _publish_step(self, ns: int, u: FloatArray, p: FloatArray) -> None:
         self.cmd_pub.publish(self._cmd_cdr.write(u.tolist(), ns))
-        k = step_of_ns(ns, self.dt_ns)
-        if self.publish_predictions and k % self.prediction_period == 0:
-            for i in range(self.system.m):
-                self.pred_pubs[i].publish(self._pred_msgs[i].write(ns + self.delay_ns[i], p[i]))
-
-    def _on_time_jump(self, jump: TimeJump) -> None:
-        """Trigger odom with sim time: /clock went back before the last odometry (a simulation
-        reset), so the history restarts and odometry on the new clock is taken again."""
-        now_ns = int(self.get_clock().now().nanoseconds)
-        last_ns = self.gate.last_ns
-        if jump.delta.nanoseconds < 0 and last_ns is not None and now_ns < last_ns:
-            self.restart(now_ns)
+        self.predictions.publish(step_of_ns(ns, self.dt_ns), ns, p)
 
     def restart(self, now_ns: int) -> None:
         """The clock went back (sim time reset): a new episode, from a new history."""
@@ -350,6 +342,9 @@ class PredictorNode(Node):
             self.watchdog.send_zero(self.fb, k_zero, now_ns, self.cmd_pub.publish)
 
     def _publish_diagnostics(self) -> None:
+        if not self.diag_pub.listened:  # nobody listens: only this period's compute times end
+            self.status.reset()
+            return
         msg = self.status.diagnostics(
             self.get_name(),
             self.predictor_name,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -13,6 +12,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from delay_comp_ros.conventions import status_labels
 from delay_comp_ros.core.types import FloatArray, step_of_ns
 from delay_comp_ros.nodes.cdr import ArrayWriter
+from delay_comp_ros.nodes.listened import ListenedPublisher
 from delay_comp_ros.nodes.predictor_params import ODOM_FAULTS, TIMER_FAULTS
 from delay_comp_ros.nodes.summary import write_summary
 
@@ -20,9 +20,10 @@ from delay_comp_ros.nodes.summary import write_summary
 class StatusRows:
     """``predictor/status`` rows (``t, compute_ms, e_1..e_m, fault_flags``) and the compute times
     ``/diagnostics`` reports. With ``status_period`` > 1 a row is published on the steps k that
-    are its multiples: the largest e_i since the previous row and the union of its flags."""
+    are its multiples: the largest e_i since the previous row and the union of its flags. A row
+    is built and published only while a subscription is matched (the compute times always)."""
 
-    def __init__(self, pub: Any, m: int, dt_ns: int, status_period: int) -> None:
+    def __init__(self, pub: ListenedPublisher, m: int, dt_ns: int, status_period: int) -> None:
         self.pub, self.dt_ns, self.status_period = pub, dt_ns, status_period
         msg = Float64MultiArray()
         labels = status_labels(m)
@@ -30,6 +31,7 @@ class StatusRows:
             MultiArrayDimension(label=",".join(labels), size=len(labels), stride=len(labels))
         ]
         self.writer = ArrayWriter(msg, len(labels))
+        self.values = [0.0] * len(labels)  # the row's numbers, reused
         self.row_errors = np.full(m, np.nan)  # status_period > 1: largest e_i since the last row
         self.row_flags = 0
         self.reset()
@@ -51,7 +53,13 @@ class StatusRows:
                 return
             errors, flags = self.row_errors, self.row_flags
             self.row_flags = 0
-        self.pub.publish(self.writer.write([ns * 1e-9, compute_ms, *errors.tolist(), float(flags)]))
+        if self.pub.listened:  # else nobody would receive the row: not built
+            values = self.values
+            values[0], values[1], values[-1] = ns * 1e-9, compute_ms, float(flags)
+            values[2:-1] = errors.tolist()
+            self.pub.publish(self.writer.write(values))
+        else:
+            self.pub.skipped()
         if self.status_period > 1:
             self.row_errors.fill(np.nan)
 
