@@ -56,6 +56,17 @@ class FleetMember(Predictor):
         self.kernels = kernels.build(step_fn, kappa_fn)  # the inner predictor's, cached
         self.offer: Offer | None = None
         self.taken = 0  # steps that took the batch's command
+        self._fixed: tuple[Delays, tuple[int, ...], tuple[float, ...], float, int] | None = None
+
+    @property
+    def fixed(self) -> tuple[Delays, tuple[int, ...], tuple[float, ...], float, int]:
+        """What the batch passes for it that changes only with its delays: (the delays, d_i,
+        D_i, dt, the cascade's mode), kept until the inner predictor's delays change."""
+        delays = self.inner.delays
+        if self._fixed is None or self._fixed[0] is not delays:
+            steps, seconds = tuple(delays.steps), tuple(delays.seconds)
+            self._fixed = (delays, steps, seconds, delays.dt, self.inner.mode)
+        return self._fixed
 
     @property
     def batched(self) -> bool:
@@ -98,12 +109,18 @@ class FleetMember(Predictor):
             and self.batched  # told of a command limiter since the offer: its own cascade
             and offer.k == k
             and history.next_step == k
-            and np.array_equal(offer.x, x)
-            and np.array_equal(offer.window, history.window(k))
+            and same(offer.x, x)
+            and same(offer.window, history.window(k))
         ):
             self.taken += 1
             return offer.u, Prediction(offer.p)
         return self.inner.control(x, k, history)
+
+
+def same(a: FloatArray, b: FloatArray) -> bool:
+    """Whether two arrays hold the same float64 numbers bit for bit, in the same shape (a -0.0
+    against 0.0 counts as different: the step then computes its own command, the same one)."""
+    return bool(a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes())
 
 
 @dataclass
@@ -154,23 +171,26 @@ def control_batch(
     if any(member.kernels is not first.kernels for member in members):
         raise ValueError("members: robots of other kernel pairs not accepted; give one pair")
     m, n, count = first.system.m, first.system.n, len(members)
-    width = max(window.shape[0] for _, _, window in inputs)
-    hist = np.zeros((count, width, m))
-    lengths = np.empty(count, dtype=np.int64)
-    steps = np.empty((count, m), dtype=np.int64)
-    delays_s = np.empty((count, m))
-    dt, t0 = np.empty(count), np.empty(count)
-    modes = np.empty(count, dtype=np.int64)
-    xs = np.empty((count, n))
-    params = []
-    for r, (member, (x, k, window)) in enumerate(zip(members, inputs, strict=True)):
-        delays = member.inner.delays
-        lengths[r] = window.shape[0]
-        hist[r, width - lengths[r] :] = window
-        steps[r], delays_s[r] = delays.steps_array(), delays.seconds_array()
-        dt[r], t0[r], modes[r] = delays.dt, k * delays.dt, member.inner.mode
-        xs[r] = x
-        params.append(np.asarray(kernels.params_of(member.inner.controller), dtype=np.float64))
+    fixed = [member.fixed for member in members]
+    windows = [window for _, _, window in inputs]
+    lengths = np.array([window.shape[0] for window in windows], dtype=np.int64)
+    width = int(lengths.max())
+    if (lengths == width).all():
+        hist = np.array(windows, dtype=np.float64).reshape(count, width, m)
+    else:
+        hist = np.zeros((count, width, m))
+        for r, window in enumerate(windows):
+            hist[r, width - window.shape[0] :] = window
+    steps = np.array([f[1] for f in fixed], dtype=np.int64).reshape(count, m)
+    delays_s = np.array([f[2] for f in fixed], dtype=np.float64).reshape(count, m)
+    dt = np.array([f[3] for f in fixed], dtype=np.float64)
+    t0 = np.array([k * f[3] for (_, k, _), f in zip(inputs, fixed, strict=True)])
+    modes = np.array([f[4] for f in fixed], dtype=np.int64)
+    xs = np.array([x for x, _, _ in inputs], dtype=np.float64).reshape(count, n)
+    params = [
+        np.asarray(kernels.params_of(member.inner.controller), dtype=np.float64)
+        for member in members
+    ]
     params_at = np.zeros(count + 1, dtype=np.int64)
     params_at[1:] = np.cumsum([p.size for p in params])
     flat = np.concatenate(params) if params_at[-1] else np.empty(0)

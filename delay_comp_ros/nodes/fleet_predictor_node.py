@@ -144,10 +144,11 @@ class FleetPredictorNode(Node):
         next_service = 0.0
         try:
             while self.context.ok():
+                # one wait a wake (a wait costs O(robots)): what arrived during a tick is ready
+                # at once on the next wait, a robot's next step in the next tick
                 ready = waiter.ready(0.01)
-                while ready:  # what arrived meanwhile: the next round (a robot's next step)
+                if ready:
                     self.tick(waiter, ready)
-                    ready = waiter.ready(0.0)
                 now = time.monotonic()
                 if now >= next_service:
                     next_service = now + SERVICE_PERIOD_S
