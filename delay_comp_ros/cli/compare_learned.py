@@ -22,8 +22,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     add_plant_arguments(p)
     p.add_argument("--robot-model", type=Path, required=True, help="identify's robot model")
-    p.add_argument("--corrected", default="", help="train --from-bags --base model checkpoint")
-    p.add_argument("--data-only", default="", help="train --from-bags --base none checkpoint")
+    p.add_argument(
+        "--corrected", nargs="*", default=[], help="train --from-bags --base model checkpoints"
+    )
+    p.add_argument(
+        "--data-only", nargs="*", default=[], help="train --from-bags --base none checkpoints"
+    )
     p.add_argument("--heldout", type=Path, required=True, help="a folder of delay-comp record")
     p.add_argument("--dt", type=float, default=0.01, help="control step, s (0.01)")
     p.add_argument("--delays", default="0.25,0.6", help="the plant's delays, s (0.25,0.6)")
@@ -45,9 +49,9 @@ def run_compare(args: argparse.Namespace) -> int:
             "wrote (it names the task each recording drove)"
         )
     for name in ("corrected", "data_only"):
-        path = getattr(args, name)
-        if path and not Path(path).is_file():
-            raise ConfigError(f"{name}: {path!r} is not a file; give a checkpoint")
+        for path in getattr(args, name):
+            if not Path(path).is_file():
+                raise ConfigError(f"{name}: {path!r} is not a file; give a checkpoint")
     try:
         delays = tuple(float(v) for v in args.delays.split(","))
     except ValueError:

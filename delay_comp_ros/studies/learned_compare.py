@@ -20,7 +20,7 @@ from delay_comp_ros.core.simulate import build
 from delay_comp_ros.physics.plant import PhysicsOptions
 from delay_comp_ros.recording.identify_signals import signals_from_run
 from delay_comp_ros.recording.run import read_run
-from delay_comp_ros.studies.physics import closed_loop
+from delay_comp_ros.studies.physics import closed_loop, delay_free
 
 #: the held-out tasks of the closed loops: (label, reference or None, goal or None)
 TASKS: tuple[tuple[str, str | None, tuple[float, float, float] | None], ...] = (
@@ -47,13 +47,14 @@ class Variant:
         return replace(base, predictor=self.predictor, options=options)
 
 
-def variants(corrected: str, data_only: str) -> list[Variant]:
-    """The unit-gain unicycle, the robot model, and the learned ones given (paths; '' = skip)."""
+def variants(corrected: list[str], data_only: list[str]) -> list[Variant]:
+    """The unit-gain unicycle, the robot model, and the learned ones given (paths, each
+    labelled by its file name where there are several)."""
     out = [Variant("unit-gain unicycle", "exact", False), Variant("robot model", "exact", True)]
-    if data_only:
-        out.append(Variant("learned, data only", "learned", True, data_only))
-    if corrected:
-        out.append(Variant("robot model + learned correction", "learned", True, corrected))
+    for paths, label in ((data_only, "learned, data only"), (corrected, "robot model + learned")):
+        for path in paths:
+            name = f"{label} ({Path(path).stem})" if len(paths) > 1 else label
+            out.append(Variant(name, "learned", True, path))
     return out
 
 
@@ -112,14 +113,18 @@ def closed_loops(
     options: PhysicsOptions | None,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
-    """Every variant on every held-out task, a closed loop each on ``plant``."""
+    """Every variant on every held-out task, a closed loop each on ``plant``; then no
+    compensation and the loop without delays (``delay-free``)."""
     rows = []
+    extra = (Variant("none", "none", False), Variant("delay-free", "", False))
     for label, reference, goal in TASKS:
         task = replace(base, reference=reference, goal=goal, x0=(0.0, 0.0, 0.0))
-        for v in chosen:
-            loop = closed_loop(
-                v.scenario(task), plant, options, None, model if v.with_model else None
-            )
+        for v in (*chosen, *extra):
+            if v.label == "delay-free":
+                loop = delay_free(task, plant, options)
+            else:
+                with_model = model if v.with_model else None
+                loop = closed_loop(v.scenario(task), plant, options, None, with_model)
             r = loop.row
             rows.append(
                 {
@@ -128,9 +133,11 @@ def closed_loops(
                     "max_error": r.max_error,
                     "mean_error": r.mean_error,
                     "tracking": r.tracking,
+                    "l2": r.l2,
                     "finite": bool(all(math.isfinite(e) for e in r.max_error)),
                 }
             )
             if progress:
-                print(f"  {label:22s} {v.label:34s} max e_2 {r.max_error[-1]:.4f}", flush=True)
+                e2 = f"max e_2 {r.max_error[-1]:.4f}" if r.max_error else "no prediction"
+                print(f"  {label:22s} {v.label:34s} {e2}", flush=True)
     return rows

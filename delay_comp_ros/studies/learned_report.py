@@ -11,8 +11,8 @@ import numpy as np
 from delay_comp_ros.recording.figures import pyplot
 
 
-def _g(v: Any) -> str:
-    return "-" if v is None else f"{float(v):.4g}"
+def _g(values: list[float], i: int) -> str:
+    return f"{float(values[i]):.4g}" if len(values) > i else "-"
 
 
 def replay_table(replayed: dict[str, dict[str, Any]]) -> str:
@@ -24,7 +24,7 @@ def replay_table(replayed: dict[str, dict[str, Any]]) -> str:
     for label, r in replayed.items():
         mx, mn = r["max_error"], r["mean_error"]
         lines.append(
-            f"| {label} | {_g(mx[0])} | {_g(mx[1])} | {_g(mn[0])} | {_g(mn[1])} | {r['samples']} |"
+            f"| {label} | {_g(mx, 0)} | {_g(mx, 1)} | {_g(mn, 0)} | {_g(mn, 1)} | {r['samples']} |"
         )
     return "\n".join(lines)
 
@@ -51,8 +51,8 @@ def loops_table(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         mx, mn = r["max_error"], r["mean_error"]
         lines.append(
-            f"| {r['task']} | {r['variant']} | {_g(mx[0])} | {_g(mx[1])} | {_g(mn[0])} | "
-            f"{_g(mn[1])} | {_task_figure(r)} |"
+            f"| {r['task']} | {r['variant']} | {_g(mx, 0)} | {_g(mx, 1)} | {_g(mn, 0)} | "
+            f"{_g(mn, 1)} | {_task_figure(r)} |"
         )
     return "\n".join(lines)
 
@@ -68,7 +68,7 @@ def ratio_lines(rows: list[dict[str, Any]], reference: str) -> list[str]:
         parts = [
             f"{r['variant']} {100 * r['max_error'][-1] / ref['max_error'][-1]:.0f} %"
             for r in mine
-            if r["variant"] != reference
+            if r["variant"] not in (reference, "none", "delay-free") and r["max_error"]
         ]
         out.append(f"- {task}: max e_2 against the {reference}'s: " + ", ".join(parts))
     return out
@@ -88,7 +88,7 @@ def plot(rows: list[dict[str, Any]], replayed: dict[str, dict[str, Any]], path: 
             values = [replayed.get(label, {}).get(key, [np.nan, np.nan])[-1]]
             for task in tasks[1:]:
                 row = next((r for r in rows if r["task"] == task and r["variant"] == label), None)
-                values.append(row[key][-1] if row else np.nan)
+                values.append(row[key][-1] if row and row[key] else np.nan)
             ax.bar(np.arange(len(tasks)) + j * width, values, width, label=label)
         ax.set_xticks(np.arange(len(tasks)) + 0.4 - width / 2)
         ax.set_xticklabels(tasks, rotation=20, ha="right", fontsize=8)
