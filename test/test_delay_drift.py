@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from delay_comp_ros.core.delay_drift import DelayDrift
-from delay_comp_ros.core.delay_estimator import OK, DelayEstimate, DelayEstimator, unicycle_inputs
+from delay_comp_ros.core.delay_estimator import (
+    OK,
+    DelayEstimate,
+    DelayEstimator,
+    EstimatorConfig,
+    unicycle_inputs,
+)
 from delay_comp_ros.core.retargeting import RetargetConfig, RetargetPolicy
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
@@ -99,3 +105,40 @@ def test_on_a_ramp_the_estimate_held_moves_along_its_drift():
     assert held_error.size >= 20  # the speed's fit is not trusted on some steps
     assert held_error.max() < 1e-3 and max(error) < 1e-3
     assert est.drift[1] == pytest.approx(0.01, abs=1e-3)
+
+
+def _turn_errors(tolerance: float) -> float:
+    """The largest error of D_2's estimate after a ramp that turns at 5.5 s (+10 ms/s, then
+    -10 ms/s), the estimator replayed on the closed loop's data."""
+    turn = {
+        "inputs": [
+            {"nominal": 0.25},
+            {
+                "nominal": 0.6,
+                "changes": [
+                    {"kind": "ramp", "start": 2.0, "end": 5.5, "to": 0.635},
+                    {"kind": "ramp", "start": 5.5, "end": 8.5, "to": 0.605},
+                ],
+            },
+        ]
+    }
+    scen = Scenario(reference="figure8", dt=DT, T=8.0, delay_schedule=turn)
+    schedule = scen.make_schedule()
+    assert schedule is not None
+    r = simulate(scen)
+    est = DelayEstimator(DT, (0.25, 0.6), EstimatorConfig(drift_tolerance=tolerance))
+    error = []
+    for k in range(1, r.u.shape[0] + 1):
+        est.command(k - 1, r.u[k - 1])
+        est.measure(k - 1, unicycle_inputs(r.x[k - 1], r.x[k], DT))
+        e = est.update(k)
+        if k * DT >= 5.5:
+            error.append(abs(e.delay[1] - schedule.delay(1, k * DT)))
+    return max(error)
+
+
+def test_a_held_estimate_leaves_a_drift_that_its_fit_leaves() -> None:
+    # the turn shows while the speed's fit is not trusted: kept on the old drift, the held
+    # estimate runs on the wrong way; back at the last good one once the fit leaves the drift
+    assert _turn_errors(EstimatorConfig().drift_tolerance) < 0.0145
+    assert _turn_errors(1.0) > 0.016  # never leaves the drift

@@ -18,8 +18,9 @@ Per input the fit gives an estimate, an interval (the D whose cost is within ``Z
 variances of the minimum, over every lag: two minima make it wide), and a state: ``ok``, or why
 the last good estimate is kept (warming up, no excitation: the input is standing still, a poor
 fit: the delay is changing inside the window, ambiguous: the interval is wider than
-``max_width``; kept moving along its drift for up to ``max_delay``). A drifting delay is
-extrapolated from the fit's stamp (the rows' mean, weighted as the fit weighs them) to the
+``max_width``; kept moving along its drift for up to ``max_delay`` while the window's own fit
+stays within ``drift_tolerance`` of it, else back at the last good estimate). A drifting delay
+is extrapolated from the fit's stamp (the rows' mean, weighted as the fit weighs them) to the
 newest with its slope over the latest good fits (core/delay_drift.py). A change of the good
 estimate by more than ``change_threshold`` for ``change_hold`` s is flagged once (hysteresis).
 """
@@ -76,6 +77,7 @@ class EstimatorConfig(PositiveSettings):
     settle: float = 0.05  # a fit is taken once it has been good for this long ...
     stability: float = 0.001  # ... and has moved less than this meanwhile
     max_drift: float = 0.5  # s/s: the drift of a delay extrapolated over the window, at most
+    drift_tolerance: float = 5e-4  # a held estimate leaves its drift once the fit is this off it
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> EstimatorConfig:
@@ -194,6 +196,8 @@ class DelayEstimator:
         self._level = self.nominal.copy()
         self._run = np.zeros(self.m, dtype=np.int64)
         self._good_k = np.zeros(self.m, dtype=np.int64)  # the last update with a good fit
+        self._good = self.nominal.copy()  # the good estimate then
+        self._off = np.zeros(self.m, dtype=bool)  # held off the drift since (the fit left it)
 
     @property
     def drift(self) -> FloatArray:
@@ -358,7 +362,9 @@ class DelayEstimator:
         residual: FloatArray,
     ) -> DelayEstimate:
         """Keep the good fits (extrapolated to the newest stamp by their drift), flag lasting
-        changes of them (hysteresis)."""
+        changes of them (hysteresis). A held estimate moves along the drift while this window's
+        fit (untrusted, extrapolated the same) stays within ``drift_tolerance`` of it; once it
+        leaves (the drift turned, say) the estimate is the last good one, until the next."""
         last = self.estimate
         self._fine = np.where(state == OK, self._fine + 1, 0)
         raw = raw + self._drift(k, raw, ahead, state) * ahead
@@ -368,13 +374,17 @@ class DelayEstimator:
         young = (self._fine < self.settle) | moving
         state = np.where((state == OK) & young, SETTLING, state)
         good = state == OK
+        cfg = self.config
         self._good_k = np.where(good, k, self._good_k)
-        fresh = (k - self._good_k) * self.dt <= self.config.max_delay
+        fresh = (k - self._good_k) * self.dt <= cfg.max_delay
         moved = np.where(fresh & (last.k >= 0), self._trend.slope * (k - last.k) * self.dt, 0.0)
-        held = np.where(
-            moved != 0, np.clip(last.delay + moved, self.dt, self.config.max_delay), last.delay
-        )
+        held = np.where(moved != 0, np.clip(last.delay + moved, self.dt, cfg.max_delay), last.delay)
+        left = (moved != 0) & (np.abs(raw - held) > cfg.drift_tolerance)
+        self._off = ~good & (self._off | left)
+        held = np.where(self._off, self._good, held)
+        moved = np.where(self._off, held - last.delay, moved)
         delay = np.where(good, raw, held)
+        self._good = np.where(good, raw, self._good)
         lo = np.where(good, lower, last.lower + moved)
         hi = np.where(good, upper, last.upper + moved)
         away = good & (np.abs(delay - self._level) > self.config.change_threshold)
