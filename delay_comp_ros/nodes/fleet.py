@@ -67,12 +67,19 @@ class FleetWaiter(TimerWaiter):
     def __init__(self, node: Node, subs: list[Subscription]) -> None:
         super().__init__(node, subs)
         self._index = {sub.handle.pointer: i for i, sub in enumerate(subs)}
+        self._handles = [sub.handle for sub in subs]
 
-    def ready(self, timeout_s: float) -> list[int]:
+    def ready(self, timeout_s: float, among: list[int] | None = None) -> list[int]:
         """Block until a message or a signal arrives, or timeout_s passes; the indexes of the
-        subscriptions with messages, in order."""
-        self.wait(timeout_s)
-        found = self._ws.get_ready_entities("subscription")
+        subscriptions with messages, in order. With ``among``, only those subscriptions are
+        waited on (a wait costs O(subscriptions waited on)); the others' messages wait."""
+        ws = self._ws
+        ws.clear_entities()
+        for i in range(len(self._handles)) if among is None else among:
+            ws.add_subscription(self._handles[i])
+        ws.add_guard_condition(self._gc.handle)
+        ws.wait(max(int(timeout_s * 1e9), 0))
+        found = ws.get_ready_entities("subscription")
         return sorted(self._index[p] for p in found if p in self._index)
 
     def take_at(self, i: int) -> Any | None:

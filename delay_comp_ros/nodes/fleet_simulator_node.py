@@ -4,8 +4,8 @@ Parameter ``robots`` names the robots' namespaces. Each robot is a simulator_nod
 its namespace (``/<robot>/simulator_node``: its parameters from that section of the parameter
 file; its plant, queues, seed, counters and summary), subscribing ``/<robot>/cmd_vel`` and
 publishing ``/<robot>/odom`` and ``/<robot>/applied_cmd`` as simulator_node does (applied_cmd
-only while a subscription to it is matched); only the first robot publishes ``/clock``. Every
-robot runs in the same mode at the same dt:
+and /diagnostics only while a subscription is matched); only the first robot publishes
+``/clock``. Every robot runs in the same mode at the same dt:
 
 * ``lockstep``: every robot publishes X_k; the fleet waits until each has the command of step
   k (or the longest ``lockstep_timeout`` passed: a miss for those without, their hold policy),
@@ -23,10 +23,11 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
 
-from delay_comp_ros.conventions import APPLIED_TOPIC
+from delay_comp_ros.conventions import APPLIED_TOPIC, DIAGNOSTICS_TOPIC
 from delay_comp_ros.nodes.fleet import (
     FleetWaiter,
     InNamespace,
@@ -54,9 +55,11 @@ class RobotSimulator(SimulatorNode, InNamespace):
         self.fleet_namespace = "/" + namespace
         SimulatorNode.__init__(self)
         self.publish_clock = self.publish_clock and clock
-        qos = self.applied_pub.qos_profile  # applied_cmd only while a subscription is matched
+        qos = self.applied_pub.qos_profile  # applied_cmd, diagnostics: only when subscribed
         self.destroy_publisher(self.applied_pub)
         self.applied_pub = listened_publisher(self, TwistStamped, APPLIED_TOPIC, qos)
+        self.destroy_publisher(self.diag_pub)
+        self.diag_pub = listened_publisher(self, DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
 
 
 class FleetSimulatorNode(Node):
@@ -193,7 +196,7 @@ class FleetSimulatorNode(Node):
                 remaining = deadline - time.monotonic()
                 if not waiting or remaining <= 0.0:
                     break
-                self.take(waiter, waiter.ready(min(remaining, 0.01)), True)
+                self.take(waiter, waiter.ready(min(remaining, 0.01), self.awaited([])), True)
                 self.service()
             for robot in waiting:
                 robot.counters["misses"] += 1
@@ -204,6 +207,14 @@ class FleetSimulatorNode(Node):
             self.take(waiter, waiter.ready(0.0), True)
             for robot in active:
                 robot.advance(robot.cmd_ready)
+
+    def awaited(self, linked: list[RobotSimulator]) -> list[int] | None:
+        """The robots whose commands are waited on before the next step: those without a
+        command for it (a later one is taken just before the step, at the same plant step);
+        all while a link holds commands back (their arrival times count)."""
+        if linked:
+            return None
+        return [i for i, r in enumerate(self.robots) if not (r.cmd_ready or r.done)]
 
     def realtime(self, waiter: FleetWaiter) -> None:
         """One wall-clock tick every dt for every robot; commands taken between ticks."""
@@ -219,7 +230,7 @@ class FleetSimulatorNode(Node):
                 robot.release_link(now)
             if now < due:
                 wake = min(due - now, 0.001 if linked else 0.01)
-                self.take(waiter, waiter.ready(wake), False)
+                self.take(waiter, waiter.ready(wake, self.awaited(linked)), False)
                 self.service()
                 continue
             self.take(waiter, waiter.ready(0.0), False)  # what has arrived, before the tick
