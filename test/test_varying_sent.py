@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 
 from delay_comp_ros.core.delays import CommandHistory
+from delay_comp_ros.core.drift_exact import line_arrivals, predict_on_line
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.retargeting import EstimatingPredictor, parse_options
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import build, simulate
+from delay_comp_ros.core.varying import commands_before
 from delay_comp_ros.core.varying_exact import VaryingExactPredictor
 from delay_comp_ros.core.varying_sent import SentDelays, SentSchedule
 
@@ -106,3 +108,33 @@ def test_an_unknown_in_flight_is_one_line():
     message = str(err.value)
     assert "estimate_delays.in_flight: 'later' not accepted; give one of retarget, sent" in message
     assert "\n" not in message
+
+
+@pytest.mark.parametrize("drift", [(0.0, 0.01), (-0.3, 0.2), (0.004, -0.45)])
+def test_the_line_compiled_and_in_python_is_the_oracle_told_the_line(drift):
+    scen = Scenario(reference="figure8", dt=DT, T=5.0)
+    result = simulate(scen)
+    _, _, _, inner = build(scen)
+    predictor = EstimatingPredictor(inner)
+    length, k = predictor.bound, 400
+    history = CommandHistory(inner.delays, keep=length + 5)
+    for j in range(k - length - 3, k):
+        history.record(j, result.u[j])
+    sent = SentDelays(inner.delays.seconds, DT, 1.0, length + 3)
+    for q in range(k - length - 2, k + 1):
+        sent.record(q, (0.2537, 0.6012))
+    slope = np.array(drift)
+    known = sent.schedule(slope, k - length - 1)
+    oracle = VaryingExactPredictor(inner.system, inner.controller, inner.delays, known)
+    want = oracle.predict(result.x[k], k, history).P
+    line = line_arrivals(k, k - length, k + length, (0.2537, 0.6012), slope, DT, 1.0)
+    window = commands_before(history, k, length)
+    python = predict_on_line(inner.system, inner.controller, result.x[k], k, window, line, DT)
+    assert predictor.line_kernel.usable(line)
+    compiled = predictor.line_kernel.predict(result.x[k], k, window, line, DT)
+    assert np.isfinite(want).all()
+    np.testing.assert_array_equal(python, want)
+    np.testing.assert_allclose(compiled, want, rtol=0.0, atol=1e-13)
+    assert not predictor.line_kernel.usable(
+        line_arrivals(k, k - length, k + length, (0.3, 0.6), np.array([-1.5, 0.0]), DT, 1.0)
+    )  # a command would overtake another: the Python path

@@ -32,6 +32,7 @@ from delay_comp_ros.core.delay_estimator import (
     unicycle_inputs,
 )
 from delay_comp_ros.core.delays import CommandHistory, Delays
+from delay_comp_ros.core.drift_exact import LineKernel, line_arrivals, predict_on_line
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.positive_settings import WHERE, PositiveSettings
 from delay_comp_ros.core.predictors import Prediction, Predictor
@@ -39,6 +40,7 @@ from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.timing import carry_from
 from delay_comp_ros.core.types import FloatArray
+from delay_comp_ros.core.varying import commands_before
 from delay_comp_ros.core.varying_exact import VaryingExactPredictor
 from delay_comp_ros.core.varying_sent import SentDelays
 
@@ -165,6 +167,7 @@ class EstimatingPredictor(Predictor):
             self.scheduled = VaryingExactPredictor(
                 inner.system, inner.controller, inner.delays, known
             )
+        self.line_kernel = LineKernel(inner.system, inner.controller)
         self.estimate = self.estimator.estimate
         self._last: tuple[int, FloatArray] | None = None
         self._seen: int | None = None  # the newest step whose command the estimator has
@@ -178,8 +181,12 @@ class EstimatingPredictor(Predictor):
             self.sent.reset(self.delays.seconds)
 
     def warmup(self) -> None:
-        """The inner predictor's warm-up (the estimator is numpy only)."""
+        """The inner predictor's warm-up and the compiled prediction on a drift's line (the
+        estimator is numpy only)."""
         self.inner.warmup()
+        if self.sent is not None:
+            d = self.inner.delays
+            self.line_kernel.warmup(d.seconds, d.dt, self.estimator.config.max_delay)
 
     def limit_commands(self, limits: CommandLimits | None) -> None:
         """The loop's command limiter, told to the inner predictor."""
@@ -236,6 +243,17 @@ class EstimatingPredictor(Predictor):
         current = self.policy.config.in_flight == "current"
         if (current or sent.constant_since(k) > self.bound) and not drift.any():
             return self.inner.predict(x, k, self._view(k, history), windows)
+        length = scheduled.length
+        if current and k - length >= sent.first:  # every stamp in flight on the line
+            first, last = k - length, k + length
+            cfg = self.estimator.config
+            line = line_arrivals(k, first, last, self.delays.seconds, drift, sent.dt, cfg.max_delay)
+            window = commands_before(history, k, length)
+            if self.line_kernel.usable(line):
+                return Prediction(self.line_kernel.predict(x, k, window, line, sent.dt))
+            return Prediction(
+                predict_on_line(self.system, self.controller, x, k, window, line, sent.dt)
+            )
         scheduled.schedule = sent.schedule(drift, k - self.bound - 1 if current else None)
         return scheduled.predict(x, k, history)
 
