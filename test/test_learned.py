@@ -145,3 +145,30 @@ def test_bad_input_is_one_line_and_writes_nothing(
     assert main(["record", "--runs", "1", "--out", str(empty)]) == 2
     assert "exists; give a new folder" in capsys.readouterr().err
     assert not out.exists() and not list(empty.iterdir())
+
+
+def test_the_shipped_husky_correction_loads_with_its_robot_model() -> None:
+    """delay_comp_ros/models/learned_husky.pt: trained beside the identified Husky model, its
+    card recording the command, the data and each predictor's validation error."""
+    import json
+
+    from delay_comp_ros.core.neural.predictor import MODELS_DIR
+
+    root = Path(__file__).resolve().parents[1]
+    model = RobotModel.load(root / "results/physics/robot_model/husky_skid.yaml", 2)
+    card = json.loads((MODELS_DIR / "learned_husky.json").read_text())
+    assert card["command"].startswith("delay-comp train --from-bags")
+    assert card["bags"] >= 60 and card["samples"] > 50_000 and card["base"] == "model"
+    for rec in card["records"]:
+        assert np.linalg.norm(rec["rmse_val"]) < 0.5 * np.linalg.norm(rec["rmse_val_base"])
+    sc = Scenario(dt=0.01, delays=tuple(model.delays), reference="figure8")
+    system, controller, delays, _ = build(sc)
+    path = str(MODELS_DIR / "learned_husky.pt")
+    predictor = make_predictor(
+        "learned", system, controller, delays, model.actuators, model_paths=[path]
+    )
+    hist = CommandHistory(delays, np.array([0.3, 0.4]))
+    p = predictor.predict(np.array([0.1, 0.2, 0.3]), 80, hist).P
+    assert p.shape == (2, 3) and np.all(np.isfinite(p))
+    with pytest.raises(ConfigError, match="corrects the robot model"):
+        make_predictor("learned", system, controller, delays, None, model_paths=[path])
