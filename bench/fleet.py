@@ -8,9 +8,9 @@ command), the largest max realised e_1 / e_2 over the robots (from each robot's 
 commands too late for their step, and the commands per second the simulator received in all.
 The largest N at which every robot stays within ``--limit`` late ticks (in every run) is printed
 per rate, with the load average; a rate's sweep stops after an N past ``--give-up``. Each row
-gives the 1-minute load average at its start. With ``--trees A B`` each (rate, N) runs once on every source tree
-(``PYTHONPATH`` set to it; a tree is labelled by its commit), the trees alternating, ``--repeats``
-times: a side by side of two commits in one session.
+gives the 1-minute load average at its start. With ``--trees A B`` each (rate, N) runs once on
+every source tree (``PYTHONPATH`` set to it; a tree is labelled by its commit), the trees
+alternating, ``--repeats`` times: a side by side of two commits in one session.
 
     python bench/fleet.py [--rates 50 100] [--robots 1 10 25 50 100] [--T 10] [--out FILE]
         [--param predictor_node:publish_predictions:=false] [--trees OLD NEW] [--repeats 1]
