@@ -93,7 +93,7 @@ def test_on_a_ramp_the_estimate_held_moves_along_its_drift():
     assert schedule is not None
     r = simulate(scen)
     est = DelayEstimator(DT, (0.25, 0.6))
-    held, error = [], []
+    held, error, inside = [], [], []
     for k in range(1, r.u.shape[0] + 1):
         est.command(k - 1, r.u[k - 1])
         est.measure(k - 1, unicycle_inputs(r.x[k - 1], r.x[k], DT))
@@ -101,6 +101,8 @@ def test_on_a_ramp_the_estimate_held_moves_along_its_drift():
         if k * DT >= 4.0:
             held.append(e.state[1] != OK)
             error.append(abs(e.delay[1] - schedule.delay(1, k * DT)))
+            inside.append(bool(e.lower[1] <= e.delay[1] <= e.upper[1]))
+    assert all(inside)  # the interval moves with the fit's extrapolation
     held_error = np.array(error)[np.array(held)]
     assert held_error.size >= 20  # the speed's fit is not trusted on some steps
     assert held_error.max() < 1e-3 and max(error) < 1e-3

@@ -367,7 +367,8 @@ class DelayEstimator:
         leaves (the drift turned, say) the estimate is the last good one, until the next."""
         last = self.estimate
         self._fine = np.where(state == OK, self._fine + 1, 0)
-        raw = raw + self._drift(k, raw, ahead, state) * ahead
+        shift = self._drift(k, raw, ahead, state) * ahead  # the interval moves with the fit
+        raw, lower, upper = raw + shift, lower + shift, upper + shift
         self._recent.append(raw)
         recent = np.array(self._recent)
         moving = recent.max(axis=0) - recent.min(axis=0) > self.config.stability

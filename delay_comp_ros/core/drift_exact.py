@@ -209,7 +209,7 @@ class LineKernel:
         p = np.full((m, self.system.n), np.nan)
         params = np.asarray(params_of(self.controller), dtype=np.float64)
         _on_line(
-            self.step_fn, self.kappa_fn, np.array(x, dtype=np.float64), k,
+            self.step_fn, self.kappa_fn, np.array(x, dtype=np.float64), int(k),
             np.ascontiguousarray(window, dtype=np.float64), js, offsets, times, dt,
             CUT_TOLERANCE * dt, params, p,
         )  # fmt: skip
