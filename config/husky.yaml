@@ -1,0 +1,26 @@
+# The physics Husky (PyBullet, drive with Clearpath's wheel_separation_multiplier 1.875) behind
+# delays of 0.25 s (steering) and 0.6 s (drive), dt 10 ms, realtime with stamped commands, and
+# the predictor chosen for it: the identified robot model corrected by the network learned from
+# its recordings (results/physics/learned). Paths are relative to the repository root. For goals,
+# or where the worst case counts more than the mean, set predictor: exact (the robot model
+# alone). The supervisor (supervise: true, the robot model's exact predictor as its fallback)
+# takes dead times on the dt grid only, and the identified ones are not (0.2533 / 0.6034 s).
+#   delay-comp run --config config/husky.yaml --mode realtime --T 30 --reference figure8 --x0 0,0,0
+simulator_node:
+  ros__parameters:
+    system: unicycle
+    mode: realtime
+    dt: 0.01
+    delays: [0.25, 0.6]
+    plant: husky
+    wheel_separation_multiplier: 1.875
+    use_stamped_cmd: true
+predictor_node:
+  ros__parameters:
+    system: unicycle
+    dt: 0.01
+    use_stamped_cmd: true
+    robot_model: results/physics/robot_model/husky_skid.yaml
+    predictor: learned
+    model_paths: [delay_comp_ros/models/learned_husky.pt]
+    odom_timeout: 5.0
