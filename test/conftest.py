@@ -324,3 +324,18 @@ def spawn(tmp_path: Path, ros_env: dict[str, str]) -> Iterator[Callable[..., Chi
     for child in reversed(children):
         child.stop(timeout=5.0)
     cleanup_shm(shm_before)
+
+
+def assert_bag_commands_equal(summary: dict, commands: object, tol: float = 1e-9) -> None:
+    """The cmd_vel a `delay-comp run --json` summary's bag holds equal ``commands`` (N, 2), the
+    offline loop's, within tol; the last step's command may miss the bag."""
+    import numpy as np
+
+    from delay_comp_ros.recording.messages import read_bag_topics
+
+    u_ref = np.asarray(commands)
+    n = u_ref.shape[0]
+    data = read_bag_topics(Path(summary["bag"]), ["cmd_vel"])
+    u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"]])[: n - 1]
+    assert len(u) >= n - 2
+    assert np.abs(u - u_ref[: len(u)]).max() <= tol

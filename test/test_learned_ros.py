@@ -8,15 +8,13 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
-from conftest import Child
+from conftest import Child, assert_bag_commands_equal
 
 from delay_comp_ros.core.neural.correction import CorrectionConfig
 from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.core.scenario import Scenario
-from delay_comp_ros.recording.messages import read_bag_topics
 from delay_comp_ros.studies.learned_training import train_from_bags
 from delay_comp_ros.studies.physics import loop_result
 from delay_comp_ros.studies.recordings import record
@@ -67,9 +65,5 @@ def test_lockstep_with_the_learned_predictor_equals_offline(
     scenario = replace(base, T=2.0, predictor="learned", options={"model_paths": [str(ckpt)]})
     reference, name = loop_result(scenario, "kinematic", model=model)
     assert name == "learned"
-    n = reference.u.shape[0]
-    assert summary["steps"] == n == 200
-    data = read_bag_topics(Path(summary["bag"]), ["cmd_vel"])
-    u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"]])[: n - 1]
-    assert len(u) >= n - 2  # the last step's command may miss the bag
-    assert np.abs(u - reference.u[: len(u)]).max() <= 1e-9
+    assert summary["steps"] == reference.u.shape[0] == 200
+    assert_bag_commands_equal(summary, reference.u)

@@ -7,14 +7,12 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
-from conftest import Child
+from conftest import Child, assert_bag_commands_equal
 
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
-from delay_comp_ros.recording.messages import read_bag_topics
 
 pytestmark = [pytest.mark.ros, pytest.mark.timing]
 DELAY_COMP = [sys.executable, "-m", "delay_comp_ros.cli"]
@@ -41,12 +39,8 @@ def _run(spawn: Callable[..., Child], tmp_path: Path, mode: str, extra: list[str
 def test_lockstep_off_the_grid_equals_offline(spawn: Callable[..., Child], tmp_path: Path) -> None:
     summary = _run(spawn, tmp_path, "lockstep", [])
     reference = simulate(Scenario(delays=(0.137, 0.514), dt=0.01, T=2.0))
-    n = reference.u.shape[0]
-    assert summary["steps"] == n == 200
-    data = read_bag_topics(Path(summary["bag"]), ["cmd_vel"])
-    u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"]])[: n - 1]
-    assert len(u) >= n - 2  # the last step's command may miss the bag
-    assert np.abs(u - reference.u[: len(u)]).max() <= 1e-9
+    assert summary["steps"] == reference.u.shape[0] == 200
+    assert_bag_commands_equal(summary, reference.u)
     assert abs(summary["l2"] - reference.summary()["l2"]) <= 1e-9
     assert max(summary["max_prediction_error"]) <= 1e-12, summary
 
