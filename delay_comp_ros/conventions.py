@@ -63,7 +63,10 @@ def dt_to_ns(dt: float) -> int:
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float]:
-    """(z, w) of the rotation by yaw about z."""
+    """(z, w) of the rotation by yaw about z; NaN for a heading that is not finite (a diverged
+    prediction is published as not finite, never raised on)."""
+    if not math.isfinite(yaw):
+        return math.nan, math.nan
     half = 0.5 * yaw
     return math.sin(half), math.cos(half)
 

@@ -64,6 +64,17 @@ def test_state_roundtrip_with_unwrapping(x: float, y: float, theta: float, step:
     assert abs(back[2] - theta) <= 1e-12 * max(1.0, abs(theta))
 
 
+@pytest.mark.parametrize("bad", [math.inf, -math.inf, math.nan])
+def test_a_diverged_state_fills_an_odometry_not_finite(bad: float) -> None:
+    """A prediction whose heading diverged is published as not finite, never raised on."""
+    msg = make_odometry("odom", "base_link")
+    fill_odometry(msg, 0, np.array([bad, 1.0, bad]))
+    q = msg.pose.pose.orientation
+    assert math.isnan(q.z) and math.isnan(q.w) and not math.isfinite(msg.pose.pose.position.x)
+    data = OdometryWriter("odom", "base_link").write(0, np.array([bad, 1.0, bad]))
+    assert parse_odometry_cdr(data) is not None
+
+
 def test_stamp_and_step() -> None:
     dt_ns = dt_to_ns(1e-3)
     msg = Odometry()
