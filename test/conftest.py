@@ -339,3 +339,26 @@ def assert_bag_commands_equal(summary: dict, commands: object, tol: float = 1e-9
     u = np.array([[m.angular.z, m.linear.x] for m in data["cmd_vel"]])[: n - 1]
     assert len(u) >= n - 2
     assert np.abs(u - u_ref[: len(u)]).max() <= tol
+
+
+@contextlib.contextmanager
+def rclpy_in_process(log_dir: Path, args: list[str]) -> Iterator[None]:
+    """rclpy initialised in this process with ``args`` (a node's --ros-args), logging into
+    log_dir and discovering on localhost only, on a domain of its own; the environment restored
+    after it is shut down."""
+    import rclpy
+
+    saved = {k: os.environ.get(k) for k in ("ROS_LOG_DIR", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ["ROS_LOG_DIR"] = str(log_dir)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(sys.prefix)))
+    rclpy.init(args=args, domain_id=next_domain_id())
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value

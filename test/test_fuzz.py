@@ -15,15 +15,12 @@ and rate limits in force. Bounded: ``max_examples`` per test, no deadline, deran
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from conftest import next_domain_id
+from conftest import rclpy_in_process
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -64,26 +61,11 @@ class Recorder:
 
 @pytest.fixture(scope="module")
 def rclpy_ready(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
-    import rclpy
-
-    log_dir = tmp_path_factory.mktemp("ros_log")
-    saved = {k: os.environ.get(k) for k in ("ROS_LOG_DIR", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ["ROS_LOG_DIR"] = str(log_dir)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(sys.prefix)))
     args = ["predictor_node", "--ros-args"]
     for key, val in LIMITS.items():
         args += ["-p", f"{key}:={val}"]
-    rclpy.init(args=args, domain_id=next_domain_id())
-    try:
+    with rclpy_in_process(tmp_path_factory.mktemp("ros_log"), args):
         yield
-    finally:
-        rclpy.try_shutdown()
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
 
 
 def new_node() -> tuple[Any, Recorder]:

@@ -8,15 +8,12 @@ as before; after the subscriber leaves (and the publisher's next ask) nothing go
 
 from __future__ import annotations
 
-import os
-import sys
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import next_domain_id
+from conftest import rclpy_in_process
 
 pytestmark = pytest.mark.ros
 
@@ -28,23 +25,9 @@ WAIT_S = 30.0  # the most a match or a delivery may take on a loaded machine
 
 @pytest.fixture(scope="module")
 def rclpy_ready(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
-    import rclpy
-
-    saved = {k: os.environ.get(k) for k in ("ROS_LOG_DIR", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ["ROS_LOG_DIR"] = str(tmp_path_factory.mktemp("ros_log"))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.setdefault("AMENT_PREFIX_PATH", str(Path(sys.prefix)))
     args = ["predictor_node", "--ros-args", "-p", "odom_timeout:=60.0"]
-    rclpy.init(args=args, domain_id=next_domain_id())
-    try:
+    with rclpy_in_process(tmp_path_factory.mktemp("ros_log"), args):
         yield
-    finally:
-        rclpy.try_shutdown()
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
 
 
 def odometry(k: int, dt_ns: int) -> Any:
