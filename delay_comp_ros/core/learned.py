@@ -82,7 +82,6 @@ class LearnedPredictor(Predictor):
         self.block = int(meta.get("history_block", 1))
         self.motion_steps = int(meta.get("motion_steps", 0))
         self._measured: dict[int, FloatArray] = {}  # the states measured at recent steps
-        self.last = np.zeros((delays.m, system.n))  # the base's P_i of the last call
 
     def retarget(self, delays: Delays) -> None:
         """Refused for other delays: the networks learned these."""
@@ -123,12 +122,11 @@ class LearnedPredictor(Predictor):
         recent = self._recent(x, k)
         m = self.delays.m
         base = self.base.predict(x, k, history).P if self.base is not None else np.tile(x, (m, 1))
-        self.last = base
         p = np.empty_like(base)
         for i in range(m):
             own = base[i][None]
             if self.base is not None and i > 0:
-                own = self._from_corrected(x, k, history, p[i - 1], base[i - 1], i)
+                own = self._from_corrected(x, k, history, p[i - 1], base[i - 1], own, i)
             seen = own if self.base is not None else None
             f = base_features(self.system, hist, x[None], seen, self.block, recent)
             p[i] = corrected(self.system, own, _mlp(self.layers[i], f))[0]
@@ -141,6 +139,7 @@ class LearnedPredictor(Predictor):
         history: CommandHistory,
         previous: FloatArray,
         previous_base: FloatArray,
+        own: FloatArray,
         i: int,
     ) -> FloatArray:
         """The base's P_i continued from the corrected P_{i-1}: with a group action, the base
@@ -149,7 +148,7 @@ class LearnedPredictor(Predictor):
         commands are those the controller gives from there); else its own step moved there."""
         assert self.base is not None
         if not self.system.has_frame:
-            return chained(self.system, previous[None], previous_base[None], self.last[i][None])
+            return chained(self.system, previous[None], previous_base[None], own)
         moved = corrected(self.system, previous[None], relative(self.system, previous_base, x))
         return np.asarray(self.base.predict(moved[0], k, history).P[i][None], dtype=np.float64)
 

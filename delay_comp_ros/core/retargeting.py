@@ -168,8 +168,6 @@ class EstimatingPredictor(Predictor):
                 inner.system, inner.controller, inner.delays, known
             )
         self.line_kernel = LineKernel(inner.system, inner.controller)
-        if self.sent is not None:  # compiled now: a node warms up the inner predictor only
-            self.line_kernel.warmup(inner.delays.seconds, dt, config.max_delay)
         self.estimate = self.estimator.estimate
         self._last: tuple[int, FloatArray] | None = None
         self._seen: int | None = None  # the newest step whose command the estimator has
@@ -183,9 +181,13 @@ class EstimatingPredictor(Predictor):
             self.sent.reset(self.delays.seconds)
 
     def warmup(self) -> None:
-        """The inner predictor's warm-up (the estimator is numpy only; the prediction on a
-        drift's line is compiled at construction)."""
+        """The inner predictor's warm-up and the compile of the prediction on a drift's line
+        (the estimator is numpy only)."""
         self.inner.warmup()
+        if self.sent is not None:
+            cfg = self.estimator.config
+            delays = self.inner.delays
+            self.line_kernel.warmup(delays.seconds, delays.dt, cfg.max_delay)
 
     def limit_commands(self, limits: CommandLimits | None) -> None:
         """The loop's command limiter, told to the inner predictor."""

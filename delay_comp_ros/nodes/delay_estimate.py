@@ -105,6 +105,7 @@ class NodeDelayEstimate:
         self.predictor = config_call(
             lambda: EstimatingPredictor(predictor, estimator, policy), "estimate_delays"
         )
+        self.predictor.warmup()  # compiled now, not at the first drift of a run
         m = predictor.system.m
         msg = Float64MultiArray()
         labels = estimate_labels(m)
