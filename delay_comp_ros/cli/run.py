@@ -28,11 +28,14 @@ from pathlib import Path
 from typing import Any
 
 from delay_comp_ros.cli.processes import (
+    LOGGER_MATCH_TIMEOUT,
+    PREDICTOR_TOPICS,
     NodeProcess,
     cleanup_shm,
     in_state,
     ros_env,
     shm_files,
+    wait_logger_matched,
 )
 from delay_comp_ros.cli.run_plan import (
     MODES,
@@ -43,7 +46,6 @@ from delay_comp_ros.cli.run_plan import (
     node_command,
     robot_plans,
 )
-from delay_comp_ros.conventions import CMD_TOPIC, STATUS_TOPIC
 from delay_comp_ros.core.defaults import DT
 
 
@@ -207,44 +209,8 @@ def _start(
     return proc
 
 
-#: the predictor's topics the logger must have matched before step 0, or it misses the first steps
-PREDICTOR_TOPICS = (CMD_TOPIC, STATUS_TOPIC)
-#: s the run waits for the logger to match the predictor's topics (returns as soon as it has)
-LOGGER_MATCH_TIMEOUT = 30.0
 #: s between the end of the episode and stopping the predictor (below any odometry timeout)
 END_GRACE_S = 0.05
-
-
-def _names(topic: str, names: Any) -> list[str]:
-    """The names among ``names`` that are ``topic`` itself or it under a namespace."""
-    return [str(n) for n in names if str(n).lstrip("/") == topic or str(n).endswith("/" + topic)]
-
-
-def _publishers(summary: dict[str, Any], topic: str) -> int:
-    """Publishers the logger's summary counts on a topic (any namespace); 0 if none or unknown."""
-    matched = summary.get("matched")
-    if not isinstance(matched, dict):
-        return 0
-    counts = [matched[n] for n in _names(topic, matched)]
-    return max((int(c) for c in counts if isinstance(c, int | float)), default=0)
-
-
-def wait_logger_matched(logger: NodeProcess, topics: tuple[str, ...], timeout: float) -> None:
-    """Wait until the logger's summary counts a publisher on each of the topics it records."""
-    recorded = (logger.summary() or {}).get("topics") or []
-    wanted = [t for t in topics if not recorded or _names(t, recorded)]
-
-    def all_matched(summary: dict[str, Any]) -> bool:
-        return all(_publishers(summary, t) > 0 for t in wanted)
-
-    last = logger.wait_summary(all_matched, timeout) or logger.summary() or {}
-    for topic in wanted:
-        if _publishers(last, topic) <= 0:
-            print(
-                f"delay-comp run: warning: the logger has not matched {topic} after "
-                f"{timeout:g} s; the first steps may be missing from the bag",
-                file=sys.stderr,
-            )
 
 
 def _fail(message: str, proc: NodeProcess) -> int:

@@ -23,7 +23,16 @@ from typing import Any
 
 import yaml
 
-from delay_comp_ros.cli.processes import NodeProcess, cleanup_shm, in_state, ros_env, shm_files
+from delay_comp_ros.cli.processes import (
+    LOGGER_MATCH_TIMEOUT,
+    PREDICTOR_TOPICS,
+    NodeProcess,
+    cleanup_shm,
+    in_state,
+    ros_env,
+    shm_files,
+    wait_logger_matched,
+)
 from delay_comp_ros.cli.run_plan import NODES_PKG, Plan, episode_timeout, make_plan
 from delay_comp_ros.conventions import (
     APPLIED_TOPIC,
@@ -129,7 +138,7 @@ def run_fleet(args: argparse.Namespace) -> int:
     shm_before = shm_files()
     fleet: dict[str, Any] = {}
     try:
-        code = _episode(plan, config, log_dir, env, procs, fleet, args)
+        code = _episode(plan, config, log_dir, env, procs, fleet, args, labels)
     finally:
         for exe in (PREDICTOR, LOGGER, SIMULATOR):
             if exe in procs:
@@ -159,8 +168,10 @@ def _episode(
     procs: dict[str, NodeProcess],
     fleet: dict[str, Any],
     args: argparse.Namespace,
+    labels: list[str],
 ) -> int:
-    """Logger, predictor (ready), simulator; the episode; the CPU of each process."""
+    """Logger, predictor (ready, its topics matched by the logger), simulator; the episode; the
+    CPU of each process."""
     startup = 60.0 + 0.5 * int(args.robots or 1)
     if plan.logger:
         procs[LOGGER] = _start(LOGGER, config, log_dir, env)
@@ -169,6 +180,9 @@ def _episode(
     procs[PREDICTOR] = _start(PREDICTOR, config, log_dir, env)
     if procs[PREDICTOR].wait_summary(in_state("ready"), startup) is None:
         return _fail(f"{PREDICTOR} did not start", procs[PREDICTOR])
+    if plan.logger:  # each robot's commands and status matched, or the bag misses the first steps
+        topics = tuple(f"{label}/{t}" for label in labels for t in PREDICTOR_TOPICS)
+        wait_logger_matched(procs[LOGGER], topics, LOGGER_MATCH_TIMEOUT + 0.1 * len(labels))
     sim = procs[SIMULATOR] = _start(SIMULATOR, config, log_dir, env)
     if sim.wait_summary(in_state("ready"), startup) is None:
         return _fail(f"{SIMULATOR} did not start", sim)
