@@ -53,11 +53,22 @@ def lockstep(spawn: Callable[..., Child], tmp_path: Path, *args: str) -> tuple[d
     [
         (("--goal", "1.5,-0.5,2.0", "--x0", "0,0,0"), {"goal": (1.5, -0.5, 2.0), "x0": (0, 0, 0)}),
         (
+            (
+                "--goal",
+                "1.5,-0.5,2.0",
+                "--x0",
+                "0,0,0",
+                "--param",
+                "predictor_node:goal_law:=approach",
+            ),
+            {"goal": (1.5, -0.5, 2.0), "x0": (0, 0, 0), "goal_law": "approach"},
+        ),
+        (
             ("--reference", "figure8,1,0.5", "--x0", f"0,0,{math.pi / 4!r}"),
             {"reference": "figure8,1,0.5", "x0": (0.0, 0.0, math.pi / 4)},
         ),
     ],
-    ids=["goal", "figure8"],
+    ids=["goal", "approach", "figure8"],
 )
 def test_lockstep_goal_and_figure_eight_equal_the_offline_loop(
     spawn: Callable[..., Child], tmp_path: Path, args: tuple[str, ...], scenario: dict
@@ -73,7 +84,12 @@ def test_lockstep_goal_and_figure_eight_equal_the_offline_loop(
     followed = data["predictor/reference"]
     assert len(followed) == 1
     first = followed[0].poses[0].pose.position
-    if "goal" in scenario:
+    if "goal_law" in scenario:  # the path planned at step 0 from X_0, as offline
+        planned = Scenario(**scenario).make_reference()
+        assert len(followed[0].poses) == int(planned.data[0]) > 100  # type: ignore[union-attr]
+        last = followed[0].poses[-1].pose.position
+        assert (first.x, first.y, last.x, last.y) == (0.0, 0.0, 1.5, -0.5)
+    elif "goal" in scenario:
         assert len(followed[0].poses) == 1 and (first.x, first.y) == (1.5, -0.5)
     else:
         assert len(followed[0].poses) > 100 and abs(first.x) < 1e-12

@@ -100,6 +100,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         goal=tuple(args.goal) if getattr(args, "goal", None) else None,
         reference=getattr(args, "reference", None),
         goal_law=getattr(args, "goal_law", "polar"),
+        goal_tolerance=tuple(getattr(args, "goal_tolerance", None) or (0.01, 1.0)),
         actuators=actuators,
         delay_schedule=read_delay_schedule(getattr(args, "delay_schedule", None)),
     )
@@ -178,7 +179,16 @@ def add_reference_arguments(p: argparse.ArgumentParser) -> None:
         help="track figure8[,size[,speed]], circle[,radius[,speed]] or a CSV path (t,x,y[,theta])",
     )
     p.add_argument(
-        "--goal-law", choices=("polar", "pomet"), default="polar", help="the goal's law (polar)"
+        "--goal-law",
+        choices=("polar", "pomet", "approach"),
+        default="polar",
+        help="the goal's law (polar; approach: a planned path into the goal, docs/goals.md)",
+    )
+    p.add_argument(
+        "--goal-tolerance",
+        type=_float_list,
+        default=None,
+        help="m,deg within which a goal counts as settled (default 0.01,1)",
     )
 
 
@@ -263,7 +273,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     if reference is not None:
         from delay_comp_ros.core.references import tracking_summary
 
-        summary["tracking"] = tracking_summary(reference, result.t, result.x)
+        summary["tracking"] = tracking_summary(
+            reference, result.t, result.x, *scenario.goal_tolerance
+        )
     if args.csv:
         write_csv(args.csv, result, system.state_names, system.input_names)
     if args.json:

@@ -191,8 +191,10 @@ def guided_kernel(x: FloatArray, t: float, params: FloatArray, out: FloatArray) 
     polar_law(xg, yg, x[2] - thr, params, out)
 
 
-#: goal laws by name, and what the node does without a goal or reference
-GOAL_LAWS = {"polar": refs.LAW_POLAR, "pomet": refs.LAW_POMET_GOAL}
+#: goal laws by name, and what the node does without a goal or reference. ``approach`` drives a
+#: path planned into the goal (core/approach.py, by the caller, who knows the robot's pose); a
+#: bare goal under it (no pose yet to plan from) is regulated by the polar law.
+GOAL_LAWS = {"polar": refs.LAW_POLAR, "pomet": refs.LAW_POMET_GOAL, "approach": refs.LAW_POLAR}
 WITHOUT_REFERENCE = {"origin": refs.LAW_BASE, "hold": refs.LAW_HOLD}
 #: default gains: polar law (gamma 1/s, k 1/s, h, e_min m, k_rot 1/s), Kanayama (Kx 1/s,
 #: Ky 1/m^2, Ktheta 1/m), speed limits (m/s, rad/s; 0 = off)

@@ -5,6 +5,10 @@ A reference is encoded as one float array (``params``) that the compiled laws re
 same array serves the numpy side. ``reference_at(params, t)`` gives
 (x_r, y_r, theta_r, v_r, omega_r, active): ``active`` 0 means "hold the pose" (before a timed
 reference starts, after it ends, and for a goal), 1 means "follow" with feed-forward v_r, omega_r.
+An approach (``KIND_APPROACH``, core/approach.py) is a path into a goal that stays active before
+its start and after its end, with no feed-forward: the tracking law holds its first / last pose.
+Its poses carry their speed and turn rate, interpolated like the poses, so that r(t) is
+continuous: a grid time that falls on a stamp gives the same r on either side of it.
 """
 
 from __future__ import annotations
@@ -30,7 +34,11 @@ IDX_DATA = 12
 #: laws (params[IDX_LAW]): the base controller as is, zero commands, goal laws, tracking
 LAW_BASE, LAW_HOLD, LAW_POLAR, LAW_POMET_GOAL, LAW_KANAYAMA = 0, 1, 2, 3, 4
 #: reference kinds (params[IDX_KIND])
-KIND_GOAL, KIND_CIRCLE, KIND_FIGURE8, KIND_PATH = 0, 1, 2, 3
+KIND_GOAL, KIND_CIRCLE, KIND_FIGURE8, KIND_PATH, KIND_APPROACH = 0, 1, 2, 3, 4
+#: relative distance below which a time is taken to be a path's stamp (round-off of k dt + D)
+STAMP_TIE = 1e-9
+#: the kinds whose data are sampled poses (n, t[n], x[n], y[n], theta[n])
+SAMPLED_KINDS = (KIND_PATH, KIND_APPROACH)
 #: one lap of the unit figure-eight x = sin s, y = sin(2s) / 2 (arc length, computed once)
 _S = np.linspace(0.0, 2.0 * np.pi, 200_001)
 FIGURE8_UNIT_LAP = float(np.trapezoid(np.hypot(np.cos(_S), np.cos(2.0 * _S)), _S))
@@ -72,21 +80,37 @@ def reference_at(params: FloatArray, t: float) -> tuple[float, float, float, flo
             v2 = dx * dx + dy * dy
             return xr, yr, th, np.sqrt(v2), (dx * ddy - dy * ddx) / v2, 1.0
         return xr, yr, th, 0.0, 0.0, 0.0
-    # KIND_PATH: n, then t[n], x[n], y[n], theta[n] (theta unwrapped)
+    # KIND_PATH, KIND_APPROACH: n, then t[n], x[n], y[n], theta[n] (theta unwrapped); an
+    # approach then v[n], omega[n]
     n = int(params[d])
     ts = params[d + 1 : d + 1 + n]
     xs = params[d + 1 + n : d + 1 + 2 * n]
     ys = params[d + 1 + 2 * n : d + 1 + 3 * n]
     ths = params[d + 1 + 3 * n : d + 1 + 4 * n]
+    held = 1.0 if kind == KIND_APPROACH else 0.0  # an approach is tracked at rest too
     if t < ts[0]:
-        return xs[0], ys[0], wrap_kernel(ths[0]), 0.0, 0.0, 0.0
+        return xs[0], ys[0], wrap_kernel(ths[0]), 0.0, 0.0, held
     if t >= ts[n - 1]:
-        return xs[n - 1], ys[n - 1], wrap_kernel(ths[n - 1]), 0.0, 0.0, 0.0
-    j = np.searchsorted(ts, t, "right") - 1
+        return xs[n - 1], ys[n - 1], wrap_kernel(ths[n - 1]), 0.0, 0.0, held
+    # a time within round-off of a stamp is at the stamp: the cascade's predicted times and the
+    # step's own (t_k + j dt against t_(k+j)) then take the same segment (SPEC §6)
+    j = int(np.searchsorted(ts, t + STAMP_TIE * max(1.0, abs(t)), "right")) - 1
+    j = min(j, n - 2)
     h = ts[j + 1] - ts[j]
     a = (t - ts[j]) / h
     ddx, ddy, dth = xs[j + 1] - xs[j], ys[j + 1] - ys[j], ths[j + 1] - ths[j]
     th = ths[j] + a * dth
+    if kind == KIND_APPROACH:  # v[n], omega[n] follow: every output continuous in t
+        vs, ws = params[d + 1 + 4 * n : d + 1 + 5 * n], params[d + 1 + 5 * n : d + 1 + 6 * n]
+        vr = vs[j] + a * (vs[j + 1] - vs[j])
+        return (
+            xs[j] + a * ddx,
+            ys[j] + a * ddy,
+            wrap_kernel(th),
+            vr,
+            ws[j] + a * (ws[j + 1] - ws[j]),
+            1.0,
+        )
     speed = np.sqrt(ddx * ddx + ddy * ddy) / h
     if ddx * np.cos(th) + ddy * np.sin(th) < 0.0:
         speed = -speed
@@ -120,10 +144,22 @@ class Reference:
     @property
     def end_time(self) -> float:
         """The time after which the reference holds its last pose (inf for a periodic one)."""
-        if self.kind == KIND_PATH:
+        if self.kind in SAMPLED_KINDS:
             n = int(self.data[0])
             return float(self.data[n])
         return -math.inf if self.kind == KIND_GOAL else math.inf
+
+    @property
+    def target(self) -> Reference | None:
+        """The goal the reference ends on: itself for a goal, the last pose of an approach
+        (None for a timed reference, which is judged along its way)."""
+        if self.kind == KIND_GOAL:
+            return self
+        if self.kind != KIND_APPROACH:
+            return None
+        n = int(self.data[0])
+        x, y, theta = (self.data[1 + k * n + n - 1] for k in (1, 2, 3))
+        return goal(x, y, wrap(theta))
 
 
 def _finite(name: str, values: ArrayLike) -> tuple[float, ...]:
@@ -275,14 +311,16 @@ def tracking_summary(
 ) -> dict[str, float | str | None]:
     """Figures of a run against its reference.
 
-    A goal: the final position and heading errors and the time from which both stay within
-    the tolerances (None if never). A timed reference: the RMS and maximum position error, over
-    the run and after the first lap (circle, figure-eight) or after the path's start.
+    A goal (or an approach, against the goal it ends on): the final position and heading errors
+    and the time from which both stay within the tolerances (None if never). A timed reference:
+    the RMS and maximum position error, over the run and after the first lap (circle,
+    figure-eight) or after the path's start.
     """
-    pos, head = tracking_error(ref, t, x)
+    target = ref.target
+    pos, head = tracking_error(target or ref, t, x)
     out: dict[str, float | str | None] = {"reference": ref.label}
     finite = bool(np.all(np.isfinite(pos)))
-    if ref.is_goal:
+    if target is not None:
         inside = (pos < pos_tol) & (np.degrees(head) < head_tol_deg)
         outside = np.flatnonzero(~inside)
         settled = (

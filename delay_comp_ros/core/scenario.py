@@ -8,6 +8,7 @@ from typing import Any
 
 from delay_comp_ros.core import references as refs
 from delay_comp_ros.core.actuators import ActuatorModel
+from delay_comp_ros.core.approach import ApproachSettings, approach_path
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.defaults import DT, DX
 from delay_comp_ros.core.defaults import T as T_END
@@ -59,7 +60,9 @@ class Scenario:
     options: dict[str, Any] = field(default_factory=dict)
     goal: tuple[float, ...] | None = None  # x, y, theta: regulate to this pose (docs/goals.md)
     reference: str | None = None  # figure8[,size[,speed]], circle[,radius[,speed]] or a CSV
-    goal_law: str = "polar"  # the goal's law: polar or pomet
+    goal_law: str = "polar"  # the goal's law: polar, pomet or approach (core/approach.py)
+    approach: dict[str, float] | None = None  # goal_law approach: speed, accel, lead, tangent
+    goal_tolerance: tuple[float, float] = (0.01, 1.0)  # m, deg: a goal is settled within these
     odom_period: float = 0.0  # s between odometry samples (0 = every step; docs/timing.md)
     odom_latency: float = 0.0  # s from a sample to its arrival at the predictor
     trigger: str = "odom"  # odom: one step per sample at its stamp; timer: a step every dt
@@ -102,6 +105,17 @@ class Scenario:
             self.goal = _floats("goal", self.goal, 3)
         if self.goal is not None and self.reference is not None:
             raise ConfigError("goal: given with a reference; give one of goal and reference")
+        tol = _floats("goal_tolerance", self.goal_tolerance, 2)
+        if not (tol[0] > 0 and tol[1] > 0):
+            raise ConfigError(
+                f"goal_tolerance: {list(tol)} not accepted; give a distance (m) and an angle "
+                "(deg), both > 0"
+            )
+        self.goal_tolerance = (tol[0], tol[1])
+        if self.approach is not None and self.goal_law != "approach":
+            raise ConfigError(
+                f"approach: given with goal_law {self.goal_law!r}; give goal_law approach"
+            )
         if self.goal is not None or self.reference is not None:
             self.make_controller()  # validates the reference, the law and the system
         self._check_timing()
@@ -157,7 +171,11 @@ class Scenario:
         return round(self.T / self.dt)
 
     def make_reference(self) -> Reference | None:
-        """The goal or timed reference the scenario names, or None."""
+        """The goal or timed reference the scenario names, or None. A goal under the law
+        ``approach`` is the path into it from x0, from the time the first commands act."""
+        if self.goal is not None and self.goal_law == "approach":
+            settings = ApproachSettings.from_dict(self.approach)
+            return approach_path(self.x0 or (), self.goal, max(self.delays or (0.0,)), settings)
         if self.goal is not None:
             return refs.goal(*self.goal)
         return refs.parse_reference(self.reference) if self.reference is not None else None

@@ -111,7 +111,9 @@ class FleetPredictorNode(Node):
         if robot.gate.fault(odom, robot.tail.last_k) is not None:
             return  # its step rejects it (counted there)
         k = step_of_ns(odom.stamp_ns, robot.dt_ns)
-        self.batch.add(member, robot.gate.state(odom), k, robot.fb.history)
+        x = robot.gate.state(odom)
+        robot.references.plan(x, odom.stamp_ns * 1e-9)  # before the batch reads its reference
+        self.batch.add(member, x, k, robot.fb.history)
 
     def tick(self, waiter: FleetWaiter, ready: list[int]) -> None:
         """One message of each robot with one (``ready``): the batch, then each robot's step."""

@@ -138,6 +138,7 @@ class PredictorNode(Node):
         gains = limit_aware_gains(self.actuators)  # the laws within the robot's limits
         name = str(values["controller"])
         self.references = NodeReferences(self, values, self.system, name, gains)
+        self.references.lead_s = max(self.delays.seconds)  # an approach starts as commands act
         self.controller = self.references.controller or self.controller  # goals, references
         self.initial_history = np.array(values["initial_history"], dtype=np.float64)
         self.dx = float(values["dx"])
@@ -265,6 +266,7 @@ class PredictorNode(Node):
         k = step_of_ns(ns, self.dt_ns)
         flags = self.tail.begin(k)
         x = self.gate.state(odom)
+        self.references.plan(x, ns * 1e-9)  # goal_law approach: a goal waiting for a state
         step = self.fb.step(x, k)
         self.tail.errors = step.errors
         self.gate.passed(ns, x)

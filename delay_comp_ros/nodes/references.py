@@ -28,10 +28,12 @@ from delay_comp_ros.conventions import (
     yaw_quaternion,
 )
 from delay_comp_ros.core import references as refs
+from delay_comp_ros.core.approach import ApproachSettings, approach_path
 from delay_comp_ros.core.controllers import GOAL_LAWS, WITHOUT_REFERENCE, Controller
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import make_guided
 from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.nodes.params import Param
 
 COUNTERS = ("goal_accepted", "goal_rejected", "path_accepted", "path_rejected")
@@ -62,6 +64,21 @@ def reference_params() -> list[Param]:
             0.0,
             "m/s to time reference_path's poses from its arrival (0: the poses' stamps)",
             float_range=(0.0, 100.0),
+        ),
+        Param(
+            "approach_speed", 0.3, "goal_law approach: cruise speed, m/s", float_range=(0.01, 10)
+        ),
+        Param(
+            "approach_accel",
+            0.3,
+            "goal_law approach: acceleration and braking, m/s^2",
+            float_range=(0.01, 20),
+        ),
+        Param(
+            "approach_lead",
+            1.5,
+            "goal_law approach: straight run into the goal, m (at most the distance)",
+            float_range=(0.01, 100),
         ),
     ]
 
@@ -134,6 +151,15 @@ class NodeReferences:
         self.node = node
         self.enabled = system.name == "unicycle" and name in ("pomet", "guided")
         self.path_speed = float(values["path_speed"])
+        self.approach = ApproachSettings(
+            float(values["approach_speed"]),
+            float(values["approach_accel"]),
+            float(values["approach_lead"]),
+        )
+        #: goal_law approach: the goal to plan a path into at the next control step, and the
+        #: time from a step to the first effect of its commands (the largest delay)
+        self.due: tuple[float, float, float] | None = None
+        self.lead_s = 0.0
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.controller: Controller | None = None
         if not self.enabled:
@@ -162,8 +188,22 @@ class NodeReferences:
                 data[4] = start
                 built = refs.Reference(built.kind, tuple(data), built.label)
         law, without = str(values["goal_law"]), str(values["without_goal"])
+        self.law = law
+        if law == "approach" and built is not None and built.is_goal:
+            self.due = (built.data[0], built.data[1], built.data[2])
         self.guided = make_guided(name, system, built, law, without, gains)
         self.controller = self.guided
+
+    def plan(self, x: FloatArray, t: float) -> None:
+        """At a control step at time t from state x: the path into a goal that waits for one
+        (goal_law approach), starting when this step's commands first act."""
+        if self.due is None:
+            return
+        goal, self.due = self.due, None
+        try:
+            self._accept("goal", approach_path(x, goal, t + self.lead_s, self.approach))
+        except ConfigError as err:
+            self._reject("goal", err)
 
     @property
     def label(self) -> str:
@@ -180,7 +220,7 @@ class NodeReferences:
         self._followed: Path | None = None
         if self.enabled:
             self._build()
-        self.pending = self._followed is not None
+        self.pending = self._followed is not None and self.due is None  # approach: once planned
         latched = QoSProfile(
             depth=1,
             reliability=ReliabilityPolicy.RELIABLE,
@@ -212,7 +252,7 @@ class NodeReferences:
             return
         if ref.is_goal:
             times = np.zeros(1)
-        elif ref.kind == refs.KIND_PATH:
+        elif ref.kind in refs.SAMPLED_KINDS:
             n = int(ref.data[0])
             times = np.asarray(ref.data[1 : 1 + n], dtype=np.float64)
         else:
@@ -244,9 +284,14 @@ class NodeReferences:
             self._reject("goal", ConfigError("goal_pose: not accepted by this controller"))
             return
         try:
-            self._accept("goal", goal_of(msg, self._frame()))
+            goal = goal_of(msg, self._frame())
         except ConfigError as err:
             self._reject("goal", err)
+            return
+        if self.law == "approach":  # planned from the state of the next control step
+            self.due = (goal.data[0], goal.data[1], goal.data[2])
+            return
+        self._accept("goal", goal)
 
     def _on_path(self, msg: Path) -> None:
         if not self.enabled:

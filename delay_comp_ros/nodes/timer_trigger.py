@@ -68,6 +68,7 @@ class TimerTrigger:
         if self.gate.rejected(self.gate.timer_fault(odom, self.now_ns())):
             return
         x = self.gate.state(odom)
+        self.tail.references.plan(x, odom.stamp_ns * 1e-9)  # goal_law approach
         self.buffer.push(odom.stamp_ns * 1e-9, x)
         self.gate.passed(odom.stamp_ns, x)
         self.tail.watchdog.fed()

@@ -122,7 +122,9 @@ def closed_loop(
 def tracking(scenario: Scenario, t: FloatArray, x: FloatArray) -> dict[str, Any]:
     """The goal's or the reference's figures of a run ({} without either)."""
     reference = scenario.make_reference()
-    return {} if reference is None else dict(tracking_summary(reference, t, x))
+    if reference is None:
+        return {}
+    return dict(tracking_summary(reference, t, x, *scenario.goal_tolerance))
 
 
 def delay_free(scenario: Scenario, plant: str, options: PhysicsOptions | None = None) -> Loop:

@@ -34,9 +34,10 @@ def plot_run(
         axes += [fig.add_subplot(grid[r, 0], sharex=axes[0]) for r in range(1, 4)]
         plan_ax = fig.add_subplot(grid[:, 1])
         goal = ref_track = None
-        if reference is not None and reference.is_goal:
-            goal = np.asarray(reference.data[:3])[None]
-        elif reference is not None:
+        target = reference.target if reference is not None else None
+        if target is not None:
+            goal = np.asarray(target.data[:3])[None]
+        if reference is not None and not reference.is_goal:
             ref_track = reference.at(t)
         plan_view(plan_ax, t, x, result.P, ref_track, goal)
     else:
