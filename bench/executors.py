@@ -7,7 +7,12 @@ predictor and of the simulator process while the episode ticks (from /proc, % of
 median over the repeats), late ticks (ticks without a new command), missed ticks and the
 commands the simulator received per second of the episode.
 
+With ``--trees OLD NEW`` each source tree runs instead (``PYTHONPATH`` and the working folder
+set to it, labelled by its commit), with its own default executor, the trees alternating: the
+same figures for two versions of the package side by side in one run.
+
     python bench/executors.py [--dt 0.01 0.002] [--T 10] [--repeats 2] [--out FILE]
+        [--trees OLD NEW]
 """
 
 from __future__ import annotations
@@ -93,18 +98,29 @@ def sample_cpu(proc: subprocess.Popen[bytes], folder: Path) -> dict[str, float]:
     return share
 
 
-def run_once(config: Path, executor: str, T: float) -> dict[str, Any]:  # noqa: N803
-    """One episode: CPU per node, late and missed ticks, commands per second."""
-    folder = Path(tempfile.mkdtemp(prefix=f"executors_{executor}_"))
+def run_once(
+    config: Path,
+    executor: str | None,
+    T: float,  # noqa: N803
+    tree: Path | None = None,
+) -> dict[str, Any]:
+    """One episode: CPU per node, late and missed ticks, commands per second. ``executor`` None:
+    the tree's default; ``tree``: the source tree that runs (None: this one)."""
+    folder = Path(tempfile.mkdtemp(prefix=f"executors_{executor or 'default'}_"))
     out = folder / "summary.json"
     cmd = [sys.executable, "-m", "delay_comp_ros.cli", "run", "--config", str(config)]
     cmd += ["--mode", "realtime", "--T", str(T), "--no-logger", "--json", str(out)]
     for node in NODES:
-        cmd += ["--param", f"{node}:executor:={executor}"]
+        if executor is not None:
+            cmd += ["--param", f"{node}:executor:={executor}"]
         cmd += ["--param", f"{node}:use_stamped_cmd:=true"]
     cmd += ["--param", "predictor_node:odom_timeout:=5.0"]
     env = {**os.environ, "TMPDIR": str(folder)}  # the run's log folder, named in node cmdlines
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=tree or REPO
+    )
     share = sample_cpu(proc, folder)
     text = proc.stdout.read().decode(errors="replace") if proc.stdout else ""
     if proc.returncode != 0:
@@ -119,6 +135,17 @@ def run_once(config: Path, executor: str, T: float) -> dict[str, Any]:  # noqa: 
         "commands_per_s": int(counters.get("commands", 0)) / max(wall, 1e-9),
         **{node: share.get(node, float("nan")) for node in NODES},
     }
+
+
+def label(tree: Path) -> str:
+    """A source tree's short commit (its folder name where it is not a git checkout)."""
+    proc = subprocess.run(
+        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    return proc.stdout.strip() or tree.name
 
 
 def row(dt: float, executor: str, runs: list[dict[str, Any]]) -> str:
@@ -144,7 +171,12 @@ def main() -> int:
     parser.add_argument("--T", type=float, default=10.0)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--out", type=Path)
+    parser.add_argument("--trees", type=Path, nargs="+", help="source trees run side by side")
     args = parser.parse_args()
+    # (label, executor, tree): this tree's executors, or each tree with its default executor
+    variants: list[tuple[str, str | None, Path | None]] = [(e, e, None) for e in EXECUTORS]
+    if args.trees:
+        variants = [(f"{label(t)} (default)", None, t.resolve()) for t in args.trees]
     folder = Path(tempfile.mkdtemp(prefix="executors_cfg_"))
     load = os.getloadavg()
     lines = [
@@ -152,19 +184,19 @@ def main() -> int:
         f"no logger; load average at the start {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} "
         f"on {os.cpu_count()} cores",
         "",
-        "| dt (ms) | executor | predictor CPU (% of a core) | simulator CPU (% of a core) | "
-        "late ticks | missed ticks | commands per s | runs |",
+        "| dt (ms) | executor (or tree) | predictor CPU (% of a core) | "
+        "simulator CPU (% of a core) | late ticks | missed ticks | commands per s | runs |",
         "|---|---|---|---|---|---|---|---|",
     ]
     print("\n".join(lines), flush=True)
     for dt in args.dt:
         config = scenario(folder, dt)
-        runs: dict[str, list[dict[str, Any]]] = {e: [] for e in EXECUTORS}
+        runs: dict[str, list[dict[str, Any]]] = {name: [] for name, _, _ in variants}
         for _ in range(args.repeats):  # alternating, so that a change of load hits both
-            for executor in EXECUTORS:
-                runs[executor].append(run_once(config, executor, args.T))
-        for executor in EXECUTORS:
-            lines.append(row(dt, executor, runs[executor]))
+            for name, executor, tree in variants:
+                runs[name].append(run_once(config, executor, args.T, tree))
+        for name, _, _ in variants:
+            lines.append(row(dt, name, runs[name]))
             print(lines[-1], flush=True)
     load = os.getloadavg()
     lines.append(
