@@ -39,7 +39,7 @@ def test_the_path_runs_from_the_start_to_the_goal_from_rest_to_rest(goal: tuple)
     assert r[0, :3] == pytest.approx(START)  # held at the start before t0
     assert r[-1, :3] == pytest.approx((goal[0], goal[1], refs.wrap(goal[2])), abs=1e-12)
     assert np.all(r[:, 5] == 1.0)  # tracked throughout, at rest before and after
-    assert np.abs(r[:, 3]).max() <= 0.3 + 1e-9  # the cruise speed
+    assert np.abs(r[:, 3]).max() <= ApproachSettings().speed + 1e-9  # the cruise speed
     assert r[t < 0.6, 3].max() == 0.0 and r[t > ref.end_time, 3].max() == 0.0
     # from rest to rest on the acceleration: the speed near each end is small
     assert abs(r[np.searchsorted(t, 0.65), 3]) < 0.03  # 0.015 m/s, averaged over a segment

@@ -82,3 +82,22 @@ def test_the_heavier_robot_responds_slower(robots: dict[str, list[str]]) -> None
     """Its model differs from the shipped one's where the physics says it should."""
     heavy, husky = (_model(robots[n]).to_dict()["inputs"] for n in ("heavy", "husky"))
     assert heavy[1]["tau"] > 1.2 * husky[1]["tau"], (heavy, husky)
+
+
+@pytest.mark.parametrize("name", ["husky", "heavy"])
+def test_the_goal_is_reached_and_held_along_the_approach(
+    robots: dict[str, list[str]], name: str, tmp_path: Path
+) -> None:
+    """Goal (2, 1, 0) from the origin by the goal law approach, the exact predictor with the
+    identified model and the delay-free loop: within 2 cm and 2 deg, and settled there."""
+    args = ["physics", "--x0", "0,0,0", "--goal", "2,1,0", "--goal-law", "approach", "--T", "14"]
+    args += ["--goal-tolerance", "0.02,2", "--dt", "0.01", "--predictors", "exact"]
+    args += ["--plants", "husky", "--speed-T", "0", "--supervised", "", "--out", str(tmp_path)]
+    assert main([*args, *robots[name]]) == 0
+    rows = json.loads((tmp_path / "results.json").read_text())["rows"]
+    assert [r["predictor"] for r in rows] == ["exact", "delay_free"]
+    for row in rows:
+        track = row["tracking"]
+        assert track["final_position_error"] <= 0.02, (name, row["predictor"], track)
+        assert track["final_heading_error_deg"] <= 2.0, (name, row["predictor"], track)
+        assert track["settled_s"] is not None, (name, row["predictor"], track)

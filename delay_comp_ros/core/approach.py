@@ -32,7 +32,7 @@ class ApproachSettings:
     """Cruise speed (m/s), acceleration and deceleration (m/s^2), the straight run into the
     goal (m, at most the distance) and the curve's tangent length (times the distance)."""
 
-    speed: float = 0.3
+    speed: float = 0.25
     accel: float = 0.3
     lead: float = 1.5
     tangent: float = 1.0

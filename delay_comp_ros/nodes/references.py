@@ -66,7 +66,7 @@ def reference_params() -> list[Param]:
             float_range=(0.0, 100.0),
         ),
         Param(
-            "approach_speed", 0.3, "goal_law approach: cruise speed, m/s", float_range=(0.01, 10)
+            "approach_speed", 0.25, "goal_law approach: cruise speed, m/s", float_range=(0.01, 10)
         ),
         Param(
             "approach_accel",

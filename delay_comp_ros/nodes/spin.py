@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import time
@@ -190,6 +191,14 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
+def freeze_startup() -> None:
+    """Move everything built so far (imports, compiled kernels, networks: about 10^5 objects)
+    out of the garbage collector's reach: a full collection over them takes about 50 ms, three
+    ticks of a 50 Hz loop, and none of them is garbage."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(
     make: Callable[[], Node],
     args: list[str] | None = None,
@@ -219,6 +228,7 @@ def run_node(
     code = EXIT_OK
     try:
         node = make()
+        freeze_startup()
         (spin or rclpy.spin)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
