@@ -303,3 +303,38 @@ def test_neural_back_after_quiet_period(fno_paths: list[Path]) -> None:
         assert back.step - max(before) >= 100
     assert_commands_follow(run)
     assert np.isfinite(np.array(run.x)).all()
+
+
+def test_off_the_grid_it_measures_as_the_loop_and_switches_on_a_wrong_model() -> None:
+    """Dead times 0.137 / 0.514 s at dt 10 ms, a plant with lags and gains: the supervisor's
+    realised errors of the exact predictor that knows the model are the loop's own (<= 1e-12);
+    a primary without the model is caught by its error bound and the fallback drives."""
+    from delay_comp_ros.core.actuators import ActuatorModel
+
+    delays = Delays((0.137, 0.514), 0.01)
+    model = ActuatorModel.from_dict({"inputs": [{"tau": 0.05, "gain": 0.8}, {"tau": 0.1}]}, 2)
+    controller = make_controller("pomet", SYSTEM)
+
+    def exact(actuators: ActuatorModel | None) -> Predictor:
+        return make_predictor("exact", SYSTEM, controller, delays, actuators)
+
+    config = SupervisorConfig(0.05, 20, quiet_period=0)
+    for primary, switched in ((exact(model), False), (exact(None), True)):
+        sp = SupervisedPredictor(primary, exact(model), config)
+        fb = PredictorFeedback(SYSTEM, controller, delays, sp, actuators=model)
+        plant = DelayedPlant(SYSTEM, delays, (1.0, 1.0, 1.0), actuators=model)
+        measured = 0
+        events = []
+        for k in range(300):
+            step = fb.step(plant.x.copy(), k)
+            events += sp.pop_events()
+            if not switched:  # the same predictions, measured by both: the same errors
+                assert np.array_equal(np.isnan(sp.errors), np.isnan(step.errors)), k
+                ok = np.isfinite(sp.errors)
+                assert np.all(sp.errors[ok] <= 1e-12), (k, sp.errors)
+                measured += int(ok.all())
+            plant.step(step.u)
+        if switched:
+            assert [(e.to, e.reason) for e in events] == [(FALLBACK, "error_bound")], events
+        else:
+            assert events == [] and measured >= 300 - 52  # every step from d_2 on

@@ -4,7 +4,8 @@
 exact predictor) behind the Predictor interface. On every control step k it
 
 1. measures the primary's realised errors e_i,k = |P_i,k-d_i - X_k| (SPEC §5) from its own past
-   predictions (a ring buffer of P_i stored at the step they predict);
+   predictions (a ring buffer of P_i stored at the step they predict; off the dt grid carried
+   from the time they predict to the next step through the history and the actuator model);
 2. runs the primary (while the fallback is in charge too, "shadow", so that recovery is judged
    on what the primary would do; ``shadow=False`` skips it and the quiet period then runs from
    the switch);
@@ -35,11 +36,13 @@ from typing import Any
 
 import numpy as np
 
-from delay_comp_ros.core.delays import CommandHistory, Delays, require_grid
+from delay_comp_ros.core.actuator_track import ActuatorTrack
+from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
-from delay_comp_ros.core.realised import RealisedErrors
+from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimits
+from delay_comp_ros.core.timing import carry_from
 from delay_comp_ros.core.training_region import TrainingRegion, training_region
 from delay_comp_ros.core.types import FloatArray
 
@@ -140,9 +143,8 @@ class SupervisedPredictor(Predictor):
         config: SupervisorConfig | None = None,
         region: TrainingRegion | None = None,
     ) -> None:
-        require_grid(primary.delays, "the supervisor")
         super().__init__(primary.system, primary.controller, primary.delays)
-        if fallback.delays.steps != primary.delays.steps or fallback.system.n != self.system.n:
+        if fallback.delays.seconds != primary.delays.seconds or fallback.system.n != self.system.n:
             raise ConfigError(
                 "supervisor: the fallback predictor must have the primary's system and delays"
             )
@@ -156,6 +158,10 @@ class SupervisedPredictor(Predictor):
         m, n = self.system.m, self.system.n
         self._steps = self.delays.steps
         self.realised = RealisedErrors(self.delays, n)  # of the primary's predictions
+        #: the robot's actuator model (the primary's, else the fallback's): off the dt grid a
+        #: prediction is carried through it to the step it is measured at (``_forward``)
+        self.actuators = getattr(primary, "actuators", None) or getattr(fallback, "actuators", None)
+        self._track: ActuatorTrack | None = None
         w = self.config.window
         self._err = np.full((m, w), np.nan)
         self._err_k = np.full((m, w), -1, dtype=np.int64)
@@ -210,6 +216,7 @@ class SupervisedPredictor(Predictor):
         super().retarget(delays)
         self._steps = self.delays.steps
         self.realised = RealisedErrors(self.delays, self.system.n)
+        self._track = None
         self._err.fill(np.nan)
         self._err_k.fill(-1)
 
@@ -232,7 +239,7 @@ class SupervisedPredictor(Predictor):
         """Supervise one control step; the commands come from whoever is in charge after it."""
         x = np.asarray(x, dtype=np.float64)
         if self._last_k is None or k > self._last_k:
-            self._measure(x, k)
+            self._measure(x, k, history)
         self._last_k = k
         if self._reset_requested:
             self._reset_requested = False
@@ -347,13 +354,28 @@ class SupervisedPredictor(Predictor):
         return None
 
     # -- bookkeeping --------------------------------------------------------------------------
-    def _measure(self, x: FloatArray, k: int) -> None:
+    def _measure(self, x: FloatArray, k: int, history: CommandHistory) -> None:
         w = self.config.window
-        errors = self.realised.measure(x, k)
+        forward = None if self.delays.on_grid else self._forward(k, history)
+        errors = self.realised.measure(x, k, forward)
         for i in range(self.system.m):
             if not math.isnan(errors[i]):
                 self._err[i, k % w] = errors[i]
                 self._err_k[i, k % w] = k
+
+    def _forward(self, k: int, history: CommandHistory) -> Forward:
+        """Off the dt grid: a prediction of X(j dt + rest) carried to t_k with the commands that
+        acted in between (all in the loop's history by step k), as the loop measures its own."""
+        model = self.actuators
+        if model is not None and self._track is None:
+            self._track = ActuatorTrack(model, self.delays)
+
+        def forward(p: FloatArray, j: int, rest: float) -> FloatArray:
+            track = self._track
+            actuated = None if track is None or model is None else (model, track.at(j, history))
+            return carry_from(self.system, self.delays, history, p, j, rest, k, actuated)
+
+        return forward
 
     def _quiet_steps(self) -> int:
         return max(1, round(self.config.quiet_period / self.delays.dt))
