@@ -3,8 +3,8 @@
 # the predictor chosen for it: the identified robot model corrected by the network learned from
 # its recordings (results/physics/learned). Paths are relative to the repository root. For goals,
 # or where the worst case counts more than the mean, set predictor: exact (the robot model
-# alone). The supervisor (supervise: true, the robot model's exact predictor as its fallback)
-# takes dead times on the dt grid only, and the identified ones are not (0.2533 / 0.6034 s).
+# alone). The supervisor (supervise: true) watches it with the robot model's exact predictor as
+# its fallback, also at the identified dead times off the dt grid (0.2533 / 0.6034 s).
 #   delay-comp run --config config/husky.yaml --mode realtime --T 30 --reference figure8 --x0 0,0,0
 simulator_node:
   ros__parameters:
@@ -23,4 +23,7 @@ predictor_node:
     robot_model: results/physics/robot_model/husky_skid.yaml
     predictor: learned
     model_paths: [delay_comp_ros/models/learned_husky.pt]
+    # goals (goal_pose, or the goal parameter) along a planned path: the polar law's final turn
+    # on the spot does not settle on a skid-steer base (docs/goals.md, results/physics/approach)
+    goal_law: approach
     odom_timeout: 5.0
