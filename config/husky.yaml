@@ -1,11 +1,15 @@
 # The physics Husky (PyBullet, drive with Clearpath's wheel_separation_multiplier 1.875) behind
 # delays of 0.25 s (steering) and 0.6 s (drive), dt 10 ms, realtime with stamped commands, and
 # the predictor chosen for it: the identified robot model corrected by the network learned from
-# its recordings (results/physics/learned). Paths are relative to the repository root. For goals,
-# or where the worst case counts more than the mean, set predictor: exact (the robot model
-# alone). The supervisor (supervise: true) watches it with the robot model's exact predictor as
+# its recordings (results/physics/learned). Paths are relative to the repository root.
+# For goals set predictor: exact (the robot model alone): with it the goal law approach settles
+# on every goal of results/physics/approach, while the learned correction, trained on moving
+# loops, did not hold the goal (2, 1, 0) (it was still driving through it at 20 s). The
+# supervisor (supervise: true) watches the predictor with the robot model's exact predictor as
 # its fallback, also at the identified dead times off the dt grid (0.2533 / 0.6034 s).
 #   delay-comp run --config config/husky.yaml --mode realtime --T 30 --reference figure8 --x0 0,0,0
+#   delay-comp run --config config/husky.yaml --mode realtime --T 20 --goal 2,1,0 --x0 0,0,0 \
+#       --param predictor_node:predictor:=exact
 simulator_node:
   ros__parameters:
     system: unicycle
