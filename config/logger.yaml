@@ -21,6 +21,7 @@ logger_node:
       - prediction_2:nav_msgs/msg/Odometry
       - /diagnostics:diagnostic_msgs/msg/DiagnosticArray
       - predictor/status:std_msgs/msg/Float64MultiArray
+      - predictor/delay_estimate:std_msgs/msg/Float64MultiArray  # with estimate_delays
       - goal_pose:geometry_msgs/msg/PoseStamped          # goals sent to the predictor
       - reference_path:nav_msgs/msg/Path                 # paths sent to the predictor
       - predictor/reference:nav_msgs/msg/Path            # the goal or reference it follows

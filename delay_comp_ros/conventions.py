@@ -18,6 +18,7 @@ ODOM_TOPIC = "odom"
 CMD_TOPIC = "cmd_vel"
 APPLIED_TOPIC = "applied_cmd"
 STATUS_TOPIC = "predictor/status"
+ESTIMATE_TOPIC = "predictor/delay_estimate"  # Float64MultiArray: the delay estimate rows
 CLOCK_TOPIC = "/clock"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 GOAL_TOPIC = "goal_pose"  # geometry_msgs/PoseStamped: a goal pose (RViz's "2D Goal Pose")

@@ -66,7 +66,7 @@ def test_logger_records_every_prediction_of_the_system_and_summarises(
         ),
         name="logger",
     )
-    child.wait_for(r"recording 12 topics", 30)  # 9, plus goal and reference topics
+    child.wait_for(r"recording 13 topics", 30)  # 10, plus goal and reference topics
     data = _read(summary)
     assert data["state"] == "recording"
     expected = ["/prediction_1", "/prediction_2", "/prediction_3", "/predictor/status"]
@@ -87,10 +87,11 @@ def test_logger_default_topics_for_the_unicycle(
         node_cmd("logger_node", "--ros-args", "-p", f"output_dir:={out}", "-p", "bag_name:=run"),
         name="logger",
     )
-    child.wait_for(r"recording 11 topics", 30)
+    child.wait_for(r"recording 12 topics", 30)
     assert child.stop(20) == 0, child.tail()
     meta = (out / "run" / "metadata.yaml").read_text()
     assert "/prediction_2" in meta and "/prediction_3" not in meta
+    assert "/predictor/delay_estimate" in meta
 
 
 def test_bag_player_writes_done(

@@ -90,7 +90,7 @@ def run_varying(args: argparse.Namespace) -> int:
             raise ConfigError(f"T: {args.T!r} s not accepted; {reason}")
     start = time.perf_counter()
     total = (
-        len(varying.METHODS) * len(names) + (0 if args.no_paper else 1) + (0 if args.no_goal else 1)
+        len(varying.METHODS) * len(names) + (0 if args.no_paper else 1) + (0 if args.no_goal else 2)
     )
     with tqdm(total=total, desc="varying", unit="run") as bar:
 
@@ -99,13 +99,15 @@ def run_varying(args: argparse.Namespace) -> int:
             bar.update(1)
 
         runs = varying.compare(names, args.dt, args.T, options or True, progress)
-        paper = goal = None
+        paper = goal = early = None
         if not args.no_paper:
             paper = varying.paper_with_estimator(options or True)
             progress("paper scenario")
         if not args.no_goal:
             goal = varying.goal_with_step(args.dt, args.T, options or True)
             progress("goal")
+            early = varying.goal_with_step(args.dt, args.T, options or True, varying.EARLY_STEP)
+            progress("goal, the step while it drives")
     meta = {
         "command": command_line(),
         "wall_s": time.perf_counter() - start,
@@ -114,6 +116,6 @@ def run_varying(args: argparse.Namespace) -> int:
         "T": args.T,
         "estimator": options,
     }
-    varying_report.write(args.out, runs, paper, goal, meta)
+    varying_report.write(args.out, runs, paper, goal, meta, early)
     print((args.out / "README.md").read_text())
     return 0

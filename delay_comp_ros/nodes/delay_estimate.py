@@ -25,13 +25,13 @@ import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from delay_comp_ros.conventions import ESTIMATE_TOPIC
 from delay_comp_ros.core.delay_estimator import OK, STANDING, EstimatorConfig
 from delay_comp_ros.core.predictors import Predictor
 from delay_comp_ros.core.retargeting import EstimatingPredictor, RetargetConfig, parse_options
 from delay_comp_ros.nodes.cdr import ArrayWriter
 from delay_comp_ros.nodes.params import NodeConfigError, Param, config_call
 
-ESTIMATE_TOPIC = "predictor/delay_estimate"
 #: parameter -> estimate_delays setting
 SETTINGS = {
     "estimate_window": "window",

@@ -15,6 +15,7 @@ from delay_comp_ros.conventions import (
     CLOCK_TOPIC,
     CMD_TOPIC,
     DIAGNOSTICS_TOPIC,
+    ESTIMATE_TOPIC,
     FOLLOWED_TOPIC,
     GOAL_TOPIC,
     ODOM_TOPIC,
@@ -38,6 +39,7 @@ def default_topics(m: int) -> list[str]:
         *(f"{prediction_topic(i)}:nav_msgs/msg/Odometry" for i in range(m)),
         f"{DIAGNOSTICS_TOPIC}:diagnostic_msgs/msg/DiagnosticArray",
         f"{STATUS_TOPIC}:std_msgs/msg/Float64MultiArray",
+        f"{ESTIMATE_TOPIC}:std_msgs/msg/Float64MultiArray",  # with estimate_delays
         f"{GOAL_TOPIC}:geometry_msgs/msg/PoseStamped",
         f"{REFERENCE_PATH_TOPIC}:nav_msgs/msg/Path",
         f"{FOLLOWED_TOPIC}:nav_msgs/msg/Path",

@@ -46,6 +46,8 @@ SCHEDULED = ("oracle", "first_effect")
 EST_TOL, ERR_TOL = 0.005, 1e-3
 PAPER_L2 = 2.046503
 GOAL = (2.0, 1.0, 0.0)
+#: s: the goal's step again, while the robot drives to it (it arrives at about 3.7 s)
+EARLY_STEP = 1.5
 #: per schedule: its YAML mapping, when its change starts and when its new value holds (the
 #: walk: when it starts, both)
 SCHEDULES: dict[str, tuple[dict[str, Any], float, float]] = {
@@ -143,16 +145,30 @@ def scenario(name: str, method: str, dt: float, duration: float) -> Scenario:
 
 
 def run_method(
-    name: str, method: str, dt: float, duration: float, options: Any, goal: bool = False
+    name: str,
+    method: str,
+    dt: float,
+    duration: float,
+    options: Any,
+    goal: bool = False,
+    at: float | None = None,
 ) -> tuple[SimResult, RecordingEstimator | FirstEffectPredictor | None, Scenario]:
-    """One closed loop (``goal``: to GOAL in place of the figure-eight)."""
+    """One closed loop (``goal``: to GOAL in place of the figure-eight; ``at``: every change of
+    the schedule at this time instead)."""
     scen = scenario(name, method, dt, duration)
     if goal:
+        schedule = scen.delay_schedule
+        if at is not None and schedule is not None:
+            inputs = [
+                {**i, "changes": [{**c, "at": at} for c in i.get("changes", [])]}
+                for i in schedule["inputs"]
+            ]
+            schedule = {**schedule, "inputs": inputs}
         scen = Scenario(
             goal=GOAL,
             dt=dt,
             T=duration,
-            delay_schedule=scen.delay_schedule,
+            delay_schedule=schedule,
             predictor=scen.predictor,
         )
     _, _, _, predictor = build(scen)
@@ -270,12 +286,15 @@ def paper_with_estimator(options: Any) -> dict[str, Any]:
     }
 
 
-def goal_with_step(dt: float, duration: float, options: Any) -> dict[str, dict[str, Any]]:
-    """The goal GOAL behind the step schedule: final errors per method."""
+def goal_with_step(
+    dt: float, duration: float, options: Any, at: float | None = None
+) -> dict[str, dict[str, Any]]:
+    """The goal GOAL behind the step schedule (``at``: the step at this time, e.g. while the
+    robot drives, instead of 15 s): final errors per method."""
     out: dict[str, dict[str, Any]] = {}
     figures: dict[str, Any]
     for method in METHODS:
-        result, recorder, scen = run_method("step", method, dt, duration, options, goal=True)
+        result, recorder, scen = run_method("step", method, dt, duration, options, True, at)
         ref = scen.make_reference()
         assert ref is not None
         track = tracking_summary(ref, result.t, result.x)

@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 
 from delay_comp_ros.recording.figures import pyplot
-from delay_comp_ros.studies.varying import ERR_TOL, EST_TOL, METHODS, SCHEDULES, Run
+from delay_comp_ros.studies.varying import EARLY_STEP, ERR_TOL, EST_TOL, METHODS, SCHEDULES, Run
 
 #: a note on the run over ROS kept beside the study's files and appended to its README
 ROS_NOTE = "ros_realtime.md"
@@ -184,14 +184,17 @@ def write(
     paper: dict[str, Any] | None,
     goal: dict[str, dict[str, Any]] | None,
     meta: dict[str, Any],
+    early: dict[str, dict[str, Any]] | None = None,
 ) -> None:
-    """results.json, the two PNGs and README.md."""
+    """results.json, the two PNGs and README.md (``early``: the goal with the step while it
+    drives)."""
     out.mkdir(parents=True, exist_ok=True)
     data = {
         "meta": meta,
         "runs": [{"schedule": r.schedule, "method": r.method, **r.figures} for r in runs],
         "paper_with_estimator": paper,
         "goal_with_step": goal,
+        "goal_with_step_while_driving": early,
     }
     (out / "results.json").write_text(json.dumps(data, indent=2) + "\n")
     for name in dict.fromkeys(r.schedule for r in runs):  # the schedules, for delay-comp run
@@ -200,7 +203,7 @@ def write(
     plot_errors(runs, out / "realised_errors.png")
     ros = out / ROS_NOTE  # the realtime run over ROS, measured apart (its command inside)
     extra = ros.read_text() if ros.is_file() else ""
-    (out / "README.md").write_text(readme(runs, paper, goal, meta) + extra)
+    (out / "README.md").write_text(readme(runs, paper, goal, meta, early) + extra)
 
 
 def readme(
@@ -208,6 +211,7 @@ def readme(
     paper: dict[str, Any] | None,
     goal: dict[str, dict[str, Any]] | None,
     meta: dict[str, Any],
+    early: dict[str, dict[str, Any]] | None = None,
 ) -> str:
     """The study's README: command, settings, tables."""
     lines = [
@@ -264,6 +268,13 @@ def readme(
             "## The goal (2, 1, 0) behind the step",
             "",
             goal_markdown(goal),
+            "",
+        ]
+    if early is not None:
+        lines += [
+            f"## The goal (2, 1, 0), the step at {EARLY_STEP:g} s while the robot drives to it",
+            "",
+            goal_markdown(early),
             "",
         ]
     return "\n".join(lines)
