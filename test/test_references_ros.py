@@ -6,7 +6,9 @@ import json
 import math
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -95,68 +97,100 @@ def test_lockstep_goal_and_figure_eight_equal_the_offline_loop(
         assert len(followed[0].poses) > 100 and abs(first.x) < 1e-12
 
 
-def test_bad_goals_and_paths_are_rejected_naming_the_reason(
-    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], ros_probe
-) -> None:
+@dataclass
+class Probed:
+    """A predictor node with the probe's publishers of goals, paths and odometry."""
+
+    child: Child
+    goal_pub: Any
+    path_pub: Any
+    odom_pub: Any
+    cmds: list
+
+
+def start_predictor(
+    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], ros_probe: Any, *params: str
+) -> Probed:
+    """predictor_node at dt 10 ms with ``params``, and the probe matched to it."""
     from geometry_msgs.msg import PoseStamped, Twist
     from nav_msgs.msg import Odometry
     from nav_msgs.msg import Path as PathMsg
 
-    child = spawn(
-        node_cmd(
-            "predictor_node",
-            "--ros-args",
-            "-p",
-            "goal:=1.0,0.0,0.0",
-            "-p",
-            "dt:=0.01",
-            "-p",
-            "odom_timeout:=600.0",
-        ),
-        name="predictor",
-    )
+    args = ["--ros-args"]
+    for param in ("dt:=0.01", "odom_timeout:=600.0", *params):
+        args += ["-p", param]
+    child = spawn(node_cmd("predictor_node", *args), name="predictor")
     child.wait_for(r"predictor_node ready", 90)
     node = ros_probe.node
-    goal_pub = node.create_publisher(PoseStamped, "goal_pose", 10)
-    path_pub = node.create_publisher(PathMsg, "reference_path", 10)
-    odom_pub = node.create_publisher(Odometry, "odom", 10)
-    cmds = ros_probe.collect(Twist, "cmd_vel")
-    assert ros_probe.spin_until(
-        lambda: goal_pub.get_subscription_count() and odom_pub.get_subscription_count(), 30
+    probed = Probed(
+        child,
+        node.create_publisher(PoseStamped, "goal_pose", 10),
+        node.create_publisher(PathMsg, "reference_path", 10),
+        node.create_publisher(Odometry, "odom", 10),
+        ros_probe.collect(Twist, "cmd_vel"),
     )
+    assert ros_probe.spin_until(
+        lambda: probed.goal_pub.get_subscription_count()
+        and probed.odom_pub.get_subscription_count(),
+        30,
+    )
+    return probed
 
-    def odom(k: int) -> None:
-        msg = Odometry()
-        msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 10_000_000, 10**9)
-        msg.pose.pose.orientation.w = 1.0
-        odom_pub.publish(msg)
 
+def odom_msg(k: int, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> Any:
+    """Odometry of step k (dt 10 ms) at rest at the pose (x, y, yaw)."""
+    from nav_msgs.msg import Odometry
+
+    msg = Odometry()
+    msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 10_000_000, 10**9)
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+    msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    return msg
+
+
+def goal_msg(frame: str, x: float, y: float) -> Any:
+    """A goal pose with heading 0."""
+    from geometry_msgs.msg import PoseStamped
+
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.pose.position.x, msg.pose.position.y = x, y
+    msg.pose.orientation.w = 1.0
+    return msg
+
+
+def test_bad_goals_and_paths_are_rejected_naming_the_reason(
+    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], ros_probe
+) -> None:
+    from nav_msgs.msg import Path as PathMsg
+
+    probed = start_predictor(spawn, node_cmd, ros_probe, "goal:=1.0,0.0,0.0")
+    child, goal_pub, path_pub, cmds = probed.child, probed.goal_pub, probed.path_pub, probed.cmds
     for k in range(500, 503):  # the node's time is now 5 s
-        odom(k)
+        probed.odom_pub.publish(odom_msg(k))
         ros_probe.spin(0.2)
     assert ros_probe.spin_until(lambda: len(cmds) >= 3, 30)
-
-    def goal(frame: str, x: float, y: float) -> PoseStamped:
-        msg = PoseStamped()
-        msg.header.frame_id = frame
-        msg.pose.position.x, msg.pose.position.y = x, y
-        msg.pose.orientation.w = 1.0
-        return msg
 
     def path(stamps: list[float]) -> PathMsg:
         msg = PathMsg()
         msg.header.frame_id = "odom"
         for j, t in enumerate(stamps):
-            p = goal("odom", float(j), 0.0)
+            p = goal_msg("odom", float(j), 0.0)
             p.header.stamp.sec, p.header.stamp.nanosec = divmod(int(t * 1e9), 10**9)
             msg.poses.append(p)
         return msg
 
     cases = [
-        (lambda: goal_pub.publish(goal("map", 1.0, 1.0)), r"goal_pose: frame 'map' not accepted"),
-        (lambda: goal_pub.publish(goal("odom", math.nan, 1.0)), r"goal_pose: .*give finite"),
-        (lambda: goal_pub.publish(goal("odom", math.inf, 1.0)), r"goal_pose: \(inf.*give finite"),
+        (
+            lambda: goal_pub.publish(goal_msg("map", 1.0, 1.0)),
+            r"goal_pose: frame 'map' not accepted",
+        ),
+        (lambda: goal_pub.publish(goal_msg("odom", math.nan, 1.0)), r"goal_pose: .*give finite"),
+        (
+            lambda: goal_pub.publish(goal_msg("odom", math.inf, 1.0)),
+            r"goal_pose: \(inf.*give finite",
+        ),
         (lambda: path_pub.publish(path([])), r"reference_path: empty"),
         (lambda: path_pub.publish(path([6.0, 8.0, 7.0])), r"reference_path: stamps go backwards"),
         (lambda: path_pub.publish(path([1.0, 2.0])), r"reference_path: ends at 2 s, before now"),
@@ -165,12 +199,54 @@ def test_bad_goals_and_paths_are_rejected_naming_the_reason(
         send()
         child.wait_for(pattern + r".*; keeping goal \(1, 0, 0\)", 30)
     for k in range(503, 506):  # still driving to the first goal, commands finite
-        odom(k)
+        probed.odom_pub.publish(odom_msg(k))
         ros_probe.spin(0.2)
     assert ros_probe.spin_until(lambda: len(cmds) >= 6, 30)
     assert all(math.isfinite(c.angular.z) and math.isfinite(c.linear.x) for c in cmds)
     assert all(c.linear.x > 0.0 for c in cmds)  # towards (1, 0, 0) from the origin, heading 0
-    goal_pub.publish(goal("odom", -2.0, 0.0))
+    goal_pub.publish(goal_msg("odom", -2.0, 0.0))
     child.wait_for(r"goal accepted: following goal \(-2, 0, 0\)", 30)
+    assert child.stop(20) == 0, child.tail()
+    assert "Traceback" not in child.output()
+
+
+def test_a_goal_under_approach_is_planned_from_the_next_steps_pose(
+    spawn: Callable[..., Child], node_cmd: Callable[..., list[str]], ros_probe
+) -> None:
+    """goal_law approach: a goal message is planned at the next control step, from that
+    step's measured pose, starting when its commands act (t_k + D_2)."""
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    params = ("goal_law:=approach", "without_goal:=hold")
+    probed = start_predictor(spawn, node_cmd, ros_probe, *params)
+    child, cmds = probed.child, probed.cmds
+    latched = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
+    followed: list = []
+    ros_probe.node.create_subscription(PathMsg, "predictor/reference", followed.append, latched)
+    for k in range(500, 503):  # at rest at (1, 2), heading 0.5 rad
+        probed.odom_pub.publish(odom_msg(k, 1.0, 2.0, 0.5))
+        ros_probe.spin(0.2)
+    assert ros_probe.spin_until(lambda: len(cmds) >= 3, 30)
+    assert all(c.linear.x == 0.0 and c.angular.z == 0.0 for c in cmds)  # without_goal: hold
+    probed.goal_pub.publish(goal_msg("odom", 3.0, 2.0))
+    ros_probe.spin(0.5)
+    assert not followed  # nothing planned before a control step
+    probed.odom_pub.publish(odom_msg(503, 1.0, 2.0, 0.5))
+    child.wait_for(r"goal accepted: following approach to \(3, 2, 0\)", 30)
+    assert ros_probe.spin_until(lambda: len(followed) >= 1, 30)
+    poses = followed[-1].poses
+    first, last = poses[0], poses[-1]
+    assert (first.pose.position.x, first.pose.position.y) == (1.0, 2.0)  # the step's pose
+    stamp = first.header.stamp.sec + first.header.stamp.nanosec * 1e-9
+    assert stamp == pytest.approx(5.03 + 0.6, abs=1e-9)  # when the step's commands act
+    assert (last.pose.position.x, last.pose.position.y) == pytest.approx((3.0, 2.0), abs=1e-12)
+    for k in range(504, 520):
+        probed.odom_pub.publish(odom_msg(k, 1.0, 2.0, 0.5))
+        ros_probe.spin(0.05)
+    assert ros_probe.spin_until(lambda: len(cmds) >= 20, 30)
+    assert all(math.isfinite(c.angular.z) and math.isfinite(c.linear.x) for c in cmds)
     assert child.stop(20) == 0, child.tail()
     assert "Traceback" not in child.output()
