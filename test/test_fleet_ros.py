@@ -69,9 +69,10 @@ def fleet_run(
     return result
 
 
-def offline(r: int, length: float = T) -> Any:
+def offline(r: int, length: float = T, goal_law: str = "polar") -> Any:
     x0, delays, goal = ROBOTS[r]
-    return simulate(Scenario(dt=0.01, T=length, x0=x0, delays=delays, goal=goal))
+    sc = Scenario(dt=0.01, T=length, x0=x0, delays=delays, goal=goal, goal_law=goal_law)
+    return simulate(sc)
 
 
 def test_three_robots_in_lockstep_equal_three_offline_loops(
@@ -95,6 +96,23 @@ def test_three_robots_in_lockstep_equal_three_offline_loops(
     # the robots differ: the comparison cannot pass by one robot's commands standing for all
     finals = {round(float(r["final_norm"]), 6) for r in result["robots"]}
     assert len(finals) == 3
+
+
+def test_a_goal_along_an_approach_in_the_fleet_equals_offline(
+    spawn: Callable[..., Child], tmp_path: Path, repo_root: Path
+) -> None:
+    """Robot 3's goal under goal_law approach: planned at its first step (in the batch), its
+    commands are the offline loop's; the other robots' are as before."""
+    extra = ["--param", "robot3/predictor_node:goal_law:=approach"]
+    result = fleet_run(spawn, repo_root, tmp_path, extra, logger=True)
+    bag = Path(result["fleet"]["bag"])
+    for r, robot in zip(ROBOTS, result["robots"], strict=True):
+        reference = offline(r, goal_law="approach" if r == 3 else "polar")
+        run = read_run(bag, TopicNames().under(f"/robot{r}"), require=())
+        np.testing.assert_allclose(run.cmd.values[:40], reference.u, rtol=0, atol=1e-9)
+        assert max(robot["max_prediction_error"]) <= 1e-12, robot
+    polar = offline(3)
+    assert np.abs(polar.u - offline(3, goal_law="approach").u).max() > 1e-3  # the laws differ
 
 
 def test_one_robots_bad_odometry_and_anothers_silence_stay_their_own(
