@@ -66,7 +66,7 @@ def _run(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
 
 def test_a_goal_at_the_start_is_held_and_bad_settings_are_refused() -> None:
     near = (START[0] + 0.5 * MIN_DISTANCE, START[1], 1.0)
-    assert approach_path(START, near, 0.0).kind == refs.KIND_GOAL  # nothing to drive
+    assert approach_path(START, near, 0.0).kind == refs.KIND_GOAL  # nothing to drive: polar law
     with pytest.raises(ConfigError, match="approach: unknown 'sped'; accepted: speed"):
         ApproachSettings.from_dict({"sped": 1.0})
     with pytest.raises(ConfigError, match=r"approach speed: -1.0 not accepted; give \(0, 10\]"):

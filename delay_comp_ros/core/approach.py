@@ -23,7 +23,8 @@ from delay_comp_ros.core.types import FloatArray
 CURVE_SAMPLES, LINE_SAMPLES = 400, 100
 #: s between the path's poses (it is linear between them)
 POSE_PERIOD = 0.05
-#: below this distance to the goal (m) no path is planned: the goal is held where it is
+#: below this distance to the goal (m) no path is planned: the goal itself is returned (under
+#: goal_law approach the polar law regulates it, turning on the spot to its heading)
 MIN_DISTANCE = 0.01
 
 
