@@ -51,7 +51,7 @@ def test_the_path_runs_from_the_start_to_the_goal_from_rest_to_rest(goal: tuple)
 
 @pytest.mark.parametrize("goal", GOALS)
 def test_kinematic_goals_reached_along_the_approach_delayed_and_delay_free(goal: tuple) -> None:
-    sc = Scenario(dt=DT, T=20.0, x0=START, goal=goal, goal_law="approach", delays=(0.25, 0.6))
+    sc = Scenario(dt=DT, T=32.0, x0=START, goal=goal, goal_law="approach", delays=(0.25, 0.6))
     summary = refs.tracking_summary(sc.make_reference(), *_run(sc))
     assert summary["final_position_error"] < 2e-3, summary
     assert summary["final_heading_error_deg"] < 0.2, summary
@@ -78,11 +78,11 @@ def test_a_goal_at_the_start_is_held_and_bad_settings_are_refused() -> None:
 
 
 def test_the_settings_shape_the_path() -> None:
-    fast = ApproachSettings.from_dict({"speed": 0.6, "accel": 0.6, "lead": 0.5})
+    fast = ApproachSettings.from_dict({"speed": 0.6, "accel": 0.6, "lead": 0.5, "final_speed": 0})
     slow = approach_path(START, GOALS[0], 0.0)
     quick = approach_path(START, GOALS[0], 0.0, fast)
     assert quick.end_time < 0.6 * slow.end_time
-    sc = Scenario(goal=GOALS[0], goal_law="approach", approach={"speed": 0.6, "accel": 0.6})
+    sc = Scenario(goal=GOALS[0], goal_law="approach", approach={"speed": 0.6, "final_speed": 0.3})
     assert sc.make_reference().end_time < slow.end_time  # type: ignore[union-attr]
 
 
@@ -96,7 +96,7 @@ def test_physics_husky_goal_within_2_cm_and_2_deg_settled_with_the_identified_mo
 
     model = RobotModel.load(ROBOT_MODEL, 2)
     options = PhysicsOptions(drive="none", wheel_separation_multiplier=1.875)
-    sc = Scenario(dt=DT, T=14.0, x0=START, goal=GOALS[0], goal_law="approach", delays=(0.25, 0.6))
+    sc = Scenario(dt=DT, T=24.0, x0=START, goal=GOALS[0], goal_law="approach", delays=(0.25, 0.6))
     loops = [
         physics.closed_loop(replace(sc, predictor="exact"), "husky", options, None, model),
         physics.delay_free(sc, "husky", options),

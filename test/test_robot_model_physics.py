@@ -90,7 +90,7 @@ def test_the_goal_is_reached_and_held_along_the_approach(
 ) -> None:
     """Goal (2, 1, 0) from the origin by the goal law approach, the exact predictor with the
     identified model and the delay-free loop: within 2 cm and 2 deg, and settled there."""
-    args = ["physics", "--x0", "0,0,0", "--goal", "2,1,0", "--goal-law", "approach", "--T", "14"]
+    args = ["physics", "--x0", "0,0,0", "--goal", "2,1,0", "--goal-law", "approach", "--T", "24"]
     args += ["--goal-tolerance", "0.02,2", "--dt", "0.01", "--predictors", "exact"]
     args += ["--plants", "husky", "--speed-T", "0", "--supervised", "", "--out", str(tmp_path)]
     assert main([*args, *robots[name]]) == 0

@@ -1,6 +1,6 @@
 """A goal reached along a planned path (goal law ``approach``): the robot drives a cubic Hermite
-curve from its pose to a point ``lead`` behind the goal, then the straight line into it, from
-rest to rest on a trapezoid speed profile, and holds the goal by the tracking law (docs/goals.md).
+curve from its pose to a point ``lead`` behind the goal, then the straight line into it slower,
+from rest to rest within an acceleration, and holds the goal by the tracking law (docs/goals.md).
 
 A skid-steer base cannot turn on the spot about its centre (it pivots and slides); an approach
 ends with its heading already the goal's, so no turn is left to make at the goal.
@@ -31,14 +31,21 @@ MIN_DISTANCE = 0.01
 @dataclass(frozen=True)
 class ApproachSettings:
     """Cruise speed (m/s), acceleration and deceleration (m/s^2), the straight run into the
-    goal (m, at most the distance) and the curve's tangent length (times the distance)."""
+    goal (m, at most the distance), the curve's tangent length (times the distance) and the
+    speed on the straight run (m/s; 0: the cruise speed)."""
 
     speed: float = 0.25
     accel: float = 0.3
     lead: float = 1.5
     tangent: float = 1.0
+    final_speed: float = 0.1
 
     def __post_init__(self) -> None:
+        if not isinstance(self.final_speed, int | float) or not 0.0 <= self.final_speed <= 10.0:
+            raise ConfigError(
+                f"approach final_speed: {self.final_speed!r} not accepted; give [0, 10] "
+                "(0: the cruise speed)"
+            )
         for name, high in (("speed", 10.0), ("accel", 20.0), ("lead", 100.0), ("tangent", 5.0)):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value):
@@ -99,6 +106,30 @@ def trapezoid_arc(
     return times, np.minimum(arc, length), np.maximum(speeds, 0.0)
 
 
+def profile_arc(
+    along: FloatArray, line_start: float, speed: float, final: float, accel: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(times, arc lengths, speeds) every POSE_PERIOD s of a run along the points at arc lengths
+    ``along``, from rest to rest: at most ``speed`` before ``line_start`` and ``final`` after,
+    accelerating and braking at ``accel`` (each piece between points at constant acceleration)."""
+    limit = np.where(along < line_start, speed, final)
+    ds = np.diff(along)
+    v = limit.astype(np.float64)
+    v[0] = 0.0
+    for i in range(1, v.size):  # forward: as fast as the acceleration allows
+        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2.0 * accel * ds[i - 1]))
+    v[-1] = 0.0
+    for i in range(v.size - 2, -1, -1):  # backward: able to brake for what follows
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * accel * ds[i]))
+    at = np.r_[0.0, np.cumsum(ds / np.maximum(0.5 * (v[1:] + v[:-1]), 1e-12))]
+    times = np.r_[np.arange(0.0, at[-1], POSE_PERIOD), at[-1]]
+    if times[-1] - times[-2] < 0.5 * POSE_PERIOD:  # no sliver of a last segment
+        times = np.delete(times, -2)
+    arc = np.asarray(np.interp(times, at, along), dtype=np.float64)
+    speeds = np.asarray(np.interp(times, at, v), dtype=np.float64)
+    return times, arc, speeds
+
+
 def approach_path(
     start: ArrayLike,
     goal: ArrayLike,
@@ -130,7 +161,11 @@ def approach_path(
     steps = np.hypot(*np.diff(points, axis=0).T)
     points = points[np.r_[True, steps > 1e-12]]  # no repeated points
     along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(points, axis=0).T))]
-    times, arc, speeds = trapezoid_arc(float(along[-1]), cfg.speed, cfg.accel)
+    if 0.0 < cfg.final_speed < cfg.speed:  # slower on the straight run
+        line_start = float(along[-1]) - lead
+        times, arc, speeds = profile_arc(along, line_start, cfg.speed, cfg.final_speed, cfg.accel)
+    else:
+        times, arc, speeds = trapezoid_arc(float(along[-1]), cfg.speed, cfg.accel)
     xy = np.stack([np.interp(arc, along, points[:, k]) for k in (0, 1)], axis=1)
     times = t0 + times
     chord = np.arctan2(*np.diff(xy, axis=0).T[::-1])

@@ -75,6 +75,12 @@ def reference_params() -> list[Param]:
             float_range=(0.01, 20),
         ),
         Param(
+            "approach_final_speed",
+            0.1,
+            "goal_law approach: speed on the straight run into the goal, m/s (0: approach_speed)",
+            float_range=(0.0, 10),
+        ),
+        Param(
             "approach_lead",
             1.5,
             "goal_law approach: straight run into the goal, m (at most the distance)",
@@ -155,6 +161,7 @@ class NodeReferences:
             float(values["approach_speed"]),
             float(values["approach_accel"]),
             float(values["approach_lead"]),
+            final_speed=float(values["approach_final_speed"]),
         )
         #: goal_law approach: the goal to plan a path into at the next control step, and the
         #: time from a step to the first effect of its commands (the largest delay)
