@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from trees import environment, label
+
 REPO = Path(__file__).resolve().parents[1]
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 EXECUTORS = ("single", "events")
@@ -115,9 +117,7 @@ def run_once(
             cmd += ["--param", f"{node}:executor:={executor}"]
         cmd += ["--param", f"{node}:use_stamped_cmd:=true"]
     cmd += ["--param", "predictor_node:odom_timeout:=5.0"]
-    env = {**os.environ, "TMPDIR": str(folder)}  # the run's log folder, named in node cmdlines
-    if tree is not None:
-        env["PYTHONPATH"] = str(tree)
+    env = environment(tree, TMPDIR=str(folder))  # the run's log folder, named in node cmdlines
     proc = subprocess.Popen(
         cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=tree or REPO
     )
@@ -135,17 +135,6 @@ def run_once(
         "commands_per_s": int(counters.get("commands", 0)) / max(wall, 1e-9),
         **{node: share.get(node, float("nan")) for node in NODES},
     }
-
-
-def label(tree: Path) -> str:
-    """A source tree's short commit (its folder name where it is not a git checkout)."""
-    proc = subprocess.run(
-        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    return proc.stdout.strip() or tree.name
 
 
 def row(dt: float, executor: str, runs: list[dict[str, Any]]) -> str:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from trees import environment, label
 
 REPO = Path(__file__).resolve().parents[1]
 DELAYS = [0.24, 0.6]
@@ -59,9 +60,7 @@ def run_fleet(
     cmd = [sys.executable, "-m", "delay_comp_ros.cli", "run", "--config", str(config)]
     cmd += ["--robots", str(n), "--fleet", "--mode", "realtime", "--T", str(T)]
     cmd += ["--no-logger", "--json", str(out), *extra]
-    env = dict(os.environ)
-    if tree is not None:
-        env["PYTHONPATH"] = str(tree)
+    env = environment(tree)
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env, cwd=tree)
     if proc.returncode != 0:
         return {"failed": (proc.stdout + proc.stderr)[-800:]}
@@ -86,19 +85,6 @@ def figures(data: dict[str, Any]) -> dict[str, Any]:
         "predictor": float(cpu.get("fleet_predictor_node", float("nan"))),
         "simulator": float(cpu.get("fleet_simulator_node", float("nan"))),
     }
-
-
-def label(tree: Path | None) -> str:
-    """A tree's short commit (``git rev-parse``), else its path; ``this`` for this tree."""
-    if tree is None:
-        return "this"
-    proc = subprocess.run(
-        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    return proc.stdout.strip() or str(tree)
 
 
 def row(rate: float, n: int, name: str, f: dict[str, Any], load: float) -> str:
