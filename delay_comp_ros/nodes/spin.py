@@ -12,6 +12,7 @@ from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -33,6 +34,9 @@ EXIT_OK, EXIT_RUNTIME, EXIT_CONFIG = 0, 1, 2
 #: s between the executor's runs for a node's timers and services beside its hot loop: one run
 #: builds the wait set of every entity in Python (about 0.3-0.7 ms of CPU here)
 SERVICE_PERIOD_S = 0.05
+#: s between the executor's runs beside a bare wait set that serves the node's timers,
+#: subscriptions and services itself (``SubscriptionWaiter``): for the rest (QoS events)
+BESIDE_FALLBACK_S = 0.5
 #: parameter ``executor``: which rclpy executor serves a node's timers, services and other
 #: subscriptions beside its hot loop (bench/executors.py; docs/benchmarks.md)
 EXECUTOR_PARAM = "executor"
@@ -77,28 +81,48 @@ class SubscriptionWaiter:
 
     The per-step path of the nodes uses this beside a SingleThreadedExecutor (parameter
     ``executor: single``), whose spin_once builds a wait set of every entity of the node in
-    Python on each call (about 0.15-0.25 ms); that executor serves the node's other entities
-    (timers, parameter services): call ``service()`` regularly. SIGINT wakes the wait (the rclpy
-    signal guard condition). Beside the EventsExecutor (``executor: events``) there is no bare
-    wait set: ``take`` runs the executor, which hands every message to the subscription's
-    callback.
+    Python on each call (about 0.3 ms here). The bare wait set also holds the node's other
+    subscriptions and its services; ``service()`` (call it after each ``take``) calls the
+    node's timers that are due itself and runs the executor only when one of those has
+    something ready, or every BESIDE_FALLBACK_S for whatever else the node holds (QoS events,
+    entities made later). SIGINT wakes the wait (the rclpy signal guard condition). Beside the
+    EventsExecutor (``executor: events``) there is no bare wait set: ``take`` runs the
+    executor, which hands every message to the subscription's callback.
     """
 
     def __init__(self, node: Node, sub: Subscription, executor: Executor) -> None:
-        self.sub, self.executor = sub, executor
+        self.node, self.sub, self.executor = node, sub, executor
         self._next_service = 0.0
+        self._executor_due = False  # a beside subscription or service had something ready
         self._gc: Any = None
         self._ws: Any = None
+        self._timers: list[Any] = []
+        self._beside: list[Any] = []  # other subscriptions' handles
+        self._services: list[Any] = []
         if not bare_wait(executor):  # executor events: every message through its callback
             return
         try:  # rclpy's own wait_for_message builds its wait set the same way
-            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
             from rclpy.signals import SignalHandlerGuardCondition
 
             self._gc = SignalHandlerGuardCondition(context=node.context)
-            self._ws = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
+            self._refresh()
         except (ImportError, AttributeError, TypeError):  # another rclpy: use the executor
             self._ws = None
+
+    def _refresh(self) -> None:
+        """The wait set for the hot subscription, the node's other subscriptions and its
+        services, and the timers to call (the node's entities as they are now)."""
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        node = self.node
+        self._timers = list(node.timers)
+        self._beside = [s.handle for s in node.subscriptions if s is not self.sub]
+        self._services = [s.handle for s in node.services]
+        if self._ws is not None:
+            self._ws.clear_entities()
+            self._ws.destroy_when_not_in_use()
+        subs, services = 1 + len(self._beside), len(self._services)
+        self._ws = _rclpy.WaitSet(subs, 1, 0, 0, services, 0, node.context.handle)
 
     def take(self, timeout_s: float) -> Any | None:
         """The next message, or None after timeout_s (or on a signal / shutdown). Without the
@@ -112,19 +136,48 @@ class SubscriptionWaiter:
             return None if info is None else info[0]
         ws.clear_entities()
         ws.add_subscription(self.sub.handle)
+        for handle in self._beside:
+            ws.add_subscription(handle)
+        for handle in self._services:
+            ws.add_service(handle)
         ws.add_guard_condition(self._gc.handle)
         ws.wait(max(int(timeout_s * 1e9), 0))
-        if ws.get_ready_entities("subscription"):
+        ready = ws.get_ready_entities("subscription")
+        if len(ready) > 1 or (ready and ready[0] != self.sub.handle.pointer):
+            self._executor_due = True
+        if self._services and ws.get_ready_entities("service"):
+            self._executor_due = True
+        if self.sub.handle.pointer in ready:
             info = self.sub.handle.take_message(self.sub.msg_type, self.sub.raw)
             if info is not None:
                 return info[0]
         return None
 
     def service(self, period_s: float = SERVICE_PERIOD_S) -> None:
-        """Run the executor once (timers, parameters) if period_s has passed since the last."""
+        """Beside the bare wait set: call the node's timers that are due, and run the executor
+        once if a beside entity had something ready or BESIDE_FALLBACK_S has passed. Without
+        it: run the executor once if period_s has passed since the last."""
         now = time.monotonic()
-        if now >= self._next_service:
-            self._next_service = now + period_s
+        if self._ws is None:
+            if now >= self._next_service:
+                self._next_service = now + period_s
+                self.executor.spin_once(timeout_sec=0.0)
+            return
+        for timer in self._timers:
+            try:
+                with timer.handle:
+                    if not timer.handle.is_timer_ready():
+                        continue
+                    timer.handle.call_timer()
+            except InvalidHandle:  # destroyed since: the list anew at the next fallback
+                self._next_service = now
+                continue
+            timer.callback()
+        if self._executor_due or now >= self._next_service:
+            if now >= self._next_service:  # the fallback: and the node's entities anew
+                self._next_service = now + BESIDE_FALLBACK_S
+                self._refresh()
+            self._executor_due = False
             self.executor.spin_once(timeout_sec=0.0)
 
     def destroy(self) -> None:
