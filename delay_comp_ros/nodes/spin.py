@@ -82,10 +82,11 @@ class SubscriptionWaiter:
     The per-step path of the nodes uses this beside a SingleThreadedExecutor (parameter
     ``executor: single``), whose spin_once builds a wait set of every entity of the node in
     Python on each call (about 0.3 ms here). The bare wait set also holds the node's other
-    subscriptions and its services; ``service()`` (call it after each ``take``) calls the
-    node's timers that are due itself and runs the executor only when one of those has
-    something ready, or every BESIDE_FALLBACK_S for whatever else the node holds (QoS events,
-    entities made later). SIGINT wakes the wait (the rclpy signal guard condition). Beside the
+    subscriptions (/clock with sim time, goals, paths) and its services; ``service()`` (call it
+    after each ``take``) hands those subscriptions' messages to their callbacks and calls the
+    node's timers that are due itself, and runs the executor only when a service has a request,
+    or every BESIDE_FALLBACK_S for whatever else the node holds (QoS events, entities made
+    later). SIGINT wakes the wait (the rclpy signal guard condition). Beside the
     EventsExecutor (``executor: events``) there is no bare wait set: ``take`` runs the
     executor, which hands every message to the subscription's callback.
     """
@@ -93,11 +94,12 @@ class SubscriptionWaiter:
     def __init__(self, node: Node, sub: Subscription, executor: Executor) -> None:
         self.node, self.sub, self.executor = node, sub, executor
         self._next_service = 0.0
-        self._executor_due = False  # a beside subscription or service had something ready
+        self._executor_due = False  # a service had a request
         self._gc: Any = None
         self._ws: Any = None
         self._timers: list[Any] = []
-        self._beside: list[Any] = []  # other subscriptions' handles
+        self._beside: dict[int, Subscription] = {}  # the other subscriptions, by pointer
+        self._ready: list[Subscription] = []  # those with a message at the last wait
         self._services: list[Any] = []
         if not bare_wait(executor):  # executor events: every message through its callback
             return
@@ -116,7 +118,7 @@ class SubscriptionWaiter:
 
         node = self.node
         self._timers = list(node.timers)
-        self._beside = [s.handle for s in node.subscriptions if s is not self.sub]
+        self._beside = {s.handle.pointer: s for s in node.subscriptions if s is not self.sub}
         self._services = [s.handle for s in node.services]
         if self._ws is not None:
             self._ws.clear_entities()
@@ -136,15 +138,14 @@ class SubscriptionWaiter:
             return None if info is None else info[0]
         ws.clear_entities()
         ws.add_subscription(self.sub.handle)
-        for handle in self._beside:
-            ws.add_subscription(handle)
+        for beside in self._beside.values():
+            ws.add_subscription(beside.handle)
         for handle in self._services:
             ws.add_service(handle)
         ws.add_guard_condition(self._gc.handle)
         ws.wait(max(int(timeout_s * 1e9), 0))
         ready = ws.get_ready_entities("subscription")
-        if len(ready) > 1 or (ready and ready[0] != self.sub.handle.pointer):
-            self._executor_due = True
+        self._ready = [self._beside[p] for p in ready if p in self._beside]
         if self._services and ws.get_ready_entities("service"):
             self._executor_due = True
         if self.sub.handle.pointer in ready:
@@ -154,15 +155,19 @@ class SubscriptionWaiter:
         return None
 
     def service(self, period_s: float = SERVICE_PERIOD_S) -> None:
-        """Beside the bare wait set: call the node's timers that are due, and run the executor
-        once if a beside entity had something ready or BESIDE_FALLBACK_S has passed. Without
-        it: run the executor once if period_s has passed since the last."""
+        """Beside the bare wait set: the other subscriptions' messages to their callbacks,
+        the timers that are due called, and the executor run once if a service had a request
+        or BESIDE_FALLBACK_S has passed. Without it: the executor run once if period_s has
+        passed since the last."""
         now = time.monotonic()
         if self._ws is None:
             if now >= self._next_service:
                 self._next_service = now + period_s
                 self.executor.spin_once(timeout_sec=0.0)
             return
+        for sub in self._ready:
+            self._deliver(sub)
+        self._ready = []
         for timer in self._timers:
             try:
                 with timer.handle:
@@ -179,6 +184,22 @@ class SubscriptionWaiter:
                 self._refresh()
             self._executor_due = False
             self.executor.spin_once(timeout_sec=0.0)
+
+    @staticmethod
+    def _deliver(sub: Subscription) -> None:
+        """Take one message of a beside subscription and hand it to its callback (as the
+        executor does: with its MessageInfo where the callback takes one)."""
+        try:
+            with sub.handle:
+                info = sub.handle.take_message(sub.msg_type, sub.raw)
+        except InvalidHandle:  # destroyed since
+            return
+        if info is None:
+            return
+        if sub._callback_type is Subscription.CallbackType.MessageOnly:  # noqa: SLF001
+            sub.callback(info[0])
+        else:
+            sub.callback(*info)
 
     def destroy(self) -> None:
         """Release the wait set and the guard condition (before the node and its context)."""
