@@ -73,6 +73,9 @@ def main() -> None:
         f"{args.schedule}, T = {args.T:g} s: {calls} drifting calls, largest |P difference| "
         f"{both.largest:.3g}; load average {load:.2f}"
     )
+    if not calls:
+        print("  no call drifted in this run: give a longer --T (the ramp starts at 10 s)")
+        return
     for name, times in both.times.items():
         ms = np.array(times) * 1e3
         print(f"  {name:16s} median {np.median(ms):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms")

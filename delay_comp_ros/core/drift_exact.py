@@ -6,7 +6,8 @@ The arrival model of core/varying_exact.py (``VaryingExactPredictor`` with that 
 same pieces and arithmetic) without its per-call schedule and queue: the arrivals of every stamp
 are computed at once. ``predict_on_line`` runs it in Python (the plant's rule for a command that
 arrives after a newer one kept: the same floats as the oracle's), ``LineKernel`` compiled (numba,
-the system's step kernel and the controller's kappa kernel passed in) where every drift is above
+``_line_kernels.py`` bound to the system's step kernel and the controller's kappa kernel, cached
+on disk as the cascade kernels are: kernels.py) where every drift is above
 -1 s/s, so that no command overtakes another: the same pieces, equal to the Python path to
 round-off (bench/drift_predict.py).
 """
@@ -15,14 +16,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
-import numba
 import numpy as np
 
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import GRID_RTOL
-from delay_comp_ros.core.kernels import params_of, takes_params
+from delay_comp_ros.core.kernels import line_kernel, params_of, takes_params
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.core.varying import CUT_TOLERANCE
@@ -112,70 +111,6 @@ def predict_on_line(
     return p
 
 
-@numba.njit(cache=False)
-def _on_line(
-    step_fn: Any, kappa_fn: Any, x0: Any, k: int, window: Any, js: Any, offsets: Any,
-    times: Any, dt: float, tol: float, params: Any, p_out: Any,
-) -> None:  # fmt: skip
-    """``predict_on_line`` compiled, for arrivals in stamp order on every input."""
-    length, m = window.shape
-    stamps = js.shape[1]
-    value = window[0].copy()
-    at = np.zeros(m, dtype=np.int64)  # per input: the first stamp (table index) not yet arrived
-    for i in range(m):
-        while at[i] < length and js[i, at[i]] < k:
-            at[i] += 1
-        if at[i] > 0:
-            value[i] = window[at[i] - 1, i]
-    state, nxt, kap = x0.copy(), np.empty_like(x0), np.zeros(m)
-    ev_off = np.empty(stamps * m)
-    ev_in = np.empty(stamps * m, np.int64)
-    ev_row = np.empty(stamps * m, np.int64)
-    found = 0
-    for j in range(k, k + length + 1):
-        n = 0
-        for i in range(m):
-            while at[i] < stamps and js[i, at[i]] == j:
-                pos = n  # insertion by offset, after equal ones (a stable sort)
-                while pos > 0 and ev_off[pos - 1] > offsets[i, at[i]]:
-                    ev_off[pos] = ev_off[pos - 1]
-                    ev_in[pos] = ev_in[pos - 1]
-                    ev_row[pos] = ev_row[pos - 1]
-                    pos -= 1
-                ev_off[pos], ev_in[pos], ev_row[pos] = offsets[i, at[i]], i, at[i]
-                n += 1
-                at[i] += 1
-        e, start = 0, 0.0
-        while True:
-            g = e
-            while g < n and not ev_off[g] > start + tol:
-                g += 1
-            for a in range(e, g):
-                i, r = ev_in[a], ev_row[a]
-                if r == length and np.isnan(p_out[i, 0]):
-                    p_out[i] = state
-                    found += 1
-            for i in range(m):
-                newest = -1
-                for a in range(e, g):
-                    if ev_in[a] == i and ev_row[a] > newest:
-                        newest = ev_row[a]
-                if newest >= length:
-                    kappa_fn(state, times[i, newest], params, kap)
-                    value[i] = kap[i]
-                elif newest >= 0:
-                    value[i] = window[newest, i]
-            end = ev_off[g] if g < n else dt
-            if end > start:
-                step_fn(state, value, end - start, nxt)
-                state, nxt = nxt, state
-            if g >= n:
-                break
-            e, start = g, ev_off[g]
-        if found == m:
-            break
-
-
 class LineKernel:
     """The compiled ``predict_on_line`` for one system and controller; ``ok``: both have
     kernels and the controller's kappa kernel takes its parameter array."""
@@ -185,6 +120,7 @@ class LineKernel:
         step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
         self.ok = step_fn is not None and kappa_fn is not None and takes_params(kappa_fn)
         self.step_fn, self.kappa_fn = step_fn, kappa_fn
+        self._on_line = line_kernel(step_fn, kappa_fn) if self.ok else None
 
     def usable(self, arrivals: Arrivals) -> bool:
         """Whether it predicts these arrivals: a kernel pair, and on every input the stamps
@@ -208,8 +144,9 @@ class LineKernel:
         times = np.array([a[2] for a in arrivals], dtype=np.float64)
         p = np.full((m, self.system.n), np.nan)
         params = np.asarray(params_of(self.controller), dtype=np.float64)
-        _on_line(
-            self.step_fn, self.kappa_fn, np.array(x, dtype=np.float64), int(k),
+        assert self._on_line is not None, "LineKernel.predict: no kernel pair (ok is False)"
+        self._on_line(
+            np.array(x, dtype=np.float64), int(k),
             np.ascontiguousarray(window, dtype=np.float64), js, offsets, times, dt,
             CUT_TOLERANCE * dt, params, p,
         )  # fmt: skip

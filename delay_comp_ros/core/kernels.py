@@ -37,6 +37,8 @@ FUTURE_KAPPA = 0
 FUTURE_ZERO = 1
 #: the kernels' source, run once per system/controller pair
 SOURCE = Path(__file__).with_name("_cascade_kernels.py")
+#: the prediction on a delay line (drift_exact.py), run once per pair in the same way
+LINE_SOURCE = Path(__file__).with_name("_line_kernels.py")
 #: the files a reference-reading kappa kernel calls into (part of the cache digest)
 REFERENCES = Path(__file__).with_name("references.py")
 ACTUATE = Path(__file__).with_name("actuator_params.py")
@@ -128,27 +130,30 @@ def _from_file(name: str, source: str) -> ModuleType:
     return module
 
 
-def _in_memory(name: str, source: str) -> ModuleType:
-    """``source`` run as module ``name`` without a file (numba cannot cache it)."""
+def _in_memory(name: str, source: str, path: Path) -> ModuleType:
+    """``source`` (the text of ``path``) run as module ``name`` without a file (numba cannot
+    cache it)."""
     module = ModuleType(name)
-    exec(compile(source, str(SOURCE), "exec"), module.__dict__)
+    exec(compile(source, str(path), "exec"), module.__dict__)
     return module
 
 
-def instantiate(step_fn: Any, kappa_fn: Any) -> ModuleType:
-    """The kernels of ``_cascade_kernels.py`` as a module bound to one pair (see above)."""
-    source = SOURCE.read_text()
+def instantiate(step_fn: Any, kappa_fn: Any, template: Path = SOURCE) -> ModuleType:
+    """The kernels of ``template`` (``_cascade_kernels.py``, or ``_line_kernels.py``) as a
+    module bound to one pair (see above)."""
+    source = template.read_text()
+    kind = "cascade" if template == SOURCE else template.stem.strip("_")
     refs = (importable_name(step_fn), importable_name(kappa_fn))
     cached = refs[0] is not None and refs[1] is not None
     if cached:
         deps = _defining_text(step_fn) + _defining_text(kappa_fn) + REFERENCES.read_text()
         deps += ACTUATE.read_text()
         digest = hashlib.sha1((repr(refs) + source + deps).encode()).hexdigest()[:16]
-        name = f"delay_comp_cascade_{digest}"
+        name = f"delay_comp_{kind}_{digest}"
     else:
-        name = f"delay_comp_cascade_local_{id(step_fn):x}_{id(kappa_fn):x}"
+        name = f"delay_comp_{kind}_local_{id(step_fn):x}_{id(kappa_fn):x}"
     _PAIRS[name] = (step_fn, kappa_fn, cached, takes_params(kappa_fn))
-    return _from_file(name, source) if cached else _in_memory(name, source)
+    return _from_file(name, source) if cached else _in_memory(name, source, template)
 
 
 class Kernels:
@@ -175,3 +180,10 @@ class Kernels:
 def build(step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> Kernels:
     """The compiled kernels for one system/controller pair (compiled or loaded on first call)."""
     return Kernels(step_fn, kappa_fn)
+
+
+@cache
+def line_kernel(step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> Callable[..., None]:
+    """The compiled prediction on a delay line for one pair (``_line_kernels.on_line``)."""
+    kernel: Callable[..., None] = instantiate(step_fn, kappa_fn, LINE_SOURCE).on_line
+    return kernel
