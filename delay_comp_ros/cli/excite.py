@@ -1,9 +1,10 @@
-"""``delay-comp excite``: an excitation experiment for ``identify``, offline on the kinematic plant.
+"""``delay-comp excite``: an excitation experiment for ``identify``.
 
 Drives the simulated robot open loop with steps and chirps per input, within the given bounds
 (seeded), through its delays and an optional actuator model as the truth (``--robot-model`` or
 ``--actuators``), and writes the bag ``delay-comp identify`` reads: stamped commands on cmd_vel
-and the odometry on odom. Bad input: one line, exit code 2, nothing written.
+and the odometry on odom. With ``--ros`` the same commands go to a robot's cmd_vel over ROS and
+its odom is recorded (nodes/exciter.py). Bad input: one line, exit code 2, nothing written.
 """
 
 from __future__ import annotations
@@ -27,9 +28,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "within the given bounds, and write the bag that 'delay-comp identify' reads. The "
         "plant stands in for the robot: its delays and an actuator model (--robot-model or "
         "--actuators) are the truth to identify; or --plant husky: the physics robot behind "
-        "the delays, whose drive is what identify finds. This runs offline only; sending the same "
-        "commands over ROS to a real robot's cmd_vel is not part of this command yet (record "
-        "a real drive with 'ros2 bag record /cmd_vel /odom' instead).",
+        "the delays, whose drive is what identify finds. With --ros the same commands go to a "
+        "robot's cmd_vel over ROS (a real robot, or simulator_node) and its odom is recorded.",
     )
     p.add_argument("--out", type=Path, required=True, help="bag folder to write (must not exist)")
     p.add_argument("--system", default="unicycle", help="plant (default unicycle)")
@@ -67,6 +67,31 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    ros = p.add_argument_group("over ROS (--ros)")
+    ros.add_argument(
+        "--ros",
+        action="store_true",
+        help="send the commands to a robot's cmd_vel over ROS every dt and record its odom "
+        "(the robot is the truth: no --plant, --delays, --robot-model, --actuators, --noise)",
+    )
+    ros.add_argument(
+        "--unstamped", action="store_true", help="cmd_vel as Twist (default TwistStamped)"
+    )
+    ros.add_argument(
+        "--wait-s", type=float, default=10.0, help="s to wait for the robot (cmd_vel, odom)"
+    )
+    ros.add_argument(
+        "--odom-timeout",
+        type=float,
+        default=0.5,
+        help="s of silent odometry that stop the run with a zero command (0.5)",
+    )
+    ros.add_argument(
+        "--tail-s", type=float, default=2.0, help="s of zero commands recorded at the end (2)"
+    )
+    ros.add_argument(
+        "--use-sim-time", action="store_true", help="stamp and log on /clock (a simulator)"
+    )
     add_plant_arguments(p)
     p.set_defaults(func=run_excite)
 
@@ -152,6 +177,8 @@ def run_excite(args: argparse.Namespace) -> int:
         raise ConfigError(f"--noise: {args.noise!r} not accepted; give an amplitude >= 0")
     amplitude, rate = _bounds(args, system.m, unicycle)
     plan = Excitation(amplitude, rate, T=args.T, dt=args.dt, seed=args.seed)
+    if args.ros:
+        return _over_ros(args, plan.commands() + _offsets(args, system.m), plan.dt)
     delays, actuators, truth = _truth(args, system.m, plan.dt)
     commands = plan.commands() + _offsets(args, system.m)
     robot = _robot(args, system, delays, actuators)
@@ -184,4 +211,58 @@ def run_excite(args: argparse.Namespace) -> int:
             f"excite: {args.out}: {plan.n_steps} steps of {plan.dt:g} s, steps and chirps "
             f"({bounds}), delays {list(delays.seconds)} s, {truth}"
         )
+    return 0
+
+
+#: options that set the simulated truth, refused with --ros: (attribute, flag, default)
+_TRUTH_OPTIONS = (
+    ("plant", "--plant", "kinematic"),
+    ("delays", "--delays", None),
+    ("robot_model", "--robot-model", None),
+    ("actuators", "--actuators", None),
+    ("noise", "--noise", 0.0),
+    ("pose_only", "--pose-only", False),
+    ("odom_every", "--odom-every", 1),
+)
+
+
+def _over_ros(args: argparse.Namespace, commands: Any, dt: float) -> int:
+    """--ros: the commands to the robot's cmd_vel, its odom recorded (nodes/exciter.py)."""
+    for attr, flag, default in _TRUTH_OPTIONS:
+        if getattr(args, attr) != default:
+            raise ConfigError(
+                f"{flag}: not accepted with --ros (the robot over ROS is the truth); leave it out"
+            )
+    for name in ("wait_s", "odom_timeout", "tail_s"):
+        value = getattr(args, name)
+        if not math.isfinite(value) or value < 0 or (name != "tail_s" and value == 0):
+            flag = "--" + name.replace("_", "-")
+            raise ConfigError(f"{flag}: {value!r} not accepted; give seconds > 0")
+    from delay_comp_ros.nodes.exciter import excite_over_ros
+
+    outcome = excite_over_ros(
+        commands,
+        dt,
+        args.out,
+        stamped=not args.unstamped,
+        wait_s=args.wait_s,
+        odom_timeout=args.odom_timeout,
+        tail_s=args.tail_s,
+        storage=args.storage,
+        args=["-p", "use_sim_time:=true"] if args.use_sim_time else [],
+    )
+    notes = "; ".join(outcome.notes)
+    if outcome.state == "no_robot":
+        print(f"excite: {notes}; nothing sent, nothing written (start the robot's driver)")
+        return 1
+    line = (
+        f"excite: {args.out}: {outcome.steps_sent} of {len(commands)} steps sent over ROS "
+        f"every {dt:g} s ({outcome.late} sent over dt/2 late), {outcome.commands} commands and "
+        f"{outcome.odometry} odometry messages recorded"
+    )
+    if outcome.state != "done":
+        print(f"{line}; {outcome.state}: {notes}; the bag keeps what was recorded")
+        return 1
+    if not args.quiet:
+        print(line)
     return 0
