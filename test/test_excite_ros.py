@@ -3,15 +3,17 @@
 The robot is a real simulator_node (realtime, stamped commands, the kinematic plant behind
 delays of 0.25 / 0.6 s); the experiment runs as its own process, writes its bag, and identify
 reads the bag back: the dead times as the simulator applies them. Without a robot nothing is
-sent and nothing written; a robot whose odometry stops gets a zero command and the bag keeps
-what was recorded; options that set a simulated truth are refused in one line.
+sent and nothing written; a robot whose odometry stops, or Ctrl-C, gets a zero command and the
+bag keeps what was recorded; options that set a simulated truth are refused in one line.
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +94,26 @@ def test_odometry_that_stops_ends_the_run_with_a_zero_and_keeps_the_bag(
     assert 0 < run.cmd.t.shape[0] < 1000
     np.testing.assert_array_equal(run.cmd.values[-1], 0.0)
     assert run.odom.t.shape[0] > 50
+
+
+def test_ctrl_c_sends_zero_and_keeps_the_bag(
+    tmp_path: Path, ros_env: dict[str, str], spawn: Any, node_cmd: Any
+) -> None:
+    sim = spawn(simulator(node_cmd, 60.0), name="simulator")
+    out = tmp_path / "excite"
+    cmd = [sys.executable, "-m", "delay_comp_ros.cli", "excite", "--ros", "--out", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, "--use-sim-time", "--T", "30"], env=ros_env, stdout=subprocess.PIPE, text=True
+    )
+    sim.wait_for(r"simulator_node ready", 60)  # it has seen the experiment's node
+    time.sleep(2.0)  # sending or still waiting for odometry: either way the stop is the same
+    proc.send_signal(signal.SIGINT)
+    stdout, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 1, stdout
+    assert "interrupted" in stdout and "zero sent" in stdout, stdout
+    run = read_run(out, require=("cmd",))
+    assert run.cmd.t.shape[0] < 3000  # stopped before the plan's end
+    np.testing.assert_array_equal(run.cmd.values[-5:], 0.0)  # the zeros of the stop
 
 
 @pytest.mark.parametrize(

@@ -28,6 +28,7 @@ from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from delay_comp_ros.conventions import CMD_TOPIC, ODOM_TOPIC
 from delay_comp_ros.core.types import FloatArray
@@ -40,6 +41,7 @@ ZERO_REPEATS = 5
 QOS_DEPTH = 100
 #: s the last commands may take to be acknowledged by the robot's driver
 ACK_S = 2.0
+NO_HANDLERS = SignalHandlerOptions.NO
 
 
 @dataclass
@@ -125,8 +127,10 @@ def excite_over_ros(
     commands = np.asarray(commands, dtype=np.float64)
     zero = np.zeros(commands.shape[1])
     recorder = BagRecorder(out, storage=storage)
-    rclpy.init(args=["excite", "--ros-args", *(args or [])])
-    previous = signal.signal(signal.SIGTERM, _sigterm)
+    # rclpy's own SIGINT handler would shut the context down before the zero command is sent
+    rclpy.init(args=["excite", "--ros-args", *(args or [])], signal_handler_options=NO_HANDLERS)
+    previous = signal.signal(signal.SIGTERM, _sigterm), signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     node = Exciter(commands.shape[1], stamped, recorder)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -172,7 +176,8 @@ def excite_over_ros(
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
         recorder.close()
         if outcome.state == "no_robot":
             _remove_bag(out)
