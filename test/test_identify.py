@@ -139,3 +139,23 @@ def test_still_robot_gives_one_line_and_exit_2(
     assert "input 1 (omega): the robot never moved in omega" in err[0]
     assert "input 2 (v): the robot never moved in v" in err[0]
     assert math.isnan(identify(read_run(bag), source="pose").inputs[0].delay)
+
+
+def test_a_twist_the_pose_does_not_confirm_is_named(
+    tmp_path: Path, loop: SimResult, bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A twist that says the base turns twice what its poses show (a skid-steer's wheel
+    odometry) gets a note naming the input and --source pose; a consistent one gets none."""
+    from dataclasses import replace
+
+    from delay_comp_ros.recording.identify_signals import twist_vs_pose
+
+    assert twist_vs_pose(read_run(bag)) == pytest.approx([1.0, 1.0], abs=0.02)
+    assert main(["identify", str(bag)]) == 0
+    assert "note:" not in capsys.readouterr().out
+    wheels = np.asarray(loop.applied) * np.array([2.0, 1.0])  # the yaw rate the wheels report
+    skid = write_simulation_bag(tmp_path / "skid", replace(loop, extra={"velocity": wheels}))
+    assert twist_vs_pose(read_run(skid)) == pytest.approx([0.5, 1.0], abs=0.02)
+    assert main(["identify", str(skid)]) == 0
+    notes = [line for line in capsys.readouterr().out.splitlines() if "note:" in line]
+    assert len(notes) == 1 and "(omega)" in notes[0] and "--source pose" in notes[0], notes

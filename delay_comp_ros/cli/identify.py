@@ -16,6 +16,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 from delay_comp_ros.cli.report import float_list
 from delay_comp_ros.core.errors import ConfigError
@@ -142,6 +143,24 @@ def describe_model(e: ModelEstimate) -> str:
     return f"  input {e.index + 1} ({e.name}) model: {', '.join(parts)}, fit R^2 {e.fit:.6f}"
 
 
+def twist_notes(run: Any, result: Identification) -> list[str]:
+    """A line for each input identified from a twist that the pose does not confirm (off by
+    more than TWIST_POSE_TOLERANCE): a wheel odometry that misses the base's skid."""
+    from delay_comp_ros.recording.identify_signals import TWIST_POSE_TOLERANCE, twist_vs_pose
+
+    out = []
+    gains = twist_vs_pose(run)
+    for e in result.inputs:
+        g = gains[e.index] if e.index < len(gains) else None
+        if e.source == "twist" and g is not None and abs(g - 1.0) > TWIST_POSE_TOLERANCE:
+            out.append(
+                f"  note: {e.label}: the odometry's pose moves {g:.3g} x what its twist says "
+                "(a skid-steer base's wheel odometry?); these figures are the twist's: give "
+                "--source pose to identify what the base does"
+            )
+    return out
+
+
 def _write_model(args: argparse.Namespace, result: Identification, system: str) -> int:
     """Print the models and what was not excited; write the robot-model file."""
     from delay_comp_ros.cli.provenance import command_line
@@ -229,6 +248,8 @@ def run_identify(args: argparse.Namespace) -> int:
         )
         for e in result.inputs:
             print(describe(e, result.h))
+        for line in twist_notes(run, result):
+            print(line)
     if args.yaml:
         import yaml
 

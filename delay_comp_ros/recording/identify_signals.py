@@ -17,6 +17,8 @@ from delay_comp_ros.recording.series import YAW
 
 #: the twist fields the pose can measure: u_1 = angular.z (yaw rate), u_2 = linear.x (speed)
 POSE_INPUTS = 2
+#: a twist whose gain against the pose is off by more than this is reported (``twist_vs_pose``)
+TWIST_POSE_TOLERANCE = 0.1
 
 
 @dataclass
@@ -130,3 +132,24 @@ def _pose_inputs(x: FloatArray) -> FloatArray:
     chord = d[:, 0] * np.cos(heading) + d[:, 1] * np.sin(heading)
     arc = chord / np.sinc(dyaw / (2.0 * math.pi))  # chord = arc * sin(a/2) / (a/2)
     return np.stack([dyaw, arc], axis=1)
+
+
+def twist_vs_pose(run: Run) -> list[float | None]:
+    """Per input, what the pose measures against what the twist says: the least-squares gain g
+    of pose rate = g * twist over the recording (None where the twist is not filled, the pose
+    cannot measure the input, or the twist never moves). A skid-steer base's wheel odometry
+    gives g well below 1 on the yaw rate: its twist is the wheels', not the base's."""
+    m, t, x = run.m, run.odom.t, run.odom.values
+    twist = run.odom_twist.values[:, :m] if run.odom_twist.values.size else np.zeros((0, m))
+    out: list[float | None] = [None] * m
+    if t.size < 3 or twist.shape[0] != t.size:
+        return out
+    span = np.diff(t)
+    keep = span > 0
+    rate = _pose_inputs(x)[keep] / span[keep, None]
+    for i in range(min(m, POSE_INPUTS)):
+        w = twist[1:, i][keep]
+        denom = float(np.dot(w, w))
+        if np.any(w != 0.0) and denom > 0.0 and np.all(np.isfinite(rate[:, i])):
+            out[i] = float(np.dot(rate[:, i], w) / denom)
+    return out
