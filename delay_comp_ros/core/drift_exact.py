@@ -119,7 +119,6 @@ class LineKernel:
         self.system, self.controller = system, controller
         step_fn, kappa_fn = system.step_kernel, controller.kappa_kernel
         self.ok = step_fn is not None and kappa_fn is not None and takes_params(kappa_fn)
-        self.step_fn, self.kappa_fn = step_fn, kappa_fn
         self._on_line = line_kernel(step_fn, kappa_fn) if self.ok else None
 
     def usable(self, arrivals: Arrivals) -> bool:

@@ -18,7 +18,6 @@ import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -33,6 +32,7 @@ from rclpy.signals import SignalHandlerOptions
 from delay_comp_ros.conventions import CMD_TOPIC, ODOM_TOPIC
 from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.nodes.cdr import TwistWriter
+from delay_comp_ros.nodes.spin import interrupt
 from delay_comp_ros.recording.topics import bag_topic
 from delay_comp_ros.recording.writer import BagRecorder
 
@@ -55,15 +55,6 @@ class ExciteOutcome:
     steps_sent: int = 0
     late: int = 0  # commands sent more than dt / 2 after their time on the schedule
     notes: list[str] = field(default_factory=list)
-
-
-class _StopError(Exception):
-    """SIGTERM while the experiment runs."""
-
-
-def _sigterm(signum: int, frame: FrameType | None) -> None:
-    del signum, frame
-    raise _StopError
 
 
 class Exciter(Node):
@@ -129,7 +120,7 @@ def excite_over_ros(
     recorder = BagRecorder(out, storage=storage)
     # rclpy's own SIGINT handler would shut the context down before the zero command is sent
     rclpy.init(args=["excite", "--ros-args", *(args or [])], signal_handler_options=NO_HANDLERS)
-    previous = signal.signal(signal.SIGTERM, _sigterm), signal.getsignal(signal.SIGINT)
+    previous = signal.signal(signal.SIGTERM, interrupt), signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     node = Exciter(commands.shape[1], stamped, recorder)
     executor = SingleThreadedExecutor()
@@ -160,7 +151,7 @@ def excite_over_ros(
                 break
             node.send(commands[k] if k < commands.shape[0] else zero, t0_ns + k * dt_ns)
             sent = k + 1
-    except (KeyboardInterrupt, _StopError):
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (spin.interrupt)
         outcome.state = "interrupted"
         outcome.notes.append(f"stopped at step {sent}: zero sent")
     finally:

@@ -259,7 +259,7 @@ def wait_acked(node: Node, publishers: Iterable[Publisher], seconds: float) -> b
     return True
 
 
-def _interrupt(signum: int, frame: FrameType | None) -> None:
+def interrupt(signum: int, frame: FrameType | None) -> None:
     """SIGTERM as Ctrl-C: the spin loop ends with KeyboardInterrupt, the context still up."""
     del signum, frame
     raise KeyboardInterrupt
@@ -295,7 +295,7 @@ def run_node(
     if drain_s > 0.0:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, _interrupt)
+        signal.signal(signal.SIGTERM, interrupt)
     else:
         rclpy.init(args=args)
     node: Node | None = None
