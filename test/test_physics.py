@@ -142,6 +142,8 @@ def test_supervisor_bound_from_the_model_error_does_not_hand_over() -> None:
         (["--track-width", "50"], "track_width"),
         (["--physics-dt", "0.003"], "physics_dt"),
         (["--odometry", "gps"], "odometry"),
+        (["--contact", "ode"], "contact"),
+        (["--contact", "isotropic", "--slip-velocity", "0"], "slip_velocity"),
         (["--plant", "gazebo"], "plant"),
     ],
 )

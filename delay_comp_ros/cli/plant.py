@@ -9,6 +9,7 @@ from typing import Any
 from delay_comp_ros.physics.diff_drive import DRIVE_OPTIONS, DRIVE_PRESETS
 from delay_comp_ros.physics.plant import ODOMETRY, PhysicsOptions
 from delay_comp_ros.physics.plants import PLANTS, plant_factory
+from delay_comp_ros.physics.tyres import CONTACTS
 
 
 def add_plant_arguments(p: argparse.ArgumentParser, plant: bool = True) -> None:
@@ -47,6 +48,18 @@ def add_plant_arguments(p: argparse.ArgumentParser, plant: bool = True) -> None:
         help="physics: wheel-rate noise of wheel odometry, rad/s (0 = off; seeded by --seed)",
     )
     p.add_argument(
+        "--contact",
+        default=d.contact,
+        help=f"physics: the wheels' ground friction, {' or '.join(CONTACTS)} ({d.contact}; "
+        "isotropic: the same at every heading, docs/physics.md)",
+    )
+    p.add_argument(
+        "--slip-velocity",
+        type=float,
+        default=d.slip_velocity,
+        help=f"physics, contact isotropic: slip speed of full friction, m/s ({d.slip_velocity:g})",
+    )
+    p.add_argument(
         "--drive",
         default="none",
         help=f"robot-side drive controller: {', '.join(DRIVE_PRESETS)} (none; the kinematic "
@@ -68,6 +81,8 @@ def options_from_args(args: argparse.Namespace) -> PhysicsOptions:
         odometry=args.odometry,
         wheel_noise=args.wheel_noise,
         drive=args.drive,
+        contact=args.contact,
+        slip_velocity=args.slip_velocity,
         **{name: getattr(args, name) for name, _, _ in DRIVE_OPTIONS},
     )
 

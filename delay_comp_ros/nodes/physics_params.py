@@ -8,6 +8,7 @@ from delay_comp_ros.nodes.params import Param
 from delay_comp_ros.physics.diff_drive import DRIVE_OPTIONS, DRIVE_PRESETS
 from delay_comp_ros.physics.plant import ODOMETRY, PhysicsOptions
 from delay_comp_ros.physics.plants import PLANTS
+from delay_comp_ros.physics.tyres import CONTACTS
 
 _D = PhysicsOptions()
 
@@ -36,6 +37,13 @@ PLANT_PARAMS = (
         "physics: wheel-rate noise of wheel odometry, rad/s (seeded)",
         float_range=(0.0, 100.0),
     ),
+    Param("contact", _D.contact, "physics: the wheels' ground friction", choices=CONTACTS),
+    Param(
+        "slip_velocity",
+        _D.slip_velocity,
+        "physics, contact isotropic: slip speed of full friction, m/s",
+        float_range=(1e-4, 1.0),
+    ),
     Param(
         "drive", "none", "physics: the robot-side drive controller", choices=tuple(DRIVE_PRESETS)
     ),
@@ -57,5 +65,7 @@ def physics_options(p: dict[str, Any]) -> PhysicsOptions:
         odometry=p["odometry"],
         wheel_noise=p["wheel_noise"],
         drive=p["drive"],
+        contact=p["contact"],
+        slip_velocity=p["slip_velocity"],
         **{name: p[name] for name, _, _ in DRIVE_OPTIONS},
     )

@@ -23,6 +23,7 @@ from delay_comp_ros.physics.diff_drive import (
 )
 from delay_comp_ros.physics.drive import DiffDrive, integrate_odometry
 from delay_comp_ros.physics.engine import World, model_path
+from delay_comp_ros.physics.tyres import CONTACTS, IsotropicTyres
 
 ODOMETRY = ("truth", "wheels")
 #: resolution of the wheel motors' rate setpoints, rad/s. The engine's contact solver turns
@@ -42,7 +43,9 @@ class PhysicsOptions:
     """The physics plant's settings; 0 for track_width / wheel_radius means: from the model.
 
     ``drive`` names the robot-side drive controller (physics.diff_drive.DRIVE_PRESETS); its
-    multipliers, limits and cmd_vel_timeout, when not 0, replace the preset's.
+    multipliers, limits and cmd_vel_timeout, when not 0, replace the preset's. ``contact``:
+    the wheels' ground friction, the engine's own or isotropic Coulomb friction
+    (physics.tyres.IsotropicTyres, with ``slip_velocity``).
     """
 
     model: str = "husky"
@@ -60,6 +63,8 @@ class PhysicsOptions:
     max_linear_velocity: float = 0.0
     max_linear_acceleration: float = 0.0
     cmd_vel_timeout: float = 0.0
+    contact: str = "engine"
+    slip_velocity: float = 0.05
 
     def __post_init__(self) -> None:
         _in_range("max_wheel_torque", self.max_wheel_torque, 1e-3, 1e4, "N m in [0.001, 10000]")
@@ -73,6 +78,11 @@ class PhysicsOptions:
             )
         for name, high, _ in DRIVE_OPTIONS:
             _in_range(name, getattr(self, name), 0.0, high, f"(0, {high:g}], or 0 (the drive's)")
+        if self.contact not in CONTACTS:
+            raise ConfigError(
+                f"contact: {self.contact!r} not accepted; give {' or '.join(CONTACTS)}"
+            )
+        _in_range("slip_velocity", self.slip_velocity, 1e-4, 1.0, "m/s in [0.0001, 1]")
         if self.drive not in DRIVE_PRESETS:
             raise ConfigError(
                 f"drive: {self.drive!r} not accepted; give one of {', '.join(DRIVE_PRESETS)}"
@@ -89,7 +99,8 @@ class PhysicsPlant:
 
     Per control step: the applied (omega, v) become left / right wheel rate targets through the
     drive's inverse kinematics, the wheel motors track them in velocity control with a torque
-    limit, the engine steps (``physics_dt`` substeps) with ground contacts, and the state is the
+    limit, the engine steps (``physics_dt`` substeps) with ground contacts (``contact``: the
+    engine's friction or IsotropicTyres'), and the state is the
     base pose (x, y, yaw unwrapped), or the wheels' dead reckoning with ``odometry: wheels``.
     The drive controller (``options.drive``, physics.diff_drive) stands between the queues and
     the motors; with one, ``twist`` is the forward kinematics of the measured wheel rates.
@@ -125,6 +136,9 @@ class PhysicsPlant:
         self.world = World(model_path(options.model), options.physics_dt, (x0[0], x0[1], x0[2]))
         self.controller = DriveController(options.drive_settings(), self._drive(), delays)
         self.drive = self.controller.kinematics
+        self.tyres = None
+        if options.contact == "isotropic":
+            self.tyres = IsotropicTyres(self.world, self.left + self.right, options.slip_velocity)
         self.measured = np.zeros(delays.m)
         self.k = 0
         self.noise = float(noise)
@@ -229,6 +243,8 @@ class PhysicsPlant:
         self.drive_wheels(u)
         w = self.world
         for _ in range(self.substeps):
+            if self.tyres is not None:
+                self.tyres.apply()
             w.pb.stepSimulation(physicsClientId=w.client)
         if self.noise > 0.0:
             self._displace(self.rng.uniform(-self.noise, self.noise, size=3) * self.delays.dt)
