@@ -3,11 +3,15 @@ world, ``contact: isotropic`` (physics.tyres) at the same rate at every heading.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from delay_comp_ros.cli import main
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.physics.plant import PhysicsOptions, PhysicsPlant
 
 DT = 0.01
@@ -38,7 +42,7 @@ def test_the_engine_contact_turns_by_the_heading() -> None:
     assert steady.max() > 2.0 * steady.min() > 0.0
 
 
-def test_isotropic_contact_takes_the_model_s_wheel_friction(tmp_path: object) -> None:
+def test_isotropic_contact_takes_the_model_s_wheel_friction() -> None:
     plant = PhysicsPlant(
         Delays((0.25, 0.6), DT), (0.0, 0.0, 0.0), options=PhysicsOptions(contact="isotropic")
     )
@@ -62,3 +66,19 @@ def test_isotropic_contact_takes_the_model_s_wheel_friction(tmp_path: object) ->
 def test_bad_contact_options(kw: dict[str, object], name: str) -> None:
     with pytest.raises(ConfigError, match=f"^{name}: .* not accepted; give "):
         PhysicsOptions(**kw)  # type: ignore[arg-type]
+
+
+def test_identify_fits_the_isotropic_husky_closely(tmp_path: Path) -> None:
+    """excite + identify on the isotropic plant: the one-gain-one-lag model fits what the robot
+    does (R^2 above 0.95; 0.81 on the engine's friction, results/physics/robot_model)."""
+    flags = ["--contact", "isotropic", "--drive", "none", "--wheel-separation-multiplier", "1.875"]
+    bag, out = tmp_path / "excite", tmp_path / "model.yaml"
+    args = ["excite", "--out", str(bag), "--plant", "husky", *flags, "--T", "20", "--pose-only"]
+    assert main([*args, "--quiet"]) == 0
+    assert main(["identify", str(bag), "--robot-model-out", str(out)]) == 0
+    model = RobotModel.load(out, 2)
+    assert model.delays == pytest.approx((0.25, 0.6), abs=0.015)
+    omega, v = model.to_dict()["inputs"]
+    assert 1.0 < omega["gain"] < 1.2 and 0.85 < v["gain"] < 1.0  # with the multiplier 1.875
+    fits = model.identified["inputs"]
+    assert fits["omega"]["fit_r2"] > 0.95 and fits["v"]["fit_r2"] > 0.95, fits
