@@ -156,6 +156,9 @@ def test_a_twist_the_pose_does_not_confirm_is_named(
     wheels = np.asarray(loop.applied) * np.array([2.0, 1.0])  # the yaw rate the wheels report
     skid = write_simulation_bag(tmp_path / "skid", replace(loop, extra={"velocity": wheels}))
     assert twist_vs_pose(read_run(skid)) == pytest.approx([0.5, 1.0], abs=0.02)
-    assert main(["identify", str(skid)]) == 0
+    report = tmp_path / "skid.json"
+    assert main(["identify", str(skid), "--json", str(report)]) == 0
     notes = [line for line in capsys.readouterr().out.splitlines() if "note:" in line]
     assert len(notes) == 1 and "(omega)" in notes[0] and "--source pose" in notes[0], notes
+    gains = json.loads(report.read_text())["twist_vs_pose_gain"]  # the same gains in the JSON
+    assert gains == pytest.approx([0.5, 1.0], abs=0.02)

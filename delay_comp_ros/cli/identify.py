@@ -235,8 +235,12 @@ def run_identify(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     if args.json:
+        from delay_comp_ros.recording.identify_signals import twist_vs_pose
+
+        data = result.to_dict()
+        data["twist_vs_pose_gain"] = twist_vs_pose(run)  # per input; None: no twist to compare
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        args.json.write_text(json.dumps(data, indent=2) + "\n")
     if args.plot:
         plot_costs(result, args.plot)
     if result.reasons:
