@@ -145,6 +145,7 @@ def robot_model_parts(
             f"--robot-model: a model of system {model.system!r} not accepted with --system "
             f"{args.system}; give --system {model.system}"
         )
+    model.refuse_offset("simulate (give it to delay-comp physics)")
     return model.delays, model.actuator_mapping()
 
 

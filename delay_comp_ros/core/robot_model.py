@@ -2,8 +2,10 @@
 
 The YAML file (docs/timing.md, "Robot model") has the top-level keys ``system`` (a system's
 name), ``delays`` (D_1..D_m in seconds, >= 0, not necessarily multiples of any dt), ``inputs``
-(one actuator entry per input, the keys of ``ActuatorModel.from_dict``) and ``identified``
-(optional, free form: how the model was found). Bad input is one ConfigError naming the key.
+(one actuator entry per input, the keys of ``ActuatorModel.from_dict``), ``icr_offset``
+(optional, m, unicycle only: the base frame ahead of the point a skid-steer base turns about,
+core/skid_steer.py) and ``identified`` (optional, free form: how the model was found). Bad
+input is one ConfigError naming the key.
 """
 
 from __future__ import annotations
@@ -16,11 +18,13 @@ from typing import Any
 
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.skid_steer import SkidSteer, check_offset
+from delay_comp_ros.core.systems import System
 
 __all__ = ["ROBOT_MODEL_KEYS", "RobotModel"]
 
 #: the top-level keys of a robot-model file
-ROBOT_MODEL_KEYS = ("system", "delays", "inputs", "identified")
+ROBOT_MODEL_KEYS = ("system", "delays", "inputs", "icr_offset", "identified")
 #: where the errors of a robot model point
 WHERE = "robot_model"
 
@@ -61,9 +65,30 @@ class RobotModel:
     actuators: ActuatorModel
     identified: dict[str, Any] = field(default_factory=dict)
     names: tuple[str, ...] = ()  # the inputs' labels (the entries' ``name``)
+    icr_offset: float = 0.0  # m: the base frame ahead of the point the base turns about
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "delays", _delays(list(self.delays), self.actuators.m))
+        offset = check_offset(self.icr_offset, f"{WHERE}.icr_offset")
+        if offset != 0.0 and self.system != "unicycle":
+            raise ConfigError(
+                f"{WHERE}.icr_offset: {offset!r} not accepted for the system {self.system!r}; "
+                "give it for a unicycle, or leave it out"
+            )
+        object.__setattr__(self, "icr_offset", offset)
+
+    def refuse_offset(self, where: str) -> None:
+        """Refuse a model with an icr_offset where it is not used (yet)."""
+        if self.icr_offset != 0.0:
+            raise ConfigError(
+                f"{WHERE}.icr_offset: {self.icr_offset!r} not accepted by {where}; give a model "
+                "without it there (physics, run and predictor_node take it)"
+            )
+
+    def predictor_system(self, system: System) -> System:
+        """The system a predictor with this model integrates: ``system``, or the skid-steer
+        base (core/skid_steer.py) where the model has an icr_offset."""
+        return SkidSteer(self.icr_offset) if self.icr_offset != 0.0 else system
 
     @property
     def m(self) -> int:
@@ -102,7 +127,9 @@ class RobotModel:
             raise ConfigError(
                 f"{WHERE}.identified: {identified!r} not accepted; give a mapping (or leave it out)"
             )
-        return cls(system, delays, actuators, dict(identified), _names(mapping["inputs"]))
+        offset = mapping.get("icr_offset", 0.0)
+        names = _names(mapping["inputs"])
+        return cls(system, delays, actuators, dict(identified), names, offset)
 
     def to_dict(self) -> dict[str, Any]:
         """The mapping ``from_dict`` reads back."""
@@ -111,6 +138,8 @@ class RobotModel:
             "delays": list(self.delays),
             "inputs": self.actuators.to_dict(self.names)["inputs"],
         }
+        if self.icr_offset != 0.0:
+            out["icr_offset"] = self.icr_offset
         if self.identified:
             out["identified"] = self.identified
         return out

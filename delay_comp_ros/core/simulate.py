@@ -156,7 +156,8 @@ def simulate(
     schedule = OdomSchedule(delays.dt, scenario.odom_period, scenario.odom_latency)
     if scenario.trigger != "odom" or not schedule.every_step:
         return simulate_timed(scenario, predictor, schedule, progress, plant_delays, plant_factory)
-    fb = PredictorFeedback(system, controller, delays, predictor, scenario.initial_history)
+    model_system = getattr(predictor, "system", system)  # the predictor's model of the plant
+    fb = PredictorFeedback(model_system, controller, delays, predictor, scenario.initial_history)
     plant = make_plant(scenario, system, plant_delays or delays, plant_factory)
     n_steps = scenario.n_steps
     xs = np.empty((n_steps + 1, system.n))
@@ -222,7 +223,7 @@ def simulate_timed(
     lookback = lookback_steps(scenario.max_odom_age, delays.dt)
     actuators = scenario.make_actuators(system.m)
     fb = PredictorFeedback(
-        system,
+        getattr(predictor, "system", system),  # the predictor's model of the plant
         controller,
         delays,
         predictor,

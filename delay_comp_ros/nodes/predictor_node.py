@@ -86,7 +86,7 @@ class PredictorNode(Node):
         self.exit_code = 0
         values = self._declare_parameters()
         self.fb = PredictorFeedback(
-            self.system,
+            self.model_system,
             self.controller,
             self.delays,
             self.predictor,
@@ -134,7 +134,8 @@ class PredictorNode(Node):
         self.controller = config_call(
             lambda: make_controller(values["controller"], self.system), "controller"
         )
-        self.delays, self.actuators, self.model_source = node_robot_model(values, self.system)
+        model = node_robot_model(values, self.system)
+        self.delays, self.actuators, self.model_source, self.model_system = model
         gains = limit_aware_gains(self.actuators)  # the laws within the robot's limits
         name = str(values["controller"])
         self.references = NodeReferences(self, values, self.system, name, gains)
@@ -173,7 +174,7 @@ class PredictorNode(Node):
         paths = [p for p in self.model_paths if p]
         if paths:
             options["model_paths"] = paths
-        args = (name, self.system, self.controller, self.delays, self.actuators)
+        args = (name, self.model_system, self.controller, self.delays, self.actuators)
         predictor = make_predictor(*args, **options)
         predictor.warmup()
         return self.estimate.wrap(self.supervision.wrap(predictor))

@@ -163,7 +163,7 @@ class SimulatorNode(Node):
         self.table = simulator_params(self.system)
         p = declare_all(self, self.table)
         self.mode = p["mode"]
-        self.delays, self.actuators, _ = node_robot_model(p, self.system)
+        self.delays, self.actuators, _, self.system = node_robot_model(p, self.system)
         self.schedule_file = p["delay_schedule"]
         self.schedule = config_call(
             lambda: load_schedule(self.schedule_file, self.system.m, p["dt"]), "delay_schedule"

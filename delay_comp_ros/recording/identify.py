@@ -229,4 +229,8 @@ def identify(
             for e in inputs
         ]
         result.models = fit_models(sig, given, seed, progress)
+        if (run.system or "unicycle") == "unicycle" and run.odom.values.shape[1] == 3:
+            from delay_comp_ros.recording.identify_icr import icr_offset
+
+            result.offset = icr_offset(run.odom.t, run.odom.values, seed)
     return result

@@ -12,6 +12,7 @@ import numpy as np
 
 from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.core.types import FloatArray
+from delay_comp_ros.recording.identify_icr import OffsetEstimate
 from delay_comp_ros.recording.identify_model import ModelEstimate
 
 
@@ -67,6 +68,7 @@ class Identification:
     samples: int
     inputs: list[InputEstimate]
     models: list[ModelEstimate] = field(default_factory=list)  # with identify(model=True)
+    offset: OffsetEstimate | None = None  # a unicycle's turning point, with the models
 
     @property
     def reasons(self) -> list[str]:
@@ -87,12 +89,16 @@ class Identification:
             "samples": self.samples,
             "inputs": [e.to_dict() for e in self.inputs],
             **({"models": [e.to_dict() for e in self.models]} if self.models else {}),
+            **({"icr_offset": self.offset.to_dict()} if self.offset is not None else {}),
         }
 
     @property
     def notes(self) -> list[str]:
         """What the recording did not excite, one sentence per parameter."""
-        return [note for e in self.models for note in e.notes]
+        notes = [note for e in self.models for note in e.notes]
+        if self.offset is not None and self.offset.note:
+            notes.append(self.offset.note)
+        return notes
 
     def robot_model(self, system: str, provenance: dict[str, Any] | None = None) -> RobotModel:
         """The robot model of the identified actuators (requires ``models``)."""
@@ -104,12 +110,16 @@ class Identification:
             "odometry_samples": self.samples,
             "inputs": {e.name: e.to_dict() for e in self.models},
         }
-        mapping = {
+        mapping: dict[str, Any] = {
             "system": system,
             "delays": [float(f"{e.params['delay'].value:.9g}") for e in self.models],
             "inputs": [e.entry() for e in self.models],
-            "identified": _plain(identified),
         }
+        if self.offset is not None:
+            identified["icr_offset"] = self.offset.to_dict()
+            if self.offset.used:
+                mapping["icr_offset"] = float(f"{self.offset.value:.6g}")
+        mapping["identified"] = _plain(identified)
         return RobotModel.from_dict(mapping, len(self.models))
 
 

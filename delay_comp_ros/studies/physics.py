@@ -82,6 +82,7 @@ def loop_result(
         # simulate builds the scenario's own predictor too: the plain exact one, never used
         plain = replace(scenario, predictor="exact", options={})
         system, controller, delays, _ = build(plain)
+        system = model.predictor_system(system)
         actuators = model.actuators if model.actuators.active else None
         predictor = make_predictor(
             scenario.predictor, system, controller, delays, actuators, **scenario.options
