@@ -70,3 +70,19 @@ def test_robot_model_on_both_nodes_is_exact(
         inputs = {"inputs": yaml.safe_load(MODEL)["inputs"]}
         scenario = Scenario(delays=(0.137, 0.514), dt=0.01, T=2.0, actuators=inputs)
         assert abs(summary["l2"] - simulate(scenario).summary()["l2"]) <= 1e-9
+
+
+def test_a_skid_steer_robot_model_on_both_nodes_is_exact(
+    spawn: Callable[..., Child], tmp_path: Path
+) -> None:
+    """With icr_offset the simulator's plant and the predictor's model are the skid-steer base
+    (core/skid_steer.py): the predictor stays at round-off, and the run is not the unicycle's."""
+    path = tmp_path / "robot.yaml"
+    path.write_text(MODEL + "icr_offset: 0.12\n")
+    extra = [f"simulator_node:robot_model:={path}", f"predictor_node:robot_model:={path}"]
+    summary = _run(spawn, tmp_path, "lockstep", extra)
+    assert max(summary["max_prediction_error"]) <= 1e-12, summary
+    inputs = {"inputs": yaml.safe_load(MODEL)["inputs"]}
+    unicycle = Scenario(delays=(0.137, 0.514), dt=0.01, T=2.0, actuators=inputs)
+    # lockstep runs equal their offline loop to 1e-9: a difference 100 times that is the skid
+    assert abs(summary["l2"] - simulate(unicycle).summary()["l2"]) > 1e-7

@@ -169,13 +169,14 @@ def _write_model(args: argparse.Namespace, result: Identification, system: str) 
         for e in result.models:
             print(describe_model(e))
         offset = result.offset
-        if offset is not None and offset.note is None:
+        if offset is not None and offset.used:
             lo, hi = offset.interval
-            used = "" if offset.used else " (below 5 mm: not written, the base turns about it)"
             print(
                 f"  icr_offset: {offset.value:.4g} m (95 %: {lo:.4g} .. {hi:.4g}), the base frame "
-                f"ahead of the point the base turns about, fit R^2 {offset.fit:.3f}{used}"
+                f"ahead of the point the base turns about, fit R^2 {offset.fit:.3f}"
             )
+        elif offset is not None and offset.note is None:
+            print("  icr_offset: none (under 5 mm: the base turns about its base frame)")
         for note in result.notes:
             print(f"  not identified: {note}")
     try:

@@ -4,6 +4,7 @@ delays: [0.244234288, 0.591436609]
 inputs:
 - {name: omega, gain: 1.09618, tau: 0.021372, max_rate: 29.8064}
 - {name: v, gain: 0.919632, tau: 0.0371915, max_rate: 20.2769}
+icr_offset: 0.12134
 identified:
   command: delay-comp identify /tmp/iso_excite_bag --robot-model-out results/physics/isotropic/husky_isotropic.yaml
     --model-plot results/physics/isotropic/identify_fit.png --json results/physics/isotropic/identify.json
@@ -56,3 +57,9 @@ identified:
       not_identified: ['max_value of v: not excited: the commands never went beyond
           +/- 0.5 m/s and the robot followed; record commands larger than 0.5 m/s
           (where safe)']
+  icr_offset:
+    value: 0.1213395727066585
+    std: 0.0034132278692630847
+    interval_95: [0.11435256180070817, 0.12784186198267447]
+    fit_r2: 0.8357611802492948
+    note: null

@@ -4,6 +4,7 @@ delays: [0.241490103, 0.588569975]
 inputs:
 - {name: omega, gain: 1.11165, tau: 0.0296203, max_rate: 24.6336}
 - {name: v, gain: 0.923607, tau: 0.0501904, max_rate: 17.08}
+icr_offset: 0.137258
 identified:
   command: delay-comp identify /tmp/heavy_iso_excite --robot-model-out results/physics/isotropic/heavy/husky_heavy_isotropic.yaml
     --json results/physics/isotropic/heavy/identify.json
@@ -56,3 +57,9 @@ identified:
       not_identified: ['max_value of v: not excited: the commands never went beyond
           +/- 0.5 m/s and the robot followed; record commands larger than 0.5 m/s
           (where safe)']
+  icr_offset:
+    value: 0.1372581773467179
+    std: 0.003428049673161809
+    interval_95: [0.13067695164309276, 0.14435996752962427]
+    fit_r2: 0.8924727107962879
+    note: null
