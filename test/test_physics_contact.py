@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_robot_model_physics import heavy_husky
 
 from delay_comp_ros.cli import main
 from delay_comp_ros.core.delays import Delays
@@ -68,10 +69,16 @@ def test_bad_contact_options(kw: dict[str, object], name: str) -> None:
         PhysicsOptions(**kw)  # type: ignore[arg-type]
 
 
-def test_identify_fits_the_isotropic_husky_closely(tmp_path: Path) -> None:
-    """excite + identify on the isotropic plant: the one-gain-one-lag model fits what the robot
-    does (R^2 above 0.95; 0.81 on the engine's friction, results/physics/robot_model)."""
+@pytest.mark.parametrize("robot", ["husky", "heavy"])
+def test_identify_fits_the_isotropic_husky_closely(tmp_path: Path, robot: str) -> None:
+    """excite + identify on the isotropic plant, the shipped Husky and one the package does not
+    ship (heavy_husky: a 50 kg base, wheel friction 0.8): the one-gain-one-lag model fits what
+    the robot does (R^2 above 0.95; 0.81 on the engine's friction, results/physics/robot_model),
+    and the skid's turning point lies behind the base frame."""
     flags = ["--contact", "isotropic", "--drive", "none", "--wheel-separation-multiplier", "1.875"]
+    if robot == "heavy":
+        (tmp_path / "urdf").mkdir()
+        flags += ["--model", str(heavy_husky(tmp_path / "urdf"))]
     bag, out = tmp_path / "excite", tmp_path / "model.yaml"
     args = ["excite", "--out", str(bag), "--plant", "husky", *flags, "--T", "20", "--pose-only"]
     assert main([*args, "--quiet"]) == 0
@@ -82,3 +89,4 @@ def test_identify_fits_the_isotropic_husky_closely(tmp_path: Path) -> None:
     assert 1.0 < omega["gain"] < 1.2 and 0.85 < v["gain"] < 1.0  # with the multiplier 1.875
     fits = model.identified["inputs"]
     assert fits["omega"]["fit_r2"] > 0.95 and fits["v"]["fit_r2"] > 0.95, fits
+    assert 0.05 < model.icr_offset < 0.2  # the centre of mass is 0.0875 m behind the base frame
