@@ -80,7 +80,7 @@ def test_identify_fits_the_isotropic_husky_closely(tmp_path: Path, robot: str) -
         (tmp_path / "urdf").mkdir()
         flags += ["--model", str(heavy_husky(tmp_path / "urdf"))]
     bag, out = tmp_path / "excite", tmp_path / "model.yaml"
-    args = ["excite", "--out", str(bag), "--plant", "husky", *flags, "--T", "20", "--pose-only"]
+    args = ["excite", "--out", str(bag), "--plant", "husky", *flags, "--T", "10", "--pose-only"]
     assert main([*args, "--quiet"]) == 0
     assert main(["identify", str(bag), "--robot-model-out", str(out)]) == 0
     model = RobotModel.load(out, 2)
