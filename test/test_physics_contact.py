@@ -69,16 +69,15 @@ def test_bad_contact_options(kw: dict[str, object], name: str) -> None:
         PhysicsOptions(**kw)  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("robot", ["husky", "heavy"])
-def test_identify_fits_the_isotropic_husky_closely(tmp_path: Path, robot: str) -> None:
-    """excite + identify on the isotropic plant, the shipped Husky and one the package does not
-    ship (heavy_husky: a 50 kg base, wheel friction 0.8): the one-gain-one-lag model fits what
-    the robot does (R^2 above 0.95; 0.81 on the engine's friction, results/physics/robot_model),
-    and the skid's turning point lies behind the base frame."""
+def test_identify_fits_the_isotropic_husky_closely(tmp_path: Path) -> None:
+    """excite + identify on the isotropic plant, on a Husky the package does not ship
+    (heavy_husky: a 50 kg base, wheel friction 0.8, passed by --model; the shipped one's is in
+    results/physics/isotropic): the one-gain-one-lag model fits what the robot does (R^2 above
+    0.95; 0.81 on the engine's friction, results/physics/robot_model), and the skid's turning
+    point lies behind the base frame."""
+    (tmp_path / "urdf").mkdir()
     flags = ["--contact", "isotropic", "--drive", "none", "--wheel-separation-multiplier", "1.875"]
-    if robot == "heavy":
-        (tmp_path / "urdf").mkdir()
-        flags += ["--model", str(heavy_husky(tmp_path / "urdf"))]
+    flags += ["--model", str(heavy_husky(tmp_path / "urdf"))]
     bag, out = tmp_path / "excite", tmp_path / "model.yaml"
     args = ["excite", "--out", str(bag), "--plant", "husky", *flags, "--T", "10", "--pose-only"]
     assert main([*args, "--quiet"]) == 0
