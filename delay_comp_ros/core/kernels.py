@@ -115,7 +115,7 @@ def kernel_cache_dir() -> Path:
     raise OSError("no writable folder for compiled kernels; set DELAY_COMP_KERNEL_CACHE")
 
 
-def _from_file(name: str, source: str) -> ModuleType:
+def module_from_file(name: str, source: str) -> ModuleType:
     """``source`` written once as ``<kernel cache>/<name>.py`` and imported from there."""
     path = kernel_cache_dir() / f"{name}.py"
     if not path.exists():
@@ -153,7 +153,7 @@ def instantiate(step_fn: Any, kappa_fn: Any, template: Path = SOURCE) -> ModuleT
     else:
         name = f"delay_comp_{kind}_local_{id(step_fn):x}_{id(kappa_fn):x}"
     _PAIRS[name] = (step_fn, kappa_fn, cached, takes_params(kappa_fn))
-    return _from_file(name, source) if cached else _in_memory(name, source, template)
+    return module_from_file(name, source) if cached else _in_memory(name, source, template)
 
 
 class Kernels:

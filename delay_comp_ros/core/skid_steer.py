@@ -16,10 +16,7 @@ there, one per d.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import math
-import os
-import sys
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -73,17 +70,8 @@ def skid_step_kernel(offset: float) -> Any:
     """The compiled step kernel for one offset (a module of its own in the kernel cache)."""
     base = Path(systems.__file__).read_text()
     digest = hashlib.sha1((repr(offset) + _KERNEL + base).encode()).hexdigest()[:16]
-    name = f"delay_comp_skid_{digest}"
-    path = kernels.kernel_cache_dir() / f"{name}.py"
-    if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(_KERNEL.format(offset=float(offset), digest=digest))
-        tmp.replace(path)
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # numba's disk cache, and kernels.importable_name, find it by name
-    spec.loader.exec_module(module)
+    source = _KERNEL.format(offset=float(offset), digest=digest)
+    module = kernels.module_from_file(f"delay_comp_skid_{digest}", source)
     return module.skid_step
 
 
