@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from delay_comp_ros.cli import main
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.delays import Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.registry import make_system
+from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.core.scenario import Scenario
-from delay_comp_ros.core.simulate import simulate
+from delay_comp_ros.core.simulate import build, simulate
 from delay_comp_ros.physics.drive import DiffDrive, integrate_odometry
 from delay_comp_ros.physics.plant import PhysicsOptions, PhysicsPlant
 from delay_comp_ros.physics.plants import make_plant, plant_factory
@@ -119,6 +121,29 @@ def test_comparison_rows_and_files(tmp_path: Path) -> None:
     files = physics_report.write_results(tmp_path, loops, None, [], {"command": "x"}, 0.5)
     assert all(f.stat().st_size > 0 for f in files) and len(files) == 4
     assert "| husky | exact |" in (tmp_path / "table.md").read_text()
+
+
+def test_the_models_own_errors_on_the_run_a_robot_model_drove() -> None:
+    """A model with the wrong dead times drives the kinematic plant: on that run its own error
+    is large and the unit-gain unicycle's (the plant itself) is round-off; on a run that the
+    plant's own model drove, its own error is its realised error, round-off too."""
+    sc = Scenario(dt=DT, T=4.0, x0=(0.0, 0.0, 0.0), reference="figure8")
+    model = RobotModel("unicycle", (0.2442, 0.5914), ActuatorModel.identity(2))
+    loop = physics.closed_loop(sc, "kinematic", None, None, model)
+    ours, unit = loop.row.same_run["robot model"], loop.row.same_run[physics.UNIT_GAIN]
+    assert min(ours["max_error"]) > 1e-3 and max(unit["max_error"]) < 1e-12
+    assert min(loop.row.max_error) > 1e-3  # the realised ones, with its own future commands
+    lag = RobotModel("unicycle", (0.25, 0.6), ActuatorModel.from_entries([{"tau": 0.05}] * 2, 2))
+    result, _ = physics.loop_result(sc, "kinematic")
+    system, _, delays, _ = build(sc)
+    for actuators, largest in ((None, 1e-12), (lag.actuators, 1e-3)):
+        errors = physics.model_errors(result, system, delays, actuators)
+        assert [t.size for t, _ in errors] == [result.u.shape[0] + 1 - d for d in delays.steps]
+        assert (max(e.max() for _, e in errors) < largest) == (actuators is None)
+    plain = physics.closed_loop(sc, "kinematic")  # no robot model: no comparison
+    assert plain.row.same_run == {}
+    table = physics_report.table_markdown([loop.row, plain.row])
+    assert "model's max e_2 on the run: robot / unit-gain" in table and "(" in table
 
 
 def test_supervisor_bound_from_the_model_error_does_not_hand_over() -> None:

@@ -39,6 +39,8 @@ FUTURE_ZERO = 1
 SOURCE = Path(__file__).with_name("_cascade_kernels.py")
 #: the prediction on a delay line (drift_exact.py), run once per pair in the same way
 LINE_SOURCE = Path(__file__).with_name("_line_kernels.py")
+#: the measurement carry (timing.py), run once per system step kernel (no controller)
+CARRY_SOURCE = Path(__file__).with_name("_carry_kernels.py")
 #: the files a reference-reading kappa kernel calls into (part of the cache digest)
 REFERENCES = Path(__file__).with_name("references.py")
 ACTUATE = Path(__file__).with_name("actuator_params.py")
@@ -139,11 +141,11 @@ def _in_memory(name: str, source: str, path: Path) -> ModuleType:
 
 
 def instantiate(step_fn: Any, kappa_fn: Any, template: Path = SOURCE) -> ModuleType:
-    """The kernels of ``template`` (``_cascade_kernels.py``, or ``_line_kernels.py``) as a
-    module bound to one pair (see above)."""
+    """The kernels of ``template`` (``_cascade_kernels.py``, ``_line_kernels.py``, or with
+    ``kappa_fn`` None ``_carry_kernels.py``) as a module bound to one pair (see above)."""
     source = template.read_text()
     kind = "cascade" if template == SOURCE else template.stem.strip("_")
-    refs = (importable_name(step_fn), importable_name(kappa_fn))
+    refs = (importable_name(step_fn), "none" if kappa_fn is None else importable_name(kappa_fn))
     cached = refs[0] is not None and refs[1] is not None
     if cached:
         deps = _defining_text(step_fn) + _defining_text(kappa_fn) + REFERENCES.read_text()
@@ -186,4 +188,11 @@ def build(step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> Kernel
 def line_kernel(step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> Callable[..., None]:
     """The compiled prediction on a delay line for one pair (``_line_kernels.on_line``)."""
     kernel: Callable[..., None] = instantiate(step_fn, kappa_fn, LINE_SOURCE).on_line
+    return kernel
+
+
+@cache
+def carry_kernel(step_fn: Callable[..., None]) -> Callable[..., None]:
+    """The compiled measurement carry for one system (``_carry_kernels.carry_pieces``)."""
+    kernel: Callable[..., None] = instantiate(step_fn, None, CARRY_SOURCE).carry_pieces
     return kernel

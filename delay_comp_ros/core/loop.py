@@ -19,7 +19,7 @@ from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimiter, CommandLimits
 from delay_comp_ros.core.systems import System
-from delay_comp_ros.core.timing import carry, carry_from, grid_step
+from delay_comp_ros.core.timing import Carry, carry, carry_from, grid_step
 from delay_comp_ros.core.types import FloatArray
 
 __all__ = ["DelayLine", "DelayedPlant", "Prediction", "PredictorFeedback", "Step"]
@@ -72,6 +72,8 @@ class PredictorFeedback:
         self.limiter = CommandLimiter(
             limits or CommandLimits.off(system.m), delays.dt, [0.0] * system.m
         )
+        #: the realised errors' carry off the grid (``_forward``), compiled where it can be
+        self._carry = None if delays.on_grid else Carry(system, delays, self.actuators)
         self._told: tuple[Predictor, CommandLimits] | None = None  # what the predictor knows
         self.reset()
 
@@ -109,11 +111,10 @@ class PredictorFeedback:
         acted in between, all in the history by step k (its last d_m + 1 steps)."""
 
         def forward(p: FloatArray, j: int, rest: float) -> FloatArray:
-            track, model = self._track, self.actuators
-            actuated = (
-                None if track is None or model is None else (model, track.at(j, self.history))
-            )
-            return carry_from(self.system, self.delays, self.history, p, j, rest, k, actuated)
+            track, carried = self._track, self._carry
+            state = None if track is None else track.at(j, self.history)
+            assert carried is not None  # made for delays off the grid
+            return carried(self.history, p, j, rest, k, state)
 
         return forward
 

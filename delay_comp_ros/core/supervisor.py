@@ -42,7 +42,7 @@ from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.predictors import Prediction, Predictor
 from delay_comp_ros.core.realised import Forward, RealisedErrors
 from delay_comp_ros.core.safety import CommandLimits
-from delay_comp_ros.core.timing import carry_from
+from delay_comp_ros.core.timing import Carry
 from delay_comp_ros.core.training_region import TrainingRegion, training_region
 from delay_comp_ros.core.types import FloatArray
 
@@ -162,6 +162,7 @@ class SupervisedPredictor(Predictor):
         #: prediction is carried through it to the step it is measured at (``_forward``)
         self.actuators = getattr(primary, "actuators", None) or getattr(fallback, "actuators", None)
         self._track: ActuatorTrack | None = None
+        self._carry: Carry | None = None  # the realised errors' carry off the grid
         w = self.config.window
         self._err = np.full((m, w), np.nan)
         self._err_k = np.full((m, w), -1, dtype=np.int64)
@@ -217,6 +218,7 @@ class SupervisedPredictor(Predictor):
         self._steps = self.delays.steps
         self.realised = RealisedErrors(self.delays, self.system.n)
         self._track = None
+        self._carry = None
         self._err.fill(np.nan)
         self._err_k.fill(-1)
 
@@ -366,14 +368,14 @@ class SupervisedPredictor(Predictor):
     def _forward(self, k: int, history: CommandHistory) -> Forward:
         """Off the dt grid: a prediction of X(j dt + rest) carried to t_k with the commands that
         acted in between (all in the loop's history by step k), as the loop measures its own."""
-        model = self.actuators
-        if model is not None and self._track is None:
-            self._track = ActuatorTrack(model, self.delays)
+        if self.actuators is not None and self._track is None:
+            self._track = ActuatorTrack(self.actuators, self.delays)
+        self._carry = self._carry or Carry(self.system, self.delays, self.actuators)
+        carried, track = self._carry, self._track
 
         def forward(p: FloatArray, j: int, rest: float) -> FloatArray:
-            track = self._track
-            actuated = None if track is None or model is None else (model, track.at(j, history))
-            return carry_from(self.system, self.delays, history, p, j, rest, k, actuated)
+            state = None if track is None else track.at(j, history)
+            return carried(history, p, j, rest, k, state)
 
         return forward
 

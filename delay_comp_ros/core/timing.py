@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from delay_comp_ros.core import kernels
+from delay_comp_ros.core.actuator_params import actuator_params
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
@@ -96,6 +98,60 @@ def carry_from(
             h = end - (max(start, rest) if j == j_m else start)
             x = np.asarray(system.step(x, u, h), dtype=np.float64)
     return x
+
+
+class Carry:
+    """``carry_from`` compiled for one system, its delays and actuator model (the same
+    arithmetic on the same pieces); ``compiled`` is False where the system has no step kernel,
+    and a call is then ``carry_from`` itself."""
+
+    _NO_STATE, _NO_PARAMS = np.zeros((2, 0)), np.zeros((0, 10))
+
+    def __init__(
+        self, system: System, delays: Delays, actuators: ActuatorModel | None = None
+    ) -> None:
+        self.system, self.delays, self.actuators = system, delays, actuators
+        step = system.step_kernel
+        self._kernel = kernels.carry_kernel(step) if step is not None else None
+        pieces = delays.pieces()
+        self._starts = np.array([p.start for p in pieces], dtype=np.float64)
+        self._ends = np.array([p.end for p in pieces], dtype=np.float64)
+        lags = np.array([p.lags for p in pieces], dtype=np.int64).reshape(len(pieces), delays.m)
+        self._rows = delays.max_steps - lags
+        active = actuators is not None and actuators.active
+        self._prm = actuator_params(actuators, delays.dt) if active and actuators else None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the compiled kernel carries (else ``carry_from``)."""
+        return self._kernel is not None
+
+    def __call__(
+        self,
+        history: CommandHistory,
+        x_m: ArrayLike,
+        j_m: int,
+        rest: float,
+        k: int,
+        state: FloatArray | None = None,
+    ) -> FloatArray:
+        """``carry_from(system, delays, history, x_m, j_m, rest, k, (actuators, state))``;
+        ``state``: the actuator state at the start of step j_m (with an actuator model)."""
+        acting = None
+        if self.actuators is not None and state is not None:
+            acting = (self.actuators, state)
+        if self._kernel is None or (self._prm is not None and state is None):
+            return carry_from(self.system, self.delays, history, x_m, j_m, rest, k, acting)
+        x = np.array(x_m, dtype=np.float64)
+        if j_m >= k:
+            return x
+        commands = history.span(j_m - self.delays.max_steps, k)
+        prm = self._NO_PARAMS if self._prm is None else self._prm
+        start = self._NO_STATE if self._prm is None or state is None else state
+        out = np.empty(x.size)
+        args = (self._starts, self._ends, self._rows, start, prm, out)
+        self._kernel(x, j_m, rest, k, commands, *args)
+        return out
 
 
 @dataclass(frozen=True)

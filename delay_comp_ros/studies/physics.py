@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -9,6 +10,9 @@ from typing import Any
 
 import numpy as np
 
+from delay_comp_ros.core.actuator_track import ActuatorTrack
+from delay_comp_ros.core.actuators import ActuatorModel
+from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.metrics import trajectory_l2
 from delay_comp_ros.core.references import tracking_summary
 from delay_comp_ros.core.registry import make_predictor, make_system
@@ -16,6 +20,8 @@ from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import SimResult, build, simulate, simulate_delay_free
 from delay_comp_ros.core.supervisor import SupervisedPredictor, SupervisorConfig
+from delay_comp_ros.core.systems import System
+from delay_comp_ros.core.timing import Carry
 from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.physics.plant import PhysicsOptions, PhysicsPlant
 from delay_comp_ros.physics.plants import make_plant, plant_factory
@@ -25,6 +31,8 @@ PREDICTORS = ("exact", "fno", "equalized", "none")
 #: the predictors that take a robot model (its dead times and actuator model)
 MODEL_PREDICTORS = ("exact", "published", "learned")
 DELAY_FREE = "delay_free"
+#: the model a run with a robot model is compared with on that run (``Row.same_run``)
+UNIT_GAIN = "unit-gain unicycle"
 PLANTS = ("kinematic", "husky")
 
 
@@ -40,6 +48,8 @@ class Row:
     mean_error: list[float] = field(default_factory=list)
     wall_s: float = 0.0
     tracking: dict[str, Any] = field(default_factory=dict)  # goal or reference figures
+    #: the robot model's and the unit-gain unicycle's own errors on this run (``same_run``)
+    same_run: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -61,6 +71,59 @@ def realised(result: SimResult) -> list[tuple[FloatArray, FloatArray]]:
     out = []
     for d, e in zip(result.delays.steps, result.prediction_errors(), strict=True):
         out.append((result.t[d : d + e.size], e))
+    return out
+
+
+def model_errors(
+    result: SimResult,
+    system: System,
+    delays: Delays,
+    actuators: ActuatorModel | None = None,
+    initial_history: Any = None,
+) -> list[tuple[FloatArray, FloatArray]]:
+    """A model's own error on a run, whoever drove it: e_i at t_k + d_i dt is |X^ - X| there,
+    X^ the model (system, dead times, actuators) run from X_k over d_i steps with the commands
+    the run sent (those that acted; no controller in it). For the model that drove the run this
+    is its realised e_i (core/realised.py) but with the commands it did send in place of those
+    it predicted it would; off the dt grid both carry X(t_k + D_i) on to the grid step."""
+    n_steps = result.u.shape[0]
+    history = CommandHistory(delays, initial_history, capacity=n_steps + 1, keep=n_steps + 1)
+    for k in range(n_steps):
+        history.record(k, result.u[k])
+    track = ActuatorTrack(actuators, delays) if actuators is not None else None
+    carry = Carry(system, delays, actuators)
+    out = []
+    for d in delays.steps:
+        t, e = [], []
+        for k in range(n_steps + 1 - d):
+            state = None if track is None else track.at(k, history)
+            x = carry(history, result.x[k], k, 0.0, k + d, state)
+            t.append(float(result.t[k + d]))
+            diff = x - result.x[k + d]
+            e.append(math.sqrt(float(diff.dot(diff))))
+        out.append((np.array(t), np.array(e)))
+        if track is not None:
+            track.reset()
+    return out
+
+
+def same_run(result: SimResult, scenario: Scenario, model: RobotModel) -> dict[str, Any]:
+    """The robot model's and the unit-gain unicycle's own errors (``model_errors``, max and
+    mean) on a run the robot model drove: the scenario's system at the plant's delays."""
+    system = make_system(scenario.system)
+    plant = scenario.make_delays()
+    acting = model.actuators if model.actuators.active else None
+    model_delays = Delays(tuple(model.delays), scenario.dt)
+    out: dict[str, Any] = {}
+    for name, args in (
+        ("robot model", (model.predictor_system(system), model_delays, acting)),
+        (UNIT_GAIN, (system, plant, None)),
+    ):
+        errors = model_errors(result, *args, initial_history=scenario.initial_history)
+        out[name] = {
+            "max_error": [float(e.max()) if e.size else math.nan for _, e in errors],
+            "mean_error": [float(e.mean()) if e.size else math.nan for _, e in errors],
+        }
     return out
 
 
@@ -107,6 +170,7 @@ def closed_loop(
     result, name = loop_result(scenario, plant, options, predictor, model)
     wall = time.perf_counter() - start
     errors = realised(result)
+    with_model = model is not None and predictor is None and scenario.predictor in MODEL_PREDICTORS
     row = Row(
         plant,
         name,
@@ -116,6 +180,7 @@ def closed_loop(
         [float(e.mean()) if e.size else float("nan") for _, e in errors],
         wall,
         tracking(scenario, result.t, result.x),
+        same_run(result, scenario, model) if with_model and model is not None else {},
     )
     return Loop(row, result.t, result.x, errors)
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from delay_comp_ros.core.supervisor import SupervisorConfig
 from delay_comp_ros.recording.plots import plot_errors
-from delay_comp_ros.studies.physics import Loop, Row
+from delay_comp_ros.studies.physics import UNIT_GAIN, Loop, Row
 
 
 def _fmt(v: float) -> str:
@@ -29,12 +29,28 @@ def tracking_keys(rows: Sequence[Row]) -> list[str]:
     return keys
 
 
+def same_run_cells(row: Row, m: int) -> list[str]:
+    """ "robot / unit-gain (ratio)" of the models' own max and mean e_i on the row's run."""
+    if not row.same_run:
+        return ["—"] * (2 * m)
+    ours, unit = row.same_run["robot model"], row.same_run[UNIT_GAIN]
+    cells = []
+    for key in ("max_error", "mean_error"):
+        for a, b in zip(ours[key], unit[key], strict=True):
+            cells.append(f"{_fmt(a)} / {_fmt(b)} ({a / b:.2f})" if b > 0 else f"{_fmt(a)} / 0")
+    return cells
+
+
 def table_markdown(rows: Sequence[Row]) -> str:
     """The comparison as a Markdown table, one line per (plant, predictor)."""
     m = max((len(r.max_error) for r in rows), default=2)
     extra = tracking_keys(rows)
     head = ["plant", "predictor", "trajectory L2", "final abs(X)", *extra]
     head += [f"max e_{i + 1}" for i in range(m)] + [f"mean e_{i + 1}" for i in range(m)]
+    same = any(r.same_run for r in rows)
+    if same:  # the models' own errors on the runs a robot model drove
+        for what in ("max", "mean"):
+            head += [f"model's {what} e_{i + 1} on the run: robot / unit-gain" for i in range(m)]
     head += ["wall s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
@@ -45,6 +61,8 @@ def table_markdown(rows: Sequence[Row]) -> str:
             v = r.tracking.get(k)
             cells.append("—" if v is None else _fmt(float(v)))
         cells += [_fmt(v) for v in (r.max_error or pad)] + [_fmt(v) for v in (r.mean_error or pad)]
+        if same:
+            cells += same_run_cells(r, m)
         cells += [f"{r.wall_s:.1f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

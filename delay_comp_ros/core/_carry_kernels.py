@@ -1,0 +1,45 @@
+"""The compiled measurement carry (core/timing.py ``Carry``), written once for every system.
+
+Not imported as such: ``kernels.instantiate`` runs this text once per system step kernel, as a
+module of its own and cached on disk like ``_cascade_kernels.py`` (see kernels.py).
+"""
+
+from typing import Any
+
+import numba
+import numpy as np
+
+from delay_comp_ros.core.actuator_params import actuate
+from delay_comp_ros.core.kernels import pair_of
+
+#: this instance's system one-step map and whether numba caches on disk (no controller)
+step_fn, _, CACHE, _ = pair_of(__name__)
+
+
+@numba.njit(cache=CACHE)
+def carry_pieces(
+    x0: Any, j_m: int, rest: float, k: int, commands: Any, starts: Any, ends: Any,
+    rows: Any, state0: Any, prm: Any, x_out: Any,
+) -> None:  # fmt: skip
+    """core/timing.carry_from: X(j_m dt + rest) carried to t_k on the pieces [starts, ends) of
+    each plant step j, input i taking row j - j_m + rows[pc, i] of ``commands`` (steps j_m - d_m
+    .. k-1); prm not empty: through the actuator model from state0 (its state at the start of
+    step j_m), on the pieces before t_m too."""
+    m = rows.shape[1]
+    x = x0.copy()
+    state = state0.copy()
+    u = np.empty(m)
+    applied = np.empty(m)
+    for j in range(j_m, k):
+        for pc in range(starts.size):
+            for i in range(m):
+                u[i] = commands[j - j_m + rows[pc, i], i]
+            if prm.shape[0] > 0:
+                actuate(u, state, prm, ends[pc] - starts[pc], False, applied)
+            else:
+                applied[:] = u
+            if j == j_m and ends[pc] <= rest:
+                continue
+            h = ends[pc] - (max(starts[pc], rest) if j == j_m else starts[pc])
+            step_fn(x, applied, h, x)
+    x_out[:] = x
