@@ -2,6 +2,7 @@
 
 FOLDER holds one ``delay-comp physics --out`` folder per goal (``goal_*``, predictors exact and
 none, with the identified robot model) and, where made, ``goal_*_unit`` (the unit-gain model).
+The last column: both models' own max e_2 on the run the identified model drove (``same_run``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from typing import Any
 GOALS = ("goal_2_1_0", "goal_1_m1_1p57", "goal_1p5_0p5_m0p8", "goal_m1_1_3p14")
 HEADER = (
     "| goal from (0, 0, 0) | exact, identified model: final / heading / settled | "
-    "exact, unit-gain model | none | delay-free | max e_2: identified / unit-gain (ratio) |"
+    "exact, unit-gain model | none | delay-free | max e_2: identified / unit-gain (ratio) | "
+    "models' own max e_2 on the identified model's run: identified / unit-gain (ratio) |"
 )
 
 
@@ -38,7 +40,7 @@ def cell(folder: Path, predictor: str) -> tuple[str, float]:
 def main() -> int:
     root = Path(sys.argv[1])
     print(HEADER)
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for goal in GOALS:
         folder = root / goal
         if not (folder / "results.json").exists():
@@ -51,7 +53,13 @@ def main() -> int:
             ratio = f"{e_identified:.3f} / {e_unit:.3f} ({e_identified / e_unit:.2f})"
         pose = ", ".join(f"{v:g}" for v in results(folder)["scenario"]["goal"])
         none, free = cell(folder, "none")[0], cell(folder, "delay_free")[0]
-        print(f"| ({pose}) | {identified} | {unit} | {none} | {free} | {ratio} |")
+        row = next(r for r in results(folder)["rows"] if r["predictor"] == "exact")
+        same = row.get("same_run") or {}
+        own = "—"
+        if same:
+            a, b = same["robot model"]["max_error"][1], same["unit-gain unicycle"]["max_error"][1]
+            own = f"{a:.3f} / {b:.3f} ({a / b:.2f})"
+        print(f"| ({pose}) | {identified} | {unit} | {none} | {free} | {ratio} | {own} |")
     return 0
 
 

@@ -15,11 +15,16 @@ from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
+from delay_comp_ros.core.actuator_track import ActuatorTrack
+from delay_comp_ros.core.actuators import ActuatorModel
+from delay_comp_ros.core.skid_steer import SkidSteer
 from delay_comp_ros.core.timing import (
+    Carry,
     MeasurementBuffer,
     OdomSchedule,
     OdomStream,
     carry,
+    carry_from,
     grid_step,
     lookback_steps,
 )
@@ -160,3 +165,31 @@ def test_simulate_command_line_runs_the_timer_scenario(
     summary = json.loads(out.read_text())
     assert summary["scenario"]["trigger"] == "timer" and summary["controlled_steps"] == 197
     assert max(summary["max_realised_error"]) <= 1e-9
+
+
+@pytest.mark.parametrize("delays", [DELAYS, (0.2442, 0.5914), (0.137, 0.514)])
+def test_the_compiled_carry_is_carry_from(delays: tuple[float, float]) -> None:
+    """On and off the grid, with and without an actuator model (lag, gain, rate limit and
+    saturation), unicycle and skid-steer: the same states to round-off."""
+    rng = np.random.default_rng(3)
+    entries = [{"tau": 0.03, "gain": 1.1, "max_rate": 5.0, "max_value": 1.0}, {"tau": 0.05}]
+    model = ActuatorModel.from_entries(entries, 2)
+    d = Delays(delays, DT)
+    history = CommandHistory(d, capacity=400, keep=400)
+    for k in range(300):
+        history.record(k, rng.normal(size=2))
+    for system in (make_system("unicycle"), SkidSteer(0.12)):
+        for actuators in (None, model):
+            carried = Carry(system, d, actuators)
+            track = ActuatorTrack(actuators, d) if actuators is not None else None
+            assert carried.compiled
+            for j in range(100, 230, 13):
+                state = track.at(j, history) if track is not None else None
+                acting = None if actuators is None or state is None else (actuators, state)
+                for rest in (0.0, 0.0042, 0.007):
+                    x = rng.normal(size=3)
+                    want = carry_from(system, d, history, x, j, rest, j + 60, acting)
+                    got = carried(history, x, j, rest, j + 60, state)
+                    assert np.abs(got - want).max() <= 1e-12
+                    assert not np.allclose(got, x)  # it did carry
+            assert np.array_equal(carried(history, x, 200, 0.0, 200, state), x)  # t_m = t_k
