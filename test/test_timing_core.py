@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from delay_comp_ros.cli import main
+from delay_comp_ros.core.actuator_track import ActuatorTrack
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.loop import DelayedPlant, PredictorFeedback
 from delay_comp_ros.core.registry import make_controller, make_predictor, make_system
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.simulate import simulate
-from delay_comp_ros.core.actuator_track import ActuatorTrack
-from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.skid_steer import SkidSteer
 from delay_comp_ros.core.timing import (
     Carry,
