@@ -70,7 +70,15 @@ lint: venv
 	$(VENV)/bin/pylint --disable=all --enable=duplicate-code --min-similarity-lines=6 \
 	  --score=n $(PKG)
 
-test: lint
+# The kernels most tests use are compiled beside the lint (scripts/warm_kernels.py, on the core
+# the lint leaves idle), so that the pytest workers and the processes they start load them from
+# the kernel cache instead of each compiling them; a failed warm-up only costs that time.
+test: venv
+	@$(VPY) scripts/warm_kernels.py >$(VENV)/warm-kernels.log 2>&1 & warm=$$!; \
+	$(MAKE) --no-print-directory lint; rc=$$?; \
+	wait $$warm && tail -n 1 $(VENV)/warm-kernels.log \
+	  || { tail -n 5 $(VENV)/warm-kernels.log; echo "test: kernel warm-up failed (carrying on)"; }; \
+	exit $$rc
 	@$(call with_ros_env,$(VPY) -m pytest $(PYTEST_ARGS))
 
 # The edit loop: every test not marked slow (core, conventions, parameters, the fast node
