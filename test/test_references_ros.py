@@ -167,10 +167,18 @@ def test_bad_goals_and_paths_are_rejected_naming_the_reason(
 
     probed = start_predictor(spawn, node_cmd, ros_probe, "goal:=1.0,0.0,0.0")
     child, goal_pub, path_pub, cmds = probed.child, probed.goal_pub, probed.path_pub, probed.cmds
-    for k in range(500, 503):  # the node's time is now 5 s
-        probed.odom_pub.publish(odom_msg(k))
+    sent = [500]  # the node's time is now 5 s (and up to 5.5 s)
+
+    def three_commands() -> bool:
+        """Odometry every 0.2 s until three commands came back: a sample sent before the
+        node's side of the match is complete is lost (under load that can take a while)."""
+        if sent[0] < 550:
+            probed.odom_pub.publish(odom_msg(sent[0]))
+            sent[0] += 1
         ros_probe.spin(0.2)
-    assert ros_probe.spin_until(lambda: len(cmds) >= 3, 30)
+        return len(cmds) >= 3
+
+    assert ros_probe.spin_until(three_commands, 30)
 
     def path(stamps: list[float]) -> PathMsg:
         msg = PathMsg()

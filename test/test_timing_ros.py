@@ -171,7 +171,7 @@ def test_timer_trigger_bad_timing_is_counted_and_recovered(
     robot = ClockAndOdometry(ros_probe)
     assert ros_probe.spin_until(lambda: robot.odom_pub.get_subscription_count() > 0, 30)
     assert ros_probe.spin_until(lambda: robot.clock_pub.get_subscription_count() > 0, 30)
-    ros_probe.spin(0.3)
+    ros_probe.spin(1.0)  # the node's side of both matches (a sample sent before it is lost)
     # stamps off the grid, 3.7 ms late: carried over 0.37 dt, exactly the core's step
     robot.publish_clock(0)  # step 0: no odometry yet, nothing sent
     for k in range(1, 31):
@@ -260,8 +260,12 @@ def test_odom_trigger_clock_back_restarts_the_history(
         ros_probe.spin(0.05)
         return "command history restarted" in child.output()
 
-    assert ros_probe.spin_until(lambda: robot.clock_pub.get_subscription_count() > 0, 30)
-    ros_probe.spin(0.3)
+    assert ros_probe.spin_until(
+        lambda: robot.clock_pub.get_subscription_count() > 0
+        and robot.odom_pub.get_subscription_count() > 0,
+        30,
+    )
+    ros_probe.spin(1.0)  # the node's side of both matches (a sample sent before it is lost)
     x = np.array([1.0, 1.0, 1.0])
 
     def episode(steps: int) -> list[tuple[float, float]]:
