@@ -3,6 +3,8 @@ offset in the robot model, and identify finding the offset from the poses."""
 
 from __future__ import annotations
 
+import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -114,12 +116,29 @@ def test_identify_finds_the_offset(tmp_path: Path) -> None:
     assert RobotModel.load(out, 2).icr_offset == 0.0
 
 
-def test_simulate_refuses_a_model_with_an_offset(
+def test_simulate_runs_a_model_with_an_offset_exactly(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    """simulate --robot-model with an icr_offset: the kinematic plant and the predictor are the
+    skid-steer base (Scenario.icr_offset), the loop skid_loop builds by hand, to the bit; excite
+    (whose kinematic plant is a unicycle) refuses the model in one line."""
     path = tmp_path / "m.yaml"
     entries = [{"name": "omega"}, {"name": "v"}]
-    RobotModel.from_dict({"delays": [0.25, 0.6], "inputs": entries, "icr_offset": 0.1}).dump(path)
-    rc = main(["simulate", "--robot-model", str(path), "--T", "0.05", "--quiet"])
+    model = {"delays": [0.137, 0.514], "inputs": entries, "icr_offset": OFFSET}
+    RobotModel.from_dict(model).dump(path)
+    args = ["--robot-model", str(path), "--dt", str(DT), "--T", "3", "--x0", "1,1,1", "--quiet"]
+    assert main(["simulate", *args, "--json", str(tmp_path / "s.json")]) == 0
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert max(summary["max_prediction_error"]) < 1e-12
+    sc = Scenario(delays=(0.137, 0.514), dt=DT, T=3.0, x0=(1.0, 1.0, 1.0), icr_offset=OFFSET)
+    assert isinstance(sc.make_system(), SkidSteer)
+    by_hand = skid_loop((0.137, 0.514))
+    assert np.array_equal(simulate(sc).x, by_hand.x)
+    assert summary["l2"] == pytest.approx(by_hand.summary()["l2"], rel=1e-12)
+    assert not np.array_equal(simulate(replace(sc, icr_offset=0.0)).x, by_hand.x)
+    capsys.readouterr()
+    rc = main(["excite", "--out", str(tmp_path / "bag"), "--robot-model", str(path), "--T", "1"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "icr_offset" in err[0], err
+    with pytest.raises(ConfigError, match="icr_offset"):
+        Scenario(system="chain3", icr_offset=OFFSET)

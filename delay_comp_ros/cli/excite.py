@@ -149,7 +149,12 @@ def _truth(args: argparse.Namespace, m: int, dt: float) -> tuple[Any, Any, str]:
     from delay_comp_ros.core.delays import Delays
     from delay_comp_ros.core.registry import make_system
 
-    delays, mapping = robot_model_parts(args)
+    delays, mapping, offset = robot_model_parts(args)
+    if offset:
+        raise ConfigError(
+            f"--robot-model: icr_offset {offset!r} not accepted by excite; give a model "
+            "without it (the kinematic plant here is a unicycle)"
+        )
     actuators = ActuatorModel.from_dict(mapping, m) if mapping is not None else None
     if args.robot_model is not None:
         what = f"robot model {args.robot_model}"

@@ -80,7 +80,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """Scenario from parsed arguments (raises ConfigError)."""
-    delays, actuators = robot_model_parts(args)
+    delays, actuators, offset = robot_model_parts(args)
     return Scenario(
         system=args.system,
         controller=args.controller,
@@ -103,6 +103,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         goal_tolerance=tuple(getattr(args, "goal_tolerance", None) or (0.01, 1.0)),
         actuators=actuators,
         delay_schedule=read_delay_schedule(getattr(args, "delay_schedule", None)),
+        icr_offset=offset,
     )
 
 
@@ -123,13 +124,13 @@ def read_delay_schedule(path: Path | None) -> dict[str, Any] | None:
 
 def robot_model_parts(
     args: argparse.Namespace,
-) -> tuple[tuple[float, ...] | None, dict[str, Any] | None]:
-    """The delays and the actuator mapping: from ``--robot-model`` where given (with neither
-    --delays nor --actuators), else from those two."""
+) -> tuple[tuple[float, ...] | None, dict[str, Any] | None, float]:
+    """The delays, the actuator mapping and the icr_offset (0 without one): from
+    ``--robot-model`` where given (with neither --delays nor --actuators), else from those two."""
     path = getattr(args, "robot_model", None)
     actuators = getattr(args, "actuators", None)
     if path is None:
-        return (tuple(args.delays) if args.delays else None), read_actuators(actuators)
+        return (tuple(args.delays) if args.delays else None), read_actuators(actuators), 0.0
     if args.delays or actuators is not None:
         given = "--delays" if args.delays else "--actuators"
         raise ConfigError(
@@ -145,8 +146,7 @@ def robot_model_parts(
             f"--robot-model: a model of system {model.system!r} not accepted with --system "
             f"{args.system}; give --system {model.system}"
         )
-    model.refuse_offset("simulate (give it to delay-comp physics)")
-    return model.delays, model.actuator_mapping()
+    return model.delays, model.actuator_mapping(), model.icr_offset
 
 
 def read_actuators(path: Path | None) -> dict[str, Any] | None:

@@ -25,6 +25,8 @@ from delay_comp_ros.core.registry import (
     make_system,
 )
 from delay_comp_ros.core.retargeting import parse_options
+from delay_comp_ros.core.skid_steer import SkidSteer, check_offset
+from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.timing import TRIGGERS, OdomSchedule
 
 __all__ = ["ConfigError", "Scenario"]
@@ -70,6 +72,7 @@ class Scenario:
     actuators: dict[str, Any] | None = None  # the plant's actuator model (core/actuators.py)
     delay_schedule: dict[str, Any] | None = None  # time-varying delays (core/delay_schedule.py)
     estimate_delays: bool | dict[str, Any] | None = None  # follow estimated delays (retargeting)
+    icr_offset: float = 0.0  # m: a skid-steer base, plant and model (core/skid_steer.py)
 
     def __post_init__(self) -> None:
         sys_ = make_system(self.system)
@@ -119,6 +122,12 @@ class Scenario:
         if self.goal is not None or self.reference is not None:
             self.make_controller()  # validates the reference, the law and the system
         self._check_timing()
+        self.icr_offset = check_offset(self.icr_offset)
+        if self.icr_offset != 0.0 and self.system != "unicycle":
+            raise ConfigError(
+                f"icr_offset: {self.icr_offset!r} not accepted for the system {self.system!r}; "
+                "give it for a unicycle, or leave it out"
+            )
         self.make_actuators(sys_.m)  # validates the actuator model
         if schedule is not None:
             self._check_schedule(schedule.nominal)
@@ -188,6 +197,11 @@ class Scenario:
             return make_controller(self.controller, system)
         gains = limit_aware_gains(self.make_actuators(system.m))  # within the robot's limits
         return make_guided(self.controller, system, reference, self.goal_law, gains=gains)
+
+    def make_system(self) -> System:
+        """The plant's system, and the predictors' model of it: the skid-steer base of
+        ``icr_offset`` where one is given."""
+        return SkidSteer(self.icr_offset) if self.icr_offset else make_system(self.system)
 
     def make_actuators(self, m: int | None = None) -> ActuatorModel | None:
         """The plant's actuator model (known to the exact predictor), or None."""

@@ -22,7 +22,7 @@ from delay_comp_ros.core.metrics import (
     trajectory_l2_published,
 )
 from delay_comp_ros.core.predictors import Predictor
-from delay_comp_ros.core.registry import SCHEDULE_PREDICTORS, make_predictor, make_system
+from delay_comp_ros.core.registry import SCHEDULE_PREDICTORS, make_predictor
 from delay_comp_ros.core.retargeting import estimating
 from delay_comp_ros.core.scenario import Scenario
 from delay_comp_ros.core.systems import System
@@ -86,7 +86,7 @@ class SimResult:
 
 def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
     """The parts a scenario names."""
-    system = make_system(scenario.system)
+    system = scenario.make_system()
     controller = scenario.make_controller()
     delays = scenario.make_delays()
     options = {"dx": scenario.dx, **scenario.options}
