@@ -142,3 +142,43 @@ def test_simulate_runs_a_model_with_an_offset_exactly(
     assert rc == 2 and len(err) == 1 and "icr_offset" in err[0], err
     with pytest.raises(ConfigError, match="icr_offset"):
         Scenario(system="chain3", icr_offset=OFFSET)
+
+
+def test_record_and_compare_learned_take_a_model_with_an_offset(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The robot model's skid-steer drives the recorded loops and is replayed on them beside the
+    unit-gain unicycle; with a learned predictor (trained on the unicycle) it is refused."""
+    path = tmp_path / "m.yaml"
+    entries = [{"name": "omega"}, {"name": "v"}]
+    RobotModel.from_dict({"delays": [0.25, 0.6], "inputs": entries, "icr_offset": OFFSET}).dump(
+        path
+    )
+    rec, out = tmp_path / "rec", tmp_path / "cmp"
+    common = ["--plant", "kinematic", "--robot-model", str(path)]
+    args = ["record", "--out", str(rec), *common, "--runs", "1", "--T", "2", "--dt", str(DT)]
+    assert main([*args, "--quiet"]) == 0
+    assert (
+        main(["compare-learned", *common, "--heldout", str(rec), "--T", "1", "--out", str(out)])
+        == 0
+    )
+    data = json.loads((out / "results.json").read_text())
+    replayed = data["replay"]
+    # the plant is the unicycle: its own P_1 is exact there (P_2 also counts the steering the
+    # replayed predictor expects to send, not what the skid-steer's sent), the skid-steer's not
+    assert replayed["unit-gain unicycle"]["max_error"][0] < 1e-12
+    assert replayed["robot model"]["max_error"][0] > 1e-3
+    assert "(the reference's is 0)" in (out / "README.md").read_text()
+    checkpoint = tmp_path / "learned.pt"
+    checkpoint.write_bytes(b"")
+    capsys.readouterr()
+    for argv in (
+        ["compare-learned", *common, "--heldout", str(rec), "--out", str(tmp_path / "c2"),
+         "--corrected", str(checkpoint)],
+        ["record", "--out", str(tmp_path / "r2"), *common, "--predictor", "learned",
+         "--model-paths", str(checkpoint)],
+    ):  # fmt: skip
+        rc = main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and "icr_offset" in err[0], err
+    assert not (tmp_path / "c2").exists() and not (tmp_path / "r2").exists()

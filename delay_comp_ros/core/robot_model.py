@@ -82,7 +82,7 @@ class RobotModel:
         if self.icr_offset != 0.0:
             raise ConfigError(
                 f"{WHERE}.icr_offset: {self.icr_offset!r} not accepted by {where}; give a model "
-                "without it there (simulate, physics, run and predictor_node take it)"
+                "without it there (the learned predictors build on the unicycle's model)"
             )
 
     def predictor_system(self, system: System) -> System:

@@ -83,6 +83,7 @@ def replay(
         for v in chosen:
             sc = replace(task, delays=tuple(model.delays)) if v.with_model else task
             system, controller, delays, _ = build(replace(sc, predictor="exact"))
+            system = model.predictor_system(system) if v.with_model else system
             acts = model.actuators if v.with_model and model.actuators.active else None
             options = {"model_paths": [v.model_path]} if v.model_path else {}
             pred = make_predictor(v.predictor, system, controller, delays, acts, **options)

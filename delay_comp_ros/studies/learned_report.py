@@ -63,10 +63,13 @@ def ratio_lines(rows: list[dict[str, Any]], reference: str) -> list[str]:
     for task in dict.fromkeys(r["task"] for r in rows):
         mine = [r for r in rows if r["task"] == task]
         ref = next((r for r in mine if r["variant"] == reference), None)
-        if ref is None:
+        if ref is None or not ref["max_error"]:
             continue
+        whole = ref["max_error"][-1]
         parts = [
-            f"{r['variant']} {100 * r['max_error'][-1] / ref['max_error'][-1]:.0f} %"
+            f"{r['variant']} {100 * r['max_error'][-1] / whole:.0f} %"
+            if whole > 0
+            else f"{r['variant']} {r['max_error'][-1]:.3g} (the reference's is 0)"
             for r in mine
             if r["variant"] not in (reference, "none", "delay-free") and r["max_error"]
         ]
