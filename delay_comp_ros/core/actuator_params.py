@@ -15,6 +15,8 @@ from delay_comp_ros.core.types import FloatArray
 #: columns: gain, has lag, pole a, has rate limit, min rate, max rate, has saturation, min, max,
 #: tau (the pole of a piece shorter than dt off the grid)
 COLUMNS = 10
+#: the compiled kernels' actuator arguments without a model: no state, no rows of numbers
+NO_STATE, NO_PARAMS = np.zeros((2, 0)), np.zeros((0, COLUMNS))
 
 
 def actuator_params(model: ActuatorModel, dt: float) -> FloatArray:

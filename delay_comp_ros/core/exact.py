@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from delay_comp_ros.core import kernels
-from delay_comp_ros.core.actuator_params import actuator_params
+from delay_comp_ros.core.actuator_params import NO_PARAMS, NO_STATE, actuator_params
 from delay_comp_ros.core.actuator_track import ActuatorTrack
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
@@ -16,14 +16,12 @@ from delay_comp_ros.core.safety import CommandLimits
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.types import FloatArray
 
-#: the compiled off-grid cascade's actuator arguments without a model
-_NO_STATE, _NO_PARAMS = np.zeros((2, 0)), np.zeros((0, 10))
 #: the compiled cascades' command-limiter argument without a limiter
 _NO_LIMITS = np.zeros((0, 2))
 #: ``control_step_actuated``'s actuator arguments without a model (ActuatorTrack.kernel_args)
 _NO_TRACK = (
-    _NO_PARAMS,
-    _NO_STATE,
+    NO_PARAMS,
+    NO_STATE,
     np.zeros((3, 0, 1)),
     np.zeros((0, 0)),
     np.zeros(2, dtype=np.int64),
@@ -151,7 +149,7 @@ class ExactPredictor(Predictor):
         assert self._k is not None
         x = np.ascontiguousarray(x, dtype=np.float64)
         dt, params = self.delays.dt, kernels.params_of(self.controller)
-        state = self._track.at(k, history) if self._track is not None else _NO_STATE
+        state = self._track.at(k, history) if self._track is not None else NO_STATE
         prm, _, memo, seen, at = self._flight
         args = (self._steps, dt, self.mode, p, params, self._lim_k, k, prm, state, memo, seen, at)
         self._k.cascade_actuated(x, k * dt, hist, *args)
@@ -165,7 +163,7 @@ class ExactPredictor(Predictor):
         """The actuator state at step k, the model's numbers and the command limits, as the
         compiled kernels take them (empty where there is none)."""
         if self._track is None or self._act is None:
-            return _NO_STATE, _NO_PARAMS, self._lim_k
+            return NO_STATE, NO_PARAMS, self._lim_k
         return self._track.at(k, history), self._act, self._lim_k
 
     def _predict_off_grid(

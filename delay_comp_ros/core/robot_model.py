@@ -18,7 +18,7 @@ from typing import Any
 
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.errors import ConfigError
-from delay_comp_ros.core.skid_steer import SkidSteer, check_offset
+from delay_comp_ros.core.skid_steer import SkidSteer, check_system_offset
 from delay_comp_ros.core.systems import System
 
 __all__ = ["ROBOT_MODEL_KEYS", "RobotModel"]
@@ -69,12 +69,7 @@ class RobotModel:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "delays", _delays(list(self.delays), self.actuators.m))
-        offset = check_offset(self.icr_offset, f"{WHERE}.icr_offset")
-        if offset != 0.0 and self.system != "unicycle":
-            raise ConfigError(
-                f"{WHERE}.icr_offset: {offset!r} not accepted for the system {self.system!r}; "
-                "give it for a unicycle, or leave it out"
-            )
+        offset = check_system_offset(self.icr_offset, self.system, f"{WHERE}.icr_offset")
         object.__setattr__(self, "icr_offset", offset)
 
     def refuse_offset(self, where: str) -> None:

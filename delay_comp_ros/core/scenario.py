@@ -25,7 +25,7 @@ from delay_comp_ros.core.registry import (
     make_system,
 )
 from delay_comp_ros.core.retargeting import parse_options
-from delay_comp_ros.core.skid_steer import SkidSteer, check_offset
+from delay_comp_ros.core.skid_steer import SkidSteer, check_system_offset
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.timing import TRIGGERS, OdomSchedule
 
@@ -122,12 +122,7 @@ class Scenario:
         if self.goal is not None or self.reference is not None:
             self.make_controller()  # validates the reference, the law and the system
         self._check_timing()
-        self.icr_offset = check_offset(self.icr_offset)
-        if self.icr_offset != 0.0 and self.system != "unicycle":
-            raise ConfigError(
-                f"icr_offset: {self.icr_offset!r} not accepted for the system {self.system!r}; "
-                "give it for a unicycle, or leave it out"
-            )
+        self.icr_offset = check_system_offset(self.icr_offset, self.system)
         self.make_actuators(sys_.m)  # validates the actuator model
         if schedule is not None:
             self._check_schedule(schedule.nominal)

@@ -65,6 +65,17 @@ def check_offset(value: Any, where: str = "icr_offset") -> float:
     return float(value)
 
 
+def check_system_offset(value: Any, system: str, where: str = "icr_offset") -> float:
+    """``check_offset``, and 0 unless the system is the unicycle (ConfigError otherwise)."""
+    offset = check_offset(value, where)
+    if offset != 0.0 and system != "unicycle":
+        raise ConfigError(
+            f"{where}: {offset!r} not accepted for the system {system!r}; give it for a "
+            "unicycle, or leave it out"
+        )
+    return offset
+
+
 @cache
 def skid_step_kernel(offset: float) -> Any:
     """The compiled step kernel for one offset (a module of its own in the kernel cache)."""

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from delay_comp_ros.core import kernels
-from delay_comp_ros.core.actuator_params import actuator_params
+from delay_comp_ros.core.actuator_params import NO_PARAMS, NO_STATE, actuator_params
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
@@ -105,8 +105,6 @@ class Carry:
     arithmetic on the same pieces); ``compiled`` is False where the system has no step kernel,
     and a call is then ``carry_from`` itself."""
 
-    _NO_STATE, _NO_PARAMS = np.zeros((2, 0)), np.zeros((0, 10))
-
     def __init__(
         self, system: System, delays: Delays, actuators: ActuatorModel | None = None
     ) -> None:
@@ -137,17 +135,16 @@ class Carry:
     ) -> FloatArray:
         """``carry_from(system, delays, history, x_m, j_m, rest, k, (actuators, state))``;
         ``state``: the actuator state at the start of step j_m (with an actuator model)."""
-        acting = None
-        if self.actuators is not None and state is not None:
-            acting = (self.actuators, state)
-        if self._kernel is None or (self._prm is not None and state is None):
+        if self._kernel is None:
+            acting = None if self.actuators is None or state is None else (self.actuators, state)
             return carry_from(self.system, self.delays, history, x_m, j_m, rest, k, acting)
         x = np.array(x_m, dtype=np.float64)
         if j_m >= k:
             return x
         commands = history.span(j_m - self.delays.max_steps, k)
-        prm = self._NO_PARAMS if self._prm is None else self._prm
-        start = self._NO_STATE if self._prm is None or state is None else state
+        modelled = self._prm is not None and state is not None  # else as carry_from without
+        prm = self._prm if modelled and self._prm is not None else NO_PARAMS
+        start = state if modelled and state is not None else NO_STATE
         out = np.empty(x.size)
         args = (self._starts, self._ends, self._rows, start, prm, out)
         self._kernel(x, j_m, rest, k, commands, *args)
