@@ -137,10 +137,14 @@ def test_actuator_model_off_the_grid_is_exact(extra: dict[str, object]) -> None:
     """The model acts on every piece (its pole and rate limit over the piece's length)."""
     x0 = (0.0, 0.0, 0.785) if "reference" in extra else None
     scenario = Scenario(delays=OFF, dt=DT, T=5.0, actuators=ACTING, x0=x0, **extra)
-    summary = simulate(scenario).summary()
+    result = simulate(scenario)
+    summary = result.summary()
     assert max(summary["max_prediction_error"]) <= 1e-12, summary
     if "max_realised_error" in summary:
         assert max(summary["max_realised_error"]) <= 1e-12, summary
+    if "realised" in result.extra:  # lockstep: e_i measured by the loop, carried by the model
+        online = result.extra["realised"]
+        assert np.isfinite(online[-1]).all() and np.nanmax(online) <= 1e-12
     unaware = make_predictor(
         "exact", make_system("unicycle"), scenario.make_controller(), Delays(OFF, DT)
     )

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from delay_comp_ros.core import kernels
+from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.controllers import Controller
 from delay_comp_ros.core.delays import Delays, initial_history_array, require_grid
 from delay_comp_ros.core.errors import ConfigError
@@ -97,6 +98,13 @@ def build(scenario: Scenario) -> tuple[System, Controller, Delays, Predictor]:
     return system, controller, delays, estimating(predictor, scenario.estimate_delays)
 
 
+def model_actuators(predictor: Predictor, scenario: Scenario, m: int) -> ActuatorModel | None:
+    """The actuator model the loop carries its measurements with: the predictor's (its model
+    of the plant, as the predictor node takes it from its robot model), else the scenario's."""
+    own = getattr(predictor, "actuators", None)
+    return own if isinstance(own, ActuatorModel) else scenario.make_actuators(m)
+
+
 def make_plant(
     scenario: Scenario,
     system: System,
@@ -157,7 +165,14 @@ def simulate(
     if scenario.trigger != "odom" or not schedule.every_step:
         return simulate_timed(scenario, predictor, schedule, progress, plant_delays, plant_factory)
     model_system = getattr(predictor, "system", system)  # the predictor's model of the plant
-    fb = PredictorFeedback(model_system, controller, delays, predictor, scenario.initial_history)
+    fb = PredictorFeedback(
+        model_system,
+        controller,
+        delays,
+        predictor,
+        scenario.initial_history,
+        actuators=model_actuators(predictor, scenario, system.m),
+    )
     plant = make_plant(scenario, system, plant_delays or delays, plant_factory)
     n_steps = scenario.n_steps
     xs = np.empty((n_steps + 1, system.n))
@@ -221,7 +236,6 @@ def simulate_timed(
     """
     system, controller, delays, _ = build(scenario)
     lookback = lookback_steps(scenario.max_odom_age, delays.dt)
-    actuators = scenario.make_actuators(system.m)
     fb = PredictorFeedback(
         getattr(predictor, "system", system),  # the predictor's model of the plant
         controller,
@@ -229,7 +243,7 @@ def simulate_timed(
         predictor,
         scenario.initial_history,
         lookback=lookback,
-        actuators=actuators,
+        actuators=model_actuators(predictor, scenario, system.m),
     )
     plant = make_plant(scenario, system, plant_delays or delays, plant_factory)
     n_steps = scenario.n_steps
