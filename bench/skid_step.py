@@ -35,7 +35,9 @@ def timed(scenario: Scenario, model: RobotModel, system: System, steps: int) -> 
     """(median, mean) ms per control step over ``steps`` consecutive steps."""
     _, controller, delays, _ = build(scenario)
     predictor = make_predictor("exact", system, controller, delays, model.actuators)
-    fb = PredictorFeedback(system, controller, delays, predictor, scenario.initial_history)
+    actuators = model.actuators if model.actuators.active else None  # as predictor_node has it
+    args = (system, controller, delays, predictor, scenario.initial_history)
+    fb = PredictorFeedback(*args, actuators=actuators)
     plant = DelayedPlant(system, Delays((0.25, 0.6), scenario.dt), scenario.x0 or (0.0, 0.0, 0.0))
     predictor.warmup()
     x, times = plant.x, []

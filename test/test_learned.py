@@ -3,6 +3,7 @@ and the predictor that serves it (docs/learned.md)."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -124,6 +125,51 @@ def test_a_correction_learns_what_the_model_misses(bags: Path, tmp_path: Path) -
     predictor = make_predictor("learned", system, controller, delays, model_paths=[str(out)])
     p = predictor.predict(np.array([0.5, -0.2, 0.3]), 100, CommandHistory(delays)).P
     assert p.shape == (2, 3) and np.all(np.isfinite(p))
+
+
+def test_a_correction_of_a_skid_steer_model(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A robot model with an icr_offset: the skid-steer is the base in training and in the
+    predictor; the checkpoint records the offset and refuses a model without it."""
+    skid = RobotModel.from_dict({**UNIT, "icr_offset": 0.1})
+    path, bags, out = tmp_path / "skid.yaml", tmp_path / "bags", tmp_path / "corr.pt"
+    skid.dump(path)
+    truth = Scenario(dt=0.01, T=10.0, delays=(0.25, 0.6), actuators=TRUTH, icr_offset=0.1)
+    assert len(record(truth, "kinematic", bags, 6, 3, model=skid, progress=False)) == 6
+    # the true model's pairs have no error on the skid-steer (its rollout is the plant)
+    exact = RobotModel.from_dict({**UNIT, **TRUTH, "icr_offset": 0.1})
+    system, delays = exact.predictor_system(make_system("unicycle")), Delays(exact.delays, 0.01)
+    runs = sorted(bags.glob("run_*"))
+    for target in recorded_pairs(runs, system, delays, exact.actuators, "model").targets:
+        assert np.abs(target).max() < 1e-9
+    train = ["train", "--from-bags", str(bags), "--robot-model", str(path), "--out", str(out)]
+    opts = ["--epochs", "20", "--width", "32", "--batch", "256", "--seed", "0", "--threads", "1"]
+    assert main([*train, *opts, "--no-progress"]) == 0
+    card = json.loads(out.with_suffix(".json").read_text())
+    assert card["icr_offset"] == 0.1 and card["bags"] == 6
+    for rec in card["records"]:
+        assert np.linalg.norm(rec["rmse_val"]) < 0.5 * np.linalg.norm(rec["rmse_val_base"])
+    sc = replace(truth, reference="figure8", x0=(0.0, 0.0, 0.0))
+    learned = closed_loop(
+        replace(sc, predictor="learned", options={"model_paths": [str(out)]}), "kinematic",
+        model=skid,
+    )  # fmt: skip
+    plain = closed_loop(sc, "kinematic", model=skid)
+    assert learned.row.mean_error[0] < 0.5 * plain.row.mean_error[0]
+    # the unicycle's model (no offset) is refused, by the predictor and on the command line
+    system, controller, delays, _ = build(replace(sc, icr_offset=0.0, actuators=None))
+    with pytest.raises(ConfigError, match="its icr_offset: 0.1 m"):
+        make_predictor("learned", system, controller, delays, model_paths=[str(out)])
+    unit = tmp_path / "unit.yaml"
+    unit.write_text(yaml.safe_dump(UNIT))
+    capsys.readouterr()
+    argv = ["record", "--out", str(tmp_path / "r2"), "--plant", "kinematic", "--robot-model",
+            str(unit), "--predictor", "learned", "--model-paths", str(out), "--dt", "0.01",
+            "--quiet"]  # fmt: skip
+    assert main(argv) == 2 and not (tmp_path / "r2").exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "icr_offset" in err[0], err
 
 
 def test_bad_input_is_one_line_and_writes_nothing(

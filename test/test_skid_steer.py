@@ -148,7 +148,7 @@ def test_record_and_compare_learned_take_a_model_with_an_offset(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The robot model's skid-steer drives the recorded loops and is replayed on them beside the
-    unit-gain unicycle; with a learned predictor (trained on the unicycle) it is refused."""
+    unit-gain unicycle (a learned correction of it: test_learned)."""
     path = tmp_path / "m.yaml"
     entries = [{"name": "omega"}, {"name": "v"}]
     RobotModel.from_dict({"delays": [0.25, 0.6], "inputs": entries, "icr_offset": OFFSET}).dump(
@@ -169,16 +169,14 @@ def test_record_and_compare_learned_take_a_model_with_an_offset(
     assert replayed["unit-gain unicycle"]["max_error"][0] < 1e-12
     assert replayed["robot model"]["max_error"][0] > 1e-3
     assert "(the reference's is 0)" in (out / "README.md").read_text()
-    checkpoint = tmp_path / "learned.pt"
-    checkpoint.write_bytes(b"")
-    capsys.readouterr()
-    for argv in (
-        ["compare-learned", *common, "--heldout", str(rec), "--out", str(tmp_path / "c2"),
-         "--corrected", str(checkpoint)],
-        ["record", "--out", str(tmp_path / "r2"), *common, "--predictor", "learned",
-         "--model-paths", str(checkpoint)],
-    ):  # fmt: skip
-        rc = main(argv)
-        err = capsys.readouterr().err.strip().splitlines()
-        assert rc == 2 and len(err) == 1 and "icr_offset" in err[0], err
-    assert not (tmp_path / "c2").exists() and not (tmp_path / "r2").exists()
+
+
+def test_the_skid_steer_step_is_invariant_under_se2() -> None:
+    """has_frame: the offset is fixed in the body, so moving the start moves the end alike."""
+    system = SkidSteer(OFFSET)
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        ref, x, u = rng.normal(size=3), rng.normal(size=3), rng.normal(size=2)
+        moved = system.step(system.from_frame(ref, x), u, 0.05)
+        assert np.abs(moved - system.from_frame(ref, system.step(x, u, 0.05))).max() < 1e-12
+        assert np.abs(system.to_frame(ref, system.from_frame(ref, x)) - x).max() < 1e-12

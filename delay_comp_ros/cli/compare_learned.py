@@ -59,8 +59,6 @@ def run_compare(args: argparse.Namespace) -> int:
             f"delays: {args.delays!r} not accepted; give numbers, e.g. 0.25,0.6"
         ) from None
     model = RobotModel.load(args.robot_model, make_system("unicycle").m)
-    if args.corrected or args.data_only:  # the learned ones were trained on the unicycle
-        model.refuse_offset("compare-learned with learned checkpoints")
     base = Scenario(dt=args.dt, T=args.T, delays=delays)
     chosen = learned_compare.variants(args.corrected, args.data_only)
     options = options_from_args(args)

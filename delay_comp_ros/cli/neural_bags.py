@@ -77,8 +77,6 @@ def cmd_train_from_bags(args: argparse.Namespace, command: str) -> int:
     )
     m = make_system(args.system).m
     model = RobotModel.load(args.robot_model, m) if args.robot_model is not None else None
-    if model is not None:
-        model.refuse_offset("neural train --from-bags")
     card = train_from_bags(
         args.from_bags,
         out,

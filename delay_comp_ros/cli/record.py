@@ -64,8 +64,6 @@ def run_record(args: argparse.Namespace) -> int:
     if args.model_paths:
         base = replace(base, options={**base.options, "model_paths": list(args.model_paths)})
     model = RobotModel.load(model_path, base.make_delays().m) if model_path is not None else None
-    if model is not None and base.predictor == "learned":
-        model.refuse_offset("record --predictor learned")
     options = options_from_args(args)
     index = record(base, args.plant, args.out, args.runs, args.seed, options, model, not args.quiet)
     bad = [row["bag"] for row in index if not row["finite"]]

@@ -214,6 +214,22 @@ def commands(p: Any, t0: float, delays_s: Any, u_out: Any, params: Any) -> None:
 
 
 @numba.njit(cache=CACHE)
+def control_step_pieces(
+    x0: Any, k: int, hist: Any, steps: Any, seconds: Any, offsets: Any, starts: Any, ends: Any,
+    lags: Any, dt: float, mode: int, p_out: Any, u_out: Any, params: Any, lim: Any, rows: Any,
+    first: int, start: int, pieces_h: Any, state: Any, prm: Any,
+) -> None:  # fmt: skip
+    """One whole control step at step k off the dt grid: the actuator track's state (prm not
+    empty: advanced in place over plant steps start .. k-1 from rows, as ``advance_track`` on
+    the pieces), ``cascade_pieces`` from it, the commands u_i = kappa_i(P_i, t_k + D_i)."""
+    if prm.shape[0] > 0:
+        advance_track(rows, first, start, k, pieces_h, lags, state, prm, dt)
+    args = (steps, seconds, offsets, starts, ends, lags, dt, mode, p_out, params, state, prm, lim)
+    cascade_pieces(x0, k, hist, *args)
+    commands(p_out, k * dt, seconds, u_out, params)
+
+
+@numba.njit(cache=CACHE)
 def control_step(
     x0: Any,
     t0: float,

@@ -44,6 +44,11 @@ class ActuatorTrack:
         self.kernel_args = (self._prm, self._state, memo, seen, self._memo_at)
         self.reset()
 
+    @property
+    def pieces_h(self) -> FloatArray:
+        """Each piece's length, s, as ``advance_track`` takes them (one, dt, on the grid)."""
+        return self._h
+
     def reset(self) -> None:
         """At rest before step 0, no command seen."""
         self._next = 0  # the next plant step whose commands are to be filtered

@@ -27,6 +27,7 @@ _NO_TRACK = (
     np.zeros(2, dtype=np.int64),
 )
 _NO_ROWS = np.zeros((0, 0))
+_NO_H = np.zeros(0)
 
 
 def _split_windows(traj: FloatArray, steps: tuple[int, ...]) -> list[FloatArray]:
@@ -195,11 +196,7 @@ class ExactPredictor(Predictor):
         if self._general and self._on_grid:
             return self._control_actuated(x, k, history)
         if not self._on_grid:
-            prediction = self._predict_off_grid(x, k, history, False)
-            u = np.empty(self.system.m)
-            t0, params = k * self.delays.dt, kernels.params_of(self.controller)
-            self._k.commands(prediction.P, t0, self._delays_s, u, params)
-            return u, prediction
+            return self._control_pieces(x, k, history)
         hist = history.window(k)
         p = np.empty((self.system.m, self.system.n))
         u = np.empty(self.system.m)
@@ -216,6 +213,27 @@ class ExactPredictor(Predictor):
             u,
             kernels.params_of(self.controller),
         )
+        return u, Prediction(p)
+
+    def _control_pieces(
+        self, x: FloatArray, k: int, history: CommandHistory
+    ) -> tuple[FloatArray, Prediction]:
+        """The whole control step off the dt grid in one compiled call: the actuator track
+        advanced in it (if a model is given), the cascade on the pieces, the commands."""
+        assert self._k is not None
+        hist = history.window(k)
+        p = np.empty((self.system.m, self.system.n))
+        u = np.empty(self.system.m)
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        params, track = kernels.params_of(self.controller), self._track
+        if track is not None and self._act is not None:
+            rows, first, start = track.pending(k, history)
+            acting = (rows, first, start, track.pieces_h, track.kernel_args[1], self._act)
+        else:
+            acting = (_NO_ROWS, 0, k, _NO_H, NO_STATE, NO_PARAMS)
+        steps, seconds, offsets, starts, ends, lags, dt = self._pieces
+        args = (steps, seconds, offsets, starts, ends, lags, dt, self.mode, p, u, params)
+        self._k.control_step_pieces(x, k, hist, *args, self._lim_k, *acting)
         return u, Prediction(p)
 
     def _control_actuated(

@@ -161,8 +161,8 @@ def instantiate(step_fn: Any, kappa_fn: Any, template: Path = SOURCE) -> ModuleT
 class Kernels:
     """The compiled cascade bound to one system's step kernel and one controller's kappa kernel.
 
-    ``cascade``, ``commands``, ``control_step``, ``closed_loop`` and ``pairs``: see
-    _cascade_kernels.py.
+    ``cascade``, ``commands``, ``control_step`` (``_actuated``, ``_pieces``), ``closed_loop``
+    and ``pairs``: see _cascade_kernels.py.
     """
 
     def __init__(self, step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> None:
@@ -173,6 +173,7 @@ class Kernels:
         self.cascade_pieces: Callable[..., None] = module.cascade_pieces
         self.cascade_actuated: Callable[..., None] = module.cascade_actuated
         self.control_step_actuated: Callable[..., None] = module.control_step_actuated
+        self.control_step_pieces: Callable[..., None] = module.control_step_pieces
         self.closed_loop: Callable[..., None] = module.closed_loop
         self.pairs: Callable[..., None] = module.pairs
         self.control_batch: Callable[..., None] = module.control_batch

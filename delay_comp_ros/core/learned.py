@@ -74,6 +74,12 @@ class LearnedPredictor(Predictor):
                     f"{where} corrects the robot model {meta['robot_model']!r}; give that model "
                     f"(its actuators: {meta['actuators']})"
                 )
+            offset = float(meta.get("icr_offset", 0.0))  # checkpoints before it: the unicycle
+            if offset != float(getattr(system, "icr_offset", 0.0)):
+                raise ConfigError(
+                    f"{where} corrects the robot model {meta['robot_model']!r}; give that model "
+                    f"(its icr_offset: {offset!r} m)"
+                )
             self.base = ExactPredictor(system, controller, delays, actuators)
         #: the robot model's actuators the base predicts with (the supervisor's fallback's)
         self.actuators = self.base.actuators if self.base is not None else None

@@ -72,14 +72,6 @@ class RobotModel:
         offset = check_system_offset(self.icr_offset, self.system, f"{WHERE}.icr_offset")
         object.__setattr__(self, "icr_offset", offset)
 
-    def refuse_offset(self, where: str) -> None:
-        """Refuse a model with an icr_offset where it is not used (yet)."""
-        if self.icr_offset != 0.0:
-            raise ConfigError(
-                f"{WHERE}.icr_offset: {self.icr_offset!r} not accepted by {where}; give a model "
-                "without it there (the learned predictors build on the unicycle's model)"
-            )
-
     def predictor_system(self, system: System) -> System:
         """The system a predictor with this model integrates: ``system``, or the skid-steer
         base (core/skid_steer.py) where the model has an icr_offset."""

@@ -114,4 +114,4 @@ class SkidSteer(systems.Unicycle):
     def step_kernel(self) -> Any:
         return skid_step_kernel(self.icr_offset)
 
-    has_frame = False  # the frame predictors' SE(2) invariance holds, but is not claimed here
+    has_frame = True  # SE(2): the offset is fixed in the body frame, so f(g x, u) = dg f(x, u)

@@ -84,7 +84,7 @@ def train_from_bags(
     bags = bag_folders(paths)
     if len(bags) < 2:
         raise ConfigError(f"from-bags: {len(bags)} bag found; give at least 2 (one validates)")
-    system = make_system(system_name)
+    system = model.predictor_system(make_system(system_name))  # skid-steer with an icr_offset
     delays = Delays(tuple(model.delays), dt)
     actuators = model.actuators if (base == "model" and model.actuators.active) else None
     pairs = recorded_pairs(bags, system, delays, actuators, base, every, block, motion_steps)
@@ -99,6 +99,7 @@ def train_from_bags(
         "base": base,
         "actuators": (actuators or ActuatorModel.identity(system.m)).to_dict(),
         "robot_model": model_path,
+        "icr_offset": model.icr_offset,
         "history_steps": delays.max_steps,
         "command": command,
         "bags": len(bags),

@@ -67,12 +67,12 @@ def record(
     ``model``), each written to ``out/run_NNN`` (pose-only odometry, stamped commands); an index
     ``out/runs.json`` says what each drove."""
     rng = np.random.default_rng(seed)
-    out.mkdir(parents=True, exist_ok=True)
     index = []
     bar = tqdm(range(runs), desc="record", unit="run", disable=not progress)
     for r in bar:
         scenario = replace(drawn_scenario(base, rng), seed=seed + r)
         result, name = loop_result(scenario, plant, options, None, model)
+        out.mkdir(parents=True, exist_ok=True)  # after the first loop: nothing on bad input
         path = write_simulation_bag(
             out / f"run_{r:03d}", result, stamped_cmd=True, system=scenario.system, twist=False
         )
