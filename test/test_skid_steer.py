@@ -169,6 +169,17 @@ def test_record_and_compare_learned_take_a_model_with_an_offset(
     assert replayed["unit-gain unicycle"]["max_error"][0] < 1e-12
     assert replayed["robot model"]["max_error"][0] > 1e-3
     assert "(the reference's is 0)" in (out / "README.md").read_text()
+    # the closed loops' goals by the approach law: other loops than the polar law's
+    cmp = ["compare-learned", *common, "--heldout", str(rec), "--T", "1", "--goal-law", "approach"]
+    assert main([*cmp, "--goal-tolerance", "0.02,2", "--out", str(tmp_path / "a")]) == 0
+    approach = json.loads((tmp_path / "a" / "results.json").read_text())["closed_loops"]
+    polar = data["closed_loops"]
+    goals = [i for i, row in enumerate(polar) if row["task"].startswith("goal")]
+    assert goals and all(approach[i]["l2"] != polar[i]["l2"] for i in goals)
+    capsys.readouterr()
+    assert main([*cmp, "--goal-tolerance", "0.02", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "goal-tolerance" in err[0] and not (tmp_path / "b").exists(), err
 
 
 def test_the_skid_steer_step_is_invariant_under_se2() -> None:
