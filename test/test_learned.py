@@ -218,3 +218,17 @@ def test_the_shipped_husky_correction_loads_with_its_robot_model() -> None:
     assert p.shape == (2, 3) and np.all(np.isfinite(p))
     with pytest.raises(ConfigError, match="corrects the robot model"):
         make_predictor("learned", system, controller, delays, None, model_paths=[path])
+
+
+def test_a_recorded_goal_is_replayed_with_its_own_law_and_start() -> None:
+    from delay_comp_ros.studies.learned_compare import _scenario_of
+
+    base = Scenario(dt=0.01, delays=(0.25, 0.6), goal_law="approach")
+    entry = {"drives": "goal 1.000,2.000,0.500", "x0": [0.1, -0.2, 0.3], "goal_law": "approach"}
+    replayed = _scenario_of(entry, base)
+    assert replayed.goal == (1.0, 2.0, 0.5) and replayed.x0 == (0.1, -0.2, 0.3)
+    assert replayed.goal_law == "approach"
+    older = _scenario_of({"drives": "goal 1,2,0.5", "x0": [0.0, 0.0, 0.0]}, base)
+    assert older.goal_law == "polar"  # an index written before record named the law
+    reference = _scenario_of({"drives": "reference figure8,1.000,0.500", "x0": []}, base)
+    assert reference.reference == "figure8,1.000,0.500" and reference.goal is None

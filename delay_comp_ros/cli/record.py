@@ -43,6 +43,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=None,
         help="the predictor's checkpoints (a neural one's P_i files, or learned's one file)",
     )
+    p.add_argument(
+        "--goal-law",
+        choices=("polar", "approach"),
+        default="polar",
+        help="the drawn goals' law (polar; approach: a planned path into the goal)",
+    )
     p.add_argument("--out", type=Path, required=True, help="a new folder for the bags")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_record)

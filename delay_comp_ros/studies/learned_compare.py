@@ -59,11 +59,14 @@ def variants(corrected: list[str], data_only: list[str]) -> list[Variant]:
 
 
 def _scenario_of(entry: dict[str, Any], base: Scenario) -> Scenario:
-    """The task a recording drove (its entry in record's runs.json)."""
+    """The task a recording drove (its entry in record's runs.json; its goal law, polar where
+    the entry names none, and its start, which an approach's path begins at)."""
     drives = str(entry["drives"])
     if drives.startswith("goal "):
         goal = tuple(float(v) for v in drives[5:].split(","))
-        return replace(base, goal=goal, reference=None)
+        x0 = tuple(float(v) for v in entry.get("x0") or ()) or None
+        law = str(entry.get("goal_law", "polar"))
+        return replace(base, goal=goal, reference=None, goal_law=law, x0=x0)
     return replace(base, reference=drives.removeprefix("reference "), goal=None)
 
 

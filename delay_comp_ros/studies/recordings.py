@@ -82,6 +82,7 @@ def record(
                 "bag": path.name,
                 "drives": describe(scenario),
                 "x0": list(scenario.x0 or ()),
+                "goal_law": scenario.goal_law,
                 "predictor": name,
                 "steps": int(result.u.shape[0]),
                 "finite": finite,
