@@ -9,7 +9,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from delay_comp_ros.core.actuator_params import actuate
+from delay_comp_ros.core.actuator_params import actuate_poles, piece_poles
 from delay_comp_ros.core.kernels import pair_of
 
 #: this instance's system one-step map and whether numba caches on disk (no controller)
@@ -30,12 +30,13 @@ def carry_pieces(
     state = state0.copy()
     u = np.empty(m)
     applied = np.empty(m)
+    poles = piece_poles(prm, starts, ends)
     for j in range(j_m, k):
         for pc in range(starts.size):
             for i in range(m):
                 u[i] = commands[j - j_m + rows[pc, i], i]
             if prm.shape[0] > 0:
-                actuate(u, state, prm, ends[pc] - starts[pc], False, applied)
+                actuate_poles(u, state, prm, ends[pc] - starts[pc], poles[pc], applied)
             else:
                 applied[:] = u
             if j == j_m and ends[pc] <= rest:

@@ -10,7 +10,13 @@ import numba
 import numpy as np
 from numba import prange
 
-from delay_comp_ros.core.actuator_params import actuate, actuate_one, advance_track, in_flight
+from delay_comp_ros.core.actuator_params import (
+    actuate_one,
+    actuate_poles,
+    advance_track,
+    in_flight,
+    piece_poles,
+)
 from delay_comp_ros.core.kernels import FUTURE_KAPPA, pair_of
 
 #: this instance's system one-step map, controller kappa, whether numba caches on disk, and
@@ -167,6 +173,7 @@ def cascade_pieces(
     kap = np.zeros(m)
     cur_q = np.full(m, k - 1)
     cur_v = hist[length - 1].copy()  # each input's last command (what the limiter limits against)
+    poles = piece_poles(prm, starts, ends)  # once, not on every piece of every step
     found = 0
     for j in range(length):
         for pc in range(starts.size):
@@ -191,7 +198,7 @@ def cascade_pieces(
                 u[i] = cur_v[i]
             h = ends[pc] - starts[pc]
             if prm.shape[0] > 0:
-                actuate(u, state, prm, h, False, applied)
+                actuate_poles(u, state, prm, h, poles[pc], applied)
                 step_fn(x, applied, h, x)
             else:
                 step_fn(x, u, h, x)

@@ -37,6 +37,15 @@ def actuator_params(model: ActuatorModel, dt: float) -> FloatArray:
 @numba.njit(cache=True)
 def actuate_one(v: float, i: int, state: Any, prm: Any, h: float, on_dt: bool) -> float:
     """Input i's command v through the model over h: what it applies; state (2, m) advanced."""
+    a = 0.0
+    if prm[i, 1] > 0.0:
+        a = prm[i, 2] if on_dt else math.exp(-h / prm[i, 9])
+    return actuate_pole(v, i, state, prm, h, a)
+
+
+@numba.njit(cache=True)
+def actuate_pole(v: float, i: int, state: Any, prm: Any, h: float, a: float) -> float:
+    """``actuate_one`` with the lag's pole a over h given (a piece's, computed once)."""
     if prm[i, 3] > 0.0:
         v0 = state[0, i]
         v = v0 + min(max(v - v0, prm[i, 4] * h), prm[i, 5] * h)
@@ -44,11 +53,30 @@ def actuate_one(v: float, i: int, state: Any, prm: Any, h: float, on_dt: bool) -
         v = min(max(v, prm[i, 7]), prm[i, 8])
     y = v
     if prm[i, 1] > 0.0:
-        a = prm[i, 2] if on_dt else math.exp(-h / prm[i, 9])
         y = a * state[1, i] + (1.0 - a) * v
     state[0, i] = v
     state[1, i] = y
     return y if prm[i, 0] == 1.0 else prm[i, 0] * y
+
+
+@numba.njit(cache=True)
+def piece_poles(prm: Any, starts: Any, ends: Any) -> Any:
+    """(pieces, m): each input's lag pole exp(-h / tau) over each piece [starts, ends) (0
+    without a lag), as ``actuate_one`` computes it off the grid."""
+    out = np.zeros((starts.size, prm.shape[0]))
+    for pc in range(starts.size):
+        h = ends[pc] - starts[pc]
+        for i in range(prm.shape[0]):
+            if prm[i, 1] > 0.0:
+                out[pc, i] = math.exp(-h / prm[i, 9])
+    return out
+
+
+@numba.njit(cache=True)
+def actuate_poles(w: Any, state: Any, prm: Any, h: float, poles: Any, out: Any) -> None:
+    """``actuate`` over a piece of length h whose poles (m,) are given (``piece_poles``)."""
+    for i in range(w.size):
+        out[i] = actuate_pole(w[i], i, state, prm, h, poles[i])
 
 
 @numba.njit(cache=True)

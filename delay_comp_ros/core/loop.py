@@ -110,9 +110,15 @@ class PredictorFeedback:
         """Off the grid: a prediction of X(j dt + rest) carried to t_k with the commands that
         acted in between, all in the history by step k (its last d_m + 1 steps)."""
 
+        states: dict[int, FloatArray] = {}  # the actuator state at step j, asked once a step
+
         def forward(p: FloatArray, j: int, rest: float) -> FloatArray:
             track, carried = self._track, self._carry
-            state = None if track is None else track.at(j, self.history)
+            state = None
+            if track is not None:
+                state = (
+                    states[j] if j in states else states.setdefault(j, track.at(j, self.history))
+                )
             assert carried is not None  # made for delays off the grid
             return carried(self.history, p, j, rest, k, state)
 

@@ -138,9 +138,9 @@ class Carry:
         if self._kernel is None:
             acting = None if self.actuators is None or state is None else (self.actuators, state)
             return carry_from(self.system, self.delays, history, x_m, j_m, rest, k, acting)
-        x = np.array(x_m, dtype=np.float64)
+        x = np.asarray(x_m, dtype=np.float64)  # the kernel copies it
         if j_m >= k:
-            return x
+            return x.copy()
         commands = history.span(j_m - self.delays.max_steps, k)
         modelled = self._prm is not None and state is not None  # else as carry_from without
         prm = self._prm if modelled and self._prm is not None else NO_PARAMS
