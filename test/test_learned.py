@@ -193,23 +193,36 @@ def test_bad_input_is_one_line_and_writes_nothing(
     assert not out.exists() and not list(empty.iterdir())
 
 
-def test_the_shipped_husky_correction_loads_with_its_robot_model() -> None:
-    """delay_comp_ros/models/learned_husky.pt: trained beside the identified Husky model, its
-    card recording the command, the data and each predictor's validation error."""
+@pytest.mark.parametrize(
+    ("name", "robot_model"),
+    [
+        ("learned_husky", "results/physics/robot_model/husky_skid.yaml"),
+        ("learned_husky_isotropic", "results/physics/isotropic/husky_isotropic.yaml"),
+    ],
+)
+def test_the_shipped_husky_corrections_load_with_their_robot_models(
+    name: str, robot_model: str
+) -> None:
+    """delay_comp_ros/models/learned_husky*.pt: each trained beside an identified Husky model
+    (the isotropic one with its icr_offset: the skid-steer base), its card recording the
+    command, the data and each predictor's validation error."""
     import json
 
     from delay_comp_ros.core.neural.predictor import MODELS_DIR
 
     root = Path(__file__).resolve().parents[1]
-    model = RobotModel.load(root / "results/physics/robot_model/husky_skid.yaml", 2)
-    card = json.loads((MODELS_DIR / "learned_husky.json").read_text())
+    model = RobotModel.load(root / robot_model, 2)
+    card = json.loads((MODELS_DIR / f"{name}.json").read_text())
     assert card["command"].startswith("delay-comp train --from-bags")
     assert card["bags"] >= 60 and card["samples"] > 50_000 and card["base"] == "model"
+    assert card["robot_model"] == robot_model
+    assert card.get("icr_offset", 0.0) == model.icr_offset
     for rec in card["records"]:
         assert np.linalg.norm(rec["rmse_val"]) < 0.5 * np.linalg.norm(rec["rmse_val_base"])
     sc = Scenario(dt=0.01, delays=tuple(model.delays), reference="figure8")
     system, controller, delays, _ = build(sc)
-    path = str(MODELS_DIR / "learned_husky.pt")
+    system = model.predictor_system(system)
+    path = str(MODELS_DIR / f"{name}.pt")
     predictor = make_predictor(
         "learned", system, controller, delays, model.actuators, model_paths=[path]
     )
