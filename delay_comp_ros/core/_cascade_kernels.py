@@ -143,23 +143,9 @@ def control_step_actuated(
 
 @numba.njit(cache=CACHE)
 def cascade_pieces(
-    x0: Any,
-    k: int,
-    hist: Any,
-    steps: Any,
-    seconds: Any,
-    offsets: Any,
-    starts: Any,
-    ends: Any,
-    lags: Any,
-    dt: float,
-    mode: int,
-    p_out: Any,
-    params: Any,
-    state0: Any,
-    prm: Any,
-    lim: Any,
-) -> None:
+    x0: Any, k: int, hist: Any, steps: Any, seconds: Any, offsets: Any, starts: Any, ends: Any,
+    lags: Any, dt: float, mode: int, p_out: Any, params: Any, state0: Any, prm: Any, lim: Any,
+) -> None:  # fmt: skip
     """The cascade off the dt grid (core/off_grid.py): the plant step's pieces [starts, ends)
     with lags (pieces, m); a future command of input i is kappa_i where it starts to act.
     prm (rows: inputs) not empty: every piece passes the actuator model from state0; lim not
