@@ -179,7 +179,7 @@ def test_record_and_compare_learned_take_a_model_with_an_offset(
     capsys.readouterr()
     assert main([*cmp, "--goal-tolerance", "0.02", "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "goal-tolerance" in err[0] and not (tmp_path / "b").exists(), err
+    assert len(err) == 1 and "goal_tolerance" in err[0] and not (tmp_path / "b").exists(), err
 
 
 def test_the_skid_steer_step_is_invariant_under_se2() -> None:

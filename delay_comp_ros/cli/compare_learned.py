@@ -8,6 +8,7 @@ from pathlib import Path
 
 from delay_comp_ros.cli.plant import add_plant_arguments, options_from_args
 from delay_comp_ros.cli.provenance import command_line
+from delay_comp_ros.cli.simulate import add_goal_law_arguments
 from delay_comp_ros.core.errors import ConfigError
 
 
@@ -32,17 +33,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--dt", type=float, default=0.01, help="control step, s (0.01)")
     p.add_argument("--delays", default="0.25,0.6", help="the plant's delays, s (0.25,0.6)")
     p.add_argument("--T", type=float, default=30.0, help="closed loops, s (30)")
-    p.add_argument(
-        "--goal-law",
-        choices=("polar", "approach"),
-        default="polar",
-        help="the closed loops' goal law (polar; approach: a planned path into the goal)",
-    )
-    p.add_argument(
-        "--goal-tolerance",
-        default="0.01,1",
-        help="m,deg within which a goal counts as settled (0.01,1)",
-    )
+    add_goal_law_arguments(p)  # the closed loops' goals
     p.add_argument("--out", type=Path, required=True, help="folder for the results")
     p.set_defaults(func=run_compare)
 
@@ -70,14 +61,7 @@ def run_compare(args: argparse.Namespace) -> int:
             f"delays: {args.delays!r} not accepted; give numbers, e.g. 0.25,0.6"
         ) from None
     model = RobotModel.load(args.robot_model, make_system("unicycle").m)
-    try:
-        tolerance = tuple(float(v) for v in args.goal_tolerance.split(","))
-    except ValueError:
-        tolerance = ()
-    if len(tolerance) != 2 or not all(v > 0 for v in tolerance):
-        raise ConfigError(
-            f"goal-tolerance: {args.goal_tolerance!r} not accepted; give m,deg > 0, e.g. 0.02,2"
-        )
+    tolerance = tuple(args.goal_tolerance or (0.01, 1.0))  # Scenario checks it
     base = Scenario(
         dt=args.dt, T=args.T, delays=delays, goal_law=args.goal_law, goal_tolerance=tolerance
     )

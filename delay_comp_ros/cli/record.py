@@ -8,7 +8,11 @@ from dataclasses import replace
 from pathlib import Path
 
 from delay_comp_ros.cli.plant import add_plant_arguments, options_from_args
-from delay_comp_ros.cli.simulate import add_scenario_arguments, scenario_from_args
+from delay_comp_ros.cli.simulate import (
+    add_goal_law_arguments,
+    add_scenario_arguments,
+    scenario_from_args,
+)
 from delay_comp_ros.core.errors import ConfigError
 
 
@@ -43,12 +47,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=None,
         help="the predictor's checkpoints (a neural one's P_i files, or learned's one file)",
     )
-    p.add_argument(
-        "--goal-law",
-        choices=("polar", "approach"),
-        default="polar",
-        help="the drawn goals' law (polar; approach: a planned path into the goal)",
-    )
+    add_goal_law_arguments(p)  # the drawn goals'
     p.add_argument("--out", type=Path, required=True, help="a new folder for the bags")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_record)

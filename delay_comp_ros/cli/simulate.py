@@ -179,9 +179,17 @@ def add_reference_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="track figure8[,size[,speed]], circle[,radius[,speed]] or a CSV path (t,x,y[,theta])",
     )
+    add_goal_law_arguments(p, ("polar", "pomet", "approach"))
+
+
+def add_goal_law_arguments(
+    p: argparse.ArgumentParser, laws: tuple[str, ...] = ("polar", "approach")
+) -> None:
+    """--goal-law and --goal-tolerance (docs/goals.md): simulate's, record's drawn goals',
+    compare-learned's closed loops'."""
     p.add_argument(
         "--goal-law",
-        choices=("polar", "pomet", "approach"),
+        choices=laws,
         default="polar",
         help="the goal's law (polar; approach: a planned path into the goal, docs/goals.md)",
     )
