@@ -4,6 +4,7 @@ Not imported as such: ``kernels.instantiate`` runs this text once per system ste
 module of its own and cached on disk like ``_cascade_kernels.py`` (see kernels.py).
 """
 
+import math
 from typing import Any
 
 import numba
@@ -44,3 +45,33 @@ def carry_pieces(
             h = ends[pc] - (max(starts[pc], rest) if j == j_m else starts[pc])
             step_fn(x, applied, h, x)
     x_out[:] = x
+
+
+@numba.njit(cache=CACHE)
+def measure_due(
+    x: Any, k: int, slot: int, pred: Any, pred_k: Any, offsets: Any, commands: Any,
+    starts: Any, ends: Any, rows: Any, state0: Any, prm: Any, errors: Any, largest: Any,
+) -> None:  # fmt: skip
+    """core/realised.RealisedErrors.measure off the grid, every input in one call: e_i,k =
+    |P_i kept for step k (pred[i, slot]), carried from (k - 1) dt + offsets[i] to t_k by
+    ``carry_pieces`` (commands of steps k - 1 - d_m .. k-1) - x|; NaN where none is kept for k,
+    inf where not finite; largest[i] raised to it."""
+    n = x.size
+    moved = np.empty(n)
+    for i in range(offsets.size):
+        if pred_k[i, slot] != k:
+            errors[i] = np.nan
+            continue
+        p = pred[i, slot]
+        if offsets[i] > 0.0:
+            carry_pieces(p, k - 1, offsets[i], k, commands, starts, ends, rows, state0, prm, moved)
+            p = moved
+        s = 0.0
+        for c in range(n):
+            d = p[c] - x[c]
+            s += d * d
+        e = math.sqrt(s)
+        e = e if math.isfinite(e) else math.inf
+        errors[i] = e
+        if e > largest[i]:
+            largest[i] = e

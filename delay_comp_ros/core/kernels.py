@@ -193,7 +193,8 @@ def line_kernel(step_fn: Callable[..., None], kappa_fn: Callable[..., None]) -> 
 
 
 @cache
-def carry_kernel(step_fn: Callable[..., None]) -> Callable[..., None]:
-    """The compiled measurement carry for one system (``_carry_kernels.carry_pieces``)."""
-    kernel: Callable[..., None] = instantiate(step_fn, None, CARRY_SOURCE).carry_pieces
+def carry_kernel(step_fn: Callable[..., None], name: str = "carry_pieces") -> Callable[..., None]:
+    """The compiled measurement carry for one system (``_carry_kernels.carry_pieces``; or
+    ``name``, e.g. ``measure_due``: the realised errors of every input in one call)."""
+    kernel: Callable[..., None] = getattr(instantiate(step_fn, None, CARRY_SOURCE), name)
     return kernel

@@ -103,8 +103,17 @@ class PredictorFeedback:
             errors = self.realised.measure(x, k).copy()
         else:
             self.history.window(k)  # the held commands of skipped steps, as the plant holds them
-            errors = self.realised.measure(x, k, self._forward(k)).copy()
+            errors = self._measure_off_grid(x, k).copy()
         return self._control(x, k, errors, resumed)
+
+    def _measure_off_grid(self, x: FloatArray, k: int) -> FloatArray:
+        """The realised errors at step k off the grid: in one compiled call where the carry
+        is compiled (the same carries), else one ``forward`` per input."""
+        carried, realised = self._carry, self.realised
+        if k >= 1 and carried is not None and carried.compiled and type(realised) is RealisedErrors:
+            state = None if self._track is None else self._track.at(k - 1, self.history)
+            return carried.measure_due(realised, x, k, self.history, state)
+        return realised.measure(x, k, self._forward(k))
 
     def _forward(self, k: int) -> Forward:
         """Off the grid: a prediction of X(j dt + rest) carried to t_k with the commands that

@@ -10,6 +10,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import NDArray
 
 from delay_comp_ros.core.types import FloatArray
 
@@ -27,6 +28,7 @@ class RealisedErrors:
         self._ring = delays.max_steps + 1 + max(int(lookback), 0)  # lookback: late measurements
         self._pred = np.full((delays.m, self._ring, n), np.nan)
         self._pred_k = np.full((delays.m, self._ring), -1, dtype=np.int64)
+        self._offsets = np.asarray(delays.offsets, dtype=np.float64)
         self.errors = np.full(delays.m, np.nan)  # e_i at the last measured step
         self.max = np.zeros(delays.m)
 
@@ -36,6 +38,11 @@ class RealisedErrors:
             slot = (k + d) % self._ring
             self._pred[i, slot] = p[i] if p.shape[0] > i else np.nan
             self._pred_k[i, slot] = k + d
+
+    def ring(self, k: int) -> tuple[int, FloatArray, NDArray[np.int64], FloatArray]:
+        """(slot, predictions, their steps, offsets): where step k's are kept, as the compiled
+        measurement (``timing.Carry.measure_due``) reads them."""
+        return k % self._ring, self._pred, self._pred_k, self._offsets
 
     def measure(self, x: FloatArray, k: int, forward: Forward | None = None) -> FloatArray:
         """e_i,k at state x, step k: NaN where no prediction for k exists, inf if not finite.

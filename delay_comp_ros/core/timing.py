@@ -21,6 +21,7 @@ from delay_comp_ros.core.actuator_params import NO_PARAMS, NO_STATE, actuator_pa
 from delay_comp_ros.core.actuators import ActuatorModel
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
+from delay_comp_ros.core.realised import RealisedErrors
 from delay_comp_ros.core.systems import System
 from delay_comp_ros.core.types import FloatArray
 
@@ -111,6 +112,7 @@ class Carry:
         self.system, self.delays, self.actuators = system, delays, actuators
         step = system.step_kernel
         self._kernel = kernels.carry_kernel(step) if step is not None else None
+        self._measure = kernels.carry_kernel(step, "measure_due") if step is not None else None
         pieces = delays.pieces()
         self._starts = np.array([p.start for p in pieces], dtype=np.float64)
         self._ends = np.array([p.end for p in pieces], dtype=np.float64)
@@ -149,6 +151,26 @@ class Carry:
         args = (self._starts, self._ends, self._rows, start, prm, out)
         self._kernel(x, j_m, rest, k, commands, *args)
         return out
+
+    def measure_due(
+        self,
+        errors: RealisedErrors,
+        x: FloatArray,
+        k: int,
+        history: CommandHistory,
+        state: FloatArray | None = None,
+    ) -> FloatArray:
+        """``errors.measure(x, k, forward)`` with every carry by this one, in one compiled call
+        (k >= 1; ``state``: the actuator state at step k - 1); its ``errors`` array."""
+        assert self._measure is not None  # compiled: the caller checks
+        commands = history.span(k - 1 - self.delays.max_steps, k)
+        modelled = self._prm is not None and state is not None  # else as carry_from without
+        prm = self._prm if modelled and self._prm is not None else NO_PARAMS
+        start = state if modelled and state is not None else NO_STATE
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        geometry = (self._starts, self._ends, self._rows, start, prm)
+        self._measure(x, k, *errors.ring(k), commands, *geometry, errors.errors, errors.max)
+        return errors.errors
 
 
 @dataclass(frozen=True)
