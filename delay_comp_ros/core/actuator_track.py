@@ -94,7 +94,8 @@ class ActuatorTrack:
         """The (2, m) state at plant step k (a new array)."""
         if k < self._next:
             self.reset()
-        window = history.window(max(k, history.next_step))
+        if k > history.next_step:
+            history.window(k)  # the held commands of the steps not recorded
         state = self._state
         rows = self._rows(k, history)
         if rows is not None:  # compiled, the same arithmetic
@@ -103,6 +104,7 @@ class ActuatorTrack:
             advance_track(rows, first, self._next, k, *args)
             self._next = k
             return state.copy()
+        window = history.window()
         for i, actuator in enumerate(self.model.inputs):
             limited, lag = float(state[0, i]), float(state[1, i])
             for s in range(self._next, k):

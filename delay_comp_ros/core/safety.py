@@ -68,7 +68,7 @@ class CommandLimiter:
 
     def apply(self, u: FloatArray) -> Safe:
         """The safe command for u (zero if u is not finite), remembered for the rate limit."""
-        nonfinite = not bool(np.isfinite(u).all())
+        nonfinite = not all(map(math.isfinite, u.tolist()))
         if nonfinite:
             u = np.zeros_like(u)
         limited = False
