@@ -121,3 +121,32 @@ def test_other_subscriptions_timers_and_services_served_beside_the_hot_one(
         executor.shutdown()
         other.destroy_node()
         node.destroy_node()
+
+
+def test_an_executor_cut_short_in_its_init_leaves_no_traceback(rclpy_ready: None) -> None:
+    """A SIGINT between a node's "ready" and its spin can land inside the executor's __init__;
+    rclpy's own __del__ then raises (printed as a traceback), the package's executor does not."""
+    import gc
+    import sys
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    from delay_comp_ros.nodes.spin import SingleExecutor, make_executor
+
+    assert isinstance(make_executor("single"), SingleExecutor)
+    for base, traced in ((SingleThreadedExecutor, True), (SingleExecutor, False)):
+
+        class CutShort(base):  # type: ignore[misc, valid-type]
+            def __init__(self) -> None:
+                raise KeyboardInterrupt  # where the signal lands
+
+        seen: list[Any] = []
+        hook, sys.unraisablehook = sys.unraisablehook, seen.append
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                CutShort()
+            gc.collect()
+        finally:
+            sys.unraisablehook = hook
+        raised = [u.exc_value for u in seen if isinstance(u.exc_value, AttributeError)]
+        assert bool(raised) is traced, raised

@@ -30,7 +30,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -43,7 +42,7 @@ from delay_comp_ros.nodes.params import (
     declare_all,
     declare_system,
 )
-from delay_comp_ros.nodes.spin import run_node
+from delay_comp_ros.nodes.spin import SingleExecutor, run_node
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.nodes.validation import warn_unknown_parameters
 
@@ -221,7 +220,7 @@ class CommandBufferNode(Node):
 def spin(node: Node) -> None:
     """Wait for commands and release them on time, until shut down."""
     assert isinstance(node, CommandBufferNode)
-    executor = SingleThreadedExecutor()
+    executor = SingleExecutor()
     executor.add_node(node)
     node.write_summary("ready")
     node.get_logger().info(

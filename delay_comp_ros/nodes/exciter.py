@@ -32,7 +32,7 @@ from rclpy.signals import SignalHandlerOptions
 from delay_comp_ros.conventions import CMD_TOPIC, ODOM_TOPIC
 from delay_comp_ros.core.types import FloatArray
 from delay_comp_ros.nodes.cdr import TwistWriter
-from delay_comp_ros.nodes.spin import interrupt
+from delay_comp_ros.nodes.spin import SingleExecutor, interrupt
 from delay_comp_ros.recording.topics import bag_topic
 from delay_comp_ros.recording.writer import BagRecorder
 
@@ -123,7 +123,7 @@ def excite_over_ros(
     previous = signal.signal(signal.SIGTERM, interrupt), signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     node = Exciter(commands.shape[1], stamped, recorder)
-    executor = SingleThreadedExecutor()
+    executor = SingleExecutor()
     executor.add_node(node)
     outcome = ExciteOutcome("done")
     sent, t0_ns, dt_ns = 0, 0, round(dt * 1e9)

@@ -40,6 +40,7 @@ from delay_comp_ros.nodes.logger_config import (
     parse_topic_entry,
 )
 from delay_comp_ros.nodes.params import NodeConfigError, declare_all, declare_system
+from delay_comp_ros.nodes.spin import SingleExecutor
 from delay_comp_ros.nodes.summary import write_summary
 from delay_comp_ros.recording.storage import BagError
 from delay_comp_ros.recording.writer import BagRecorder
@@ -261,7 +262,7 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = LoggerNode()
-        executor = SingleThreadedExecutor()
+        executor = SingleExecutor()
         executor.add_node(node)
         run(node, executor, stop)
         if node.error is None:

@@ -45,6 +45,14 @@ EXECUTORS = ("single", "events")
 DRAIN_S = 5.0
 
 
+class SingleExecutor(SingleThreadedExecutor):
+    """rclpy's SingleThreadedExecutor, whose ``__del__`` also survives an ``__init__`` cut short
+    (a SIGINT between a node's "ready" and its spin): rclpy's reads ``_sigint_gc``, which its
+    ``__init__`` sets last, and prints a traceback where it is missing."""
+
+    _sigint_gc = None
+
+
 def make_executor(name: str) -> Executor:
     """The executor of that name: ``events`` (rclpy.experimental.EventsExecutor) or ``single``
     (SingleThreadedExecutor); ``events`` falls back to ``single`` where rclpy lacks it."""
@@ -52,9 +60,9 @@ def make_executor(name: str) -> Executor:
         try:
             from rclpy.experimental import EventsExecutor
         except ImportError:  # another rclpy: the single-threaded one
-            return SingleThreadedExecutor()
+            return SingleExecutor()
         return EventsExecutor()
-    return SingleThreadedExecutor()
+    return SingleExecutor()
 
 
 def node_executor(node: Node) -> Executor:
