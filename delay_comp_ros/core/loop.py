@@ -119,15 +119,9 @@ class PredictorFeedback:
         """Off the grid: a prediction of X(j dt + rest) carried to t_k with the commands that
         acted in between, all in the history by step k (its last d_m + 1 steps)."""
 
-        states: dict[int, FloatArray] = {}  # the actuator state at step j, asked once a step
-
         def forward(p: FloatArray, j: int, rest: float) -> FloatArray:
             track, carried = self._track, self._carry
-            state = None
-            if track is not None:
-                state = (
-                    states[j] if j in states else states.setdefault(j, track.at(j, self.history))
-                )
+            state = None if track is None else track.at(j, self.history)
             assert carried is not None  # made for delays off the grid
             return carried(self.history, p, j, rest, k, state)
 
@@ -140,9 +134,11 @@ class PredictorFeedback:
         self.history.window(k)  # the held commands of skipped steps, as the plant holds them
         j_m, rest = grid_step(t_m, self.delays.dt)
         if new and rest == 0.0 and j_m <= k:  # first: the actuator track is asked in step order
-            forward = None if self.delays.on_grid else self._forward(j_m)
             x_meas = np.asarray(x_m, dtype=np.float64)
-            errors = self.realised.measure(x_meas, j_m, forward).copy()
+            if self.delays.on_grid:
+                errors = self.realised.measure(x_meas, j_m).copy()
+            else:
+                errors = self._measure_off_grid(x_meas, j_m).copy()
         else:
             errors = np.full(self.delays.m, np.nan)
         if self._track is not None and self.actuators is not None:

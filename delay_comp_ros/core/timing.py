@@ -14,7 +14,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from delay_comp_ros.core import kernels
 from delay_comp_ros.core.actuator_params import NO_PARAMS, NO_STATE, actuator_params
@@ -144,12 +144,8 @@ class Carry:
         if j_m >= k:
             return x.copy()
         commands = history.span(j_m - self.delays.max_steps, k)
-        modelled = self._prm is not None and state is not None  # else as carry_from without
-        prm = self._prm if modelled and self._prm is not None else NO_PARAMS
-        start = state if modelled and state is not None else NO_STATE
         out = np.empty(x.size)
-        args = (self._starts, self._ends, self._rows, start, prm, out)
-        self._kernel(x, j_m, rest, k, commands, *args)
+        self._kernel(x, j_m, rest, k, commands, *self._geometry(state), out)
         return out
 
     def measure_due(
@@ -164,13 +160,19 @@ class Carry:
         (k >= 1; ``state``: the actuator state at step k - 1); its ``errors`` array."""
         assert self._measure is not None  # compiled: the caller checks
         commands = history.span(k - 1 - self.delays.max_steps, k)
-        modelled = self._prm is not None and state is not None  # else as carry_from without
-        prm = self._prm if modelled and self._prm is not None else NO_PARAMS
-        start = state if modelled and state is not None else NO_STATE
         x = np.ascontiguousarray(x, dtype=np.float64)
-        geometry = (self._starts, self._ends, self._rows, start, prm)
+        geometry = self._geometry(state)
         self._measure(x, k, *errors.ring(k), commands, *geometry, errors.errors, errors.max)
         return errors.errors
+
+    def _geometry(
+        self, state: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.int64], FloatArray, FloatArray]:
+        """The kernels' pieces, rows, actuator state and numbers (without a state: as
+        ``carry_from`` without the model)."""
+        if self._prm is None or state is None:
+            return self._starts, self._ends, self._rows, NO_STATE, NO_PARAMS
+        return self._starts, self._ends, self._rows, state, self._prm
 
 
 @dataclass(frozen=True)
