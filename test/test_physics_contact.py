@@ -3,6 +3,7 @@ world, ``contact: isotropic`` (physics.tyres) at the same rate at every heading.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -89,3 +90,30 @@ def test_identify_fits_the_isotropic_husky_closely(tmp_path: Path) -> None:
     fits = model.identified["inputs"]
     assert fits["omega"]["fit_r2"] > 0.95 and fits["v"]["fit_r2"] > 0.95, fits
     assert 0.05 < model.icr_offset < 0.2  # the centre of mass is 0.0875 m behind the base frame
+
+
+def test_the_ceiling_study_rigid_body_settles_as_the_plant(monkeypatch: pytest.MonkeyPatch) -> None:
+    """scripts/model_ceiling.py's rigid body, read from the engine, settles under a held command
+    near the plant's own body twist: straight on to 1 cm/s; turning, its yaw rate within 6 % and
+    its speeds within 8 cm/s (it has no wheel dynamics: at (1, 0.5) it drives at 0.503 m/s, the
+    plant at 0.454)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "model_ceiling.py"
+    spec = importlib.util.spec_from_file_location("model_ceiling", path)
+    assert spec is not None and spec.loader is not None
+    study = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "model_ceiling", study)  # its dataclass looks itself up
+    spec.loader.exec_module(study)
+    options = PhysicsOptions(wheel_separation_multiplier=1.875, contact="isotropic")
+    body = study.rigid_base(options)
+    assert abs(body.mass - 50.0) < 0.5 and body.com_x < 0.0 and body.normal.size >= 4
+    for command, tolerance in (([0.0, 0.8], 0.01), (COMMAND, 0.08), ([-2.0, 0.0], 0.08)):
+        plant = PhysicsPlant(Delays((0.25, 0.6), DT), (0.0, 0.0, 0.0), options=options)
+        x = np.array([plant.x] + [plant.advance(np.array(command)).copy() for _ in range(250)])
+        plant.close()
+        yaw, fwd, side = study.body_twists(x[-101:], DT).mean(axis=0)
+        twist = study.open_loop_twists(body, np.tile(command, (2500, 1)), 10)[-1]
+        assert abs(twist[2] - yaw) <= max(0.06 * abs(yaw), 0.01), (command, twist, yaw)
+        assert abs(twist[0] - fwd) <= tolerance, (command, twist, fwd)
+        assert abs(twist[1] - side) <= tolerance, (command, twist, side)
