@@ -32,12 +32,17 @@ T = 4.0
 def _run(
     spawn: Callable[..., Child], tmp_path: Path, predictor: list[str]
 ) -> tuple[dict, np.ndarray]:
-    """A lockstep episode on a figure-eight behind STEP; its summary and the commands sent."""
+    """A lockstep episode on a figure-eight behind STEP; its summary and the commands sent.
+
+    The predictor answers every odometry, so the simulator may wait long for a command: with the
+    default 1 s, a loaded machine once had step 0's command come late (the first delivery after
+    discovery), the simulator held for that step, and the run was no longer the offline one."""
     schedule = tmp_path / "schedule.yaml"
     schedule.write_text(yaml.safe_dump(STEP))
     out = tmp_path / "summary.json"
     params = [
         "simulator_node:dt:=0.01",
+        "simulator_node:lockstep_timeout:=20.0",
         "predictor_node:dt:=0.01",
         f"simulator_node:delay_schedule:={schedule}",
         "predictor_node:reference:=figure8",
@@ -78,6 +83,7 @@ def test_the_node_retargets_live_as_offline(spawn: Callable[..., Child], tmp_pat
     assert predictor.policy.retargets > 0  # type: ignore[attr-defined]
     n = reference.u.shape[0]
     assert summary["steps"] == n and len(u) >= n - 2, summary
+    assert summary["simulator_counters"]["misses"] == 0, summary
     assert np.abs(u - reference.u[: len(u)]).max() <= 1e-9
     fixed = simulate(_offline())
     assert np.abs(u - fixed.u[: len(u)]).max() > 1e-3  # the retargets changed the commands
