@@ -9,13 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 
 from delay_comp_ros.cli import main
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.model_rollout import applied_pieces, rollout
-from delay_comp_ros.core.neural.correction import CorrectionConfig
+from delay_comp_ros.core.neural.correction import CorrectionConfig, draw_order
 from delay_comp_ros.core.registry import make_predictor, make_system
 from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.core.scenario import Scenario
@@ -61,7 +62,10 @@ def test_pairs_of_the_true_model_have_no_error(bags: Path) -> None:
     truth = RobotModel.from_dict({**UNIT, **TRUTH})
     system, delays = make_system("unicycle"), Delays(truth.delays, 0.01)
     pairs = recorded_pairs(sorted(bags.glob("run_*")), system, delays, truth.actuators, "model")
-    assert pairs.size > 12 * 500
+    assert pairs.size > 12 * 500 and pairs.step.shape == pairs.run.shape
+    for r in range(12):  # every sample's command step in its recording, from the start on
+        steps = pairs.step[pairs.run == r]
+        assert steps[0] == 0 and np.all(np.diff(steps) == 1)
     for target in pairs.targets:
         assert np.abs(target).max() < 1e-9
     unit = RobotModel.from_dict(UNIT)
@@ -188,6 +192,11 @@ def test_bad_input_is_one_line_and_writes_nothing(
     assert "robot-model: none given" in capsys.readouterr().err
     assert main(["train", "--out", str(out)]) == 2
     assert "data: none given" in capsys.readouterr().err
+    for flag, value, text in (("--early-weight", "0", "early_weight: 0.0 not accepted"),
+                              ("--early-steps", "-1", "early_steps: -1 not accepted")):  # fmt: skip
+        assert main([*args[:2], str(tmp_path), *args[3:], flag, value]) == 2
+        err = capsys.readouterr().err
+        assert text in err and len(err.strip().splitlines()) == 1, err
     assert main(["record", "--runs", "1", "--out", str(empty)]) == 2
     assert "exists; give a new folder" in capsys.readouterr().err
     assert not out.exists() and not list(empty.iterdir())
@@ -245,3 +254,20 @@ def test_a_recorded_goal_is_replayed_with_its_own_law_and_start() -> None:
     assert older.goal_law == "polar"  # an index written before record named the law
     reference = _scenario_of({"drives": "reference figure8,1.000,0.500", "x0": []}, base)
     assert reference.reference == "figure8,1.000,0.500" and reference.goal is None
+
+
+def test_early_weights_draw_a_recording_s_start_more_often() -> None:
+    cfg = CorrectionConfig(early_weight=10.0, early_steps=100)
+    steps = np.arange(1000) % 500  # two recordings of 500 steps
+    weights = cfg.weights(steps)
+    assert weights is not None and weights.sum() == 200 * 10 + 800
+    gen = torch.Generator().manual_seed(0)
+    order = draw_order(steps.size, weights, gen).numpy()
+    early = float(np.mean(steps[order] < 100))  # expected 2000 / 2800
+    assert order.size == steps.size and 0.66 < early < 0.77, early
+    assert CorrectionConfig().weights(steps) is None  # the default: each sample once an epoch
+    plain = draw_order(steps.size, None, gen).numpy()
+    assert np.array_equal(np.sort(plain), np.arange(steps.size))
+    for bad in ({"early_weight": float("nan")}, {"early_weight": -1.0}, {"early_steps": -2}):
+        with pytest.raises(ConfigError, match="not accepted"):
+            CorrectionConfig(**bad)

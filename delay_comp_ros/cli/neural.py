@@ -70,7 +70,8 @@ def register(sub: Any) -> None:
         "--early-weight",
         type=float,
         default=1.0,
-        help="draw training samples of steps < --early-steps with this weight (default 1)",
+        help="draw training samples of steps < --early-steps with this weight (default 1; "
+        "from-bags: the command steps of each recording, its start from rest)",
     )
     p.add_argument("--early-steps", type=int, default=0)
     p.add_argument(

@@ -74,6 +74,8 @@ def cmd_train_from_bags(args: argparse.Namespace, command: str) -> int:
         weight_decay=args.weight_decay,
         seed=args.seed,
         threads=args.threads,
+        early_weight=args.early_weight,
+        early_steps=args.early_steps,
     )
     m = make_system(args.system).m
     model = RobotModel.load(args.robot_model, m) if args.robot_model is not None else None

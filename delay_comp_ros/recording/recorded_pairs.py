@@ -26,12 +26,13 @@ from delay_comp_ros.recording.run import read_run
 @dataclass
 class RecordedPairs:
     """Per predictor P_i: features (S, F) and targets (S, n); ``run`` (S,): the recording of
-    each sample, ``names`` the recordings."""
+    each sample, ``step`` (S,): its command step in that recording, ``names`` the recordings."""
 
     features: list[FloatArray]
     targets: list[FloatArray]
     run: NDArray[np.int64]
     names: list[str] = field(default_factory=list)
+    step: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def size(self) -> int:
@@ -53,12 +54,12 @@ def run_pairs(
     every: int = 1,
     block: int = 1,
     motion_steps: int = 0,
-) -> tuple[list[FloatArray], list[FloatArray]]:
+) -> tuple[list[FloatArray], list[FloatArray], NDArray[np.int64]]:
     """The pairs of one recording at every ``every``-th odometry sample with a measured future
     (the commands before the recording's first taken as zero: the robot standing); ``base``
     'model' (the model's open-loop prediction from the recorded commands) or 'none' (the
     measured state itself); ``block``: history steps averaged per feature; ``motion_steps``: the
-    measured motion over that many steps before each sample."""
+    measured motion over that many steps before each sample; last, each sample's command step."""
     run = read_run(path)
     with np.errstate(invalid="ignore", divide="ignore"):  # only the commands' grid is used
         sig = signals_from_run(run, source="pose")
@@ -73,7 +74,8 @@ def run_pairs(
     ok = (j >= 0) & (t_od + horizon <= t_od[-1]) & (j < sig.u.shape[0])
     idx = np.nonzero(ok)[0][:: max(int(every), 1)]
     if idx.size == 0:
-        return [np.zeros((0, 0))] * delays.m, [np.zeros((0, system.n))] * delays.m
+        none = np.zeros(0, dtype=np.int64)
+        return [np.zeros((0, 0))] * delays.m, [np.zeros((0, system.n))] * delays.m, none
     js, xs = j[idx], x_od[idx]
     # before the first command the robot stood (the plants' initial history: zero commands)
     padded = np.concatenate([np.zeros((d_hist, sig.u.shape[1])), sig.u])
@@ -96,7 +98,7 @@ def run_pairs(
         feats.append(base_features(system, hist, xs, seen, block, recent))
         targs.append(frame_error(system, predicted, measured))
         last = (measured, own)
-    return feats, targs
+    return feats, targs, js
 
 
 def recorded_pairs(
@@ -112,14 +114,15 @@ def recorded_pairs(
     """The pairs of every recording in ``paths`` (bag folders), run by run."""
     feats: list[list[FloatArray]] = [[] for _ in range(delays.m)]
     targs: list[list[FloatArray]] = [[] for _ in range(delays.m)]
-    runs = []
+    runs, steps = [], []
     for r, path in enumerate(paths):
-        f, g = run_pairs(path, system, delays, actuators, base, every, block, motion_steps)
+        f, g, js = run_pairs(path, system, delays, actuators, base, every, block, motion_steps)
         for i in range(delays.m):
             if f[i].shape[0]:
                 feats[i].append(f[i])
                 targs[i].append(g[i])
         runs.append(np.full(f[0].shape[0], r, dtype=np.int64))
+        steps.append(js)
     if not any(len(f) for f in feats):
         raise ConfigError(
             f"from-bags: no sample in {len(paths)} recordings (each needs odometry and commands "
@@ -130,4 +133,5 @@ def recorded_pairs(
         [np.concatenate(g) for g in targs],
         np.concatenate(runs),
         [str(p) for p in paths],
+        np.concatenate(steps),
     )

@@ -74,7 +74,8 @@ def replay(
     folder: Path, chosen: list[Variant], model: RobotModel, base: Scenario
 ) -> dict[str, dict[str, Any]]:
     """Each variant's realised e_i = |P_i,k - X(t_k + D_i)| over the recordings of ``folder``
-    (record's bags and runs.json), fed the recorded odometry and commands step by step."""
+    (record's bags and runs.json), fed the recorded odometry and commands step by step from
+    the first (the errors from step d_m on)."""
     index = json.loads((folder / "runs.json").read_text())
     errors: dict[str, list[list[float]]] = {v.label: [[], []] for v in chosen}
     for entry in index:
@@ -93,9 +94,11 @@ def replay(
             hist = CommandHistory(delays, capacity=sig.u.shape[0] + 8)
             horizon = max(delays.seconds)
             for k in range(min(sig.u.shape[0], t.size)):
-                if k >= delays.max_steps and t[k] + horizon <= t[-1]:
+                # every state goes in, as in the loop (a learned correction reads the measured
+                # motion); the errors count from the first step with a full command history
+                if t[k] + horizon <= t[-1]:
                     p = pred.predict(x[k], k, hist).P
-                    for i, d in enumerate(delays.seconds):
+                    for i, d in enumerate(delays.seconds if k >= delays.max_steps else ()):
                         truth = [np.interp(t[k] + d, t, x[:, c]) for c in range(system.n)]
                         errors[v.label][i].append(float(np.linalg.norm(p[i] - truth)))
                 hist.record(k, sig.u[k])

@@ -91,7 +91,8 @@ def train_from_bags(
     val = split_runs(len(bags), val_fraction, cfg.seed)
     train_sets = [_subset(pairs, ~val, i) for i in range(delays.m)]
     val_sets = [_subset(pairs, val, i) for i in range(delays.m)]
-    nets, records = fit_corrections(train_sets, val_sets, cfg, progress)
+    weights = cfg.weights(pairs.step[~val[pairs.run]])
+    nets, records = fit_corrections(train_sets, val_sets, cfg, progress, weights)
     meta = {
         "system": system.name,
         "delays": list(delays.seconds),

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import nn
 from tqdm import tqdm
 
@@ -38,6 +39,10 @@ class CorrectionConfig:
     weight_decay: float = 1e-5
     seed: int = 0
     threads: int = 2
+    #: training samples of command steps < early_steps (a recording's start) are drawn with
+    #: weight early_weight (1: every sample once per epoch)
+    early_weight: float = 1.0
+    early_steps: int = 0
 
     def __post_init__(self) -> None:
         for name in ("width", "depth", "epochs", "batch", "threads"):
@@ -48,6 +53,20 @@ class CorrectionConfig:
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0 or (name == "lr" and value == 0):
                 raise ConfigError(f"{name}: {value!r} not accepted; give a number > 0")
+        if not math.isfinite(self.early_weight) or self.early_weight <= 0:
+            raise ConfigError(
+                f"early_weight: {self.early_weight!r} not accepted; give a number > 0 (1 = none)"
+            )
+        if not isinstance(self.early_steps, int) or self.early_steps < 0:
+            raise ConfigError(
+                f"early_steps: {self.early_steps!r} not accepted; give an integer >= 0"
+            )
+
+    def weights(self, steps: NDArray[np.int64]) -> FloatArray | None:
+        """Each sample's draw weight from its command step (None: all alike)."""
+        if self.early_weight == 1.0 or self.early_steps == 0:
+            return None
+        return np.where(steps < self.early_steps, self.early_weight, 1.0)
 
 
 class CorrectionNet(nn.Module):
@@ -111,8 +130,10 @@ def fit_one(
     cfg: CorrectionConfig,
     label: str,
     progress: bool,
+    weights: FloatArray | None = None,
 ) -> tuple[CorrectionNet, dict[str, Any]]:
-    """One correction network; the epoch with the lowest validation loss is kept."""
+    """One correction network; the epoch with the lowest validation loss is kept. ``weights``
+    (S,): each epoch draws S samples with these weights (with replacement), else all once."""
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     net = CorrectionNet(x.shape[1], y.shape[1], cfg.width, cfg.depth)
@@ -132,7 +153,7 @@ def fit_one(
     bar = tqdm(range(cfg.epochs), desc=label, unit="epoch", disable=not progress)
     for epoch in bar:
         net.train()
-        order = torch.randperm(x.shape[0], generator=gen)
+        order = draw_order(x.shape[0], weights, gen)
         for b in range(batches):
             sel = order[b * cfg.batch : (b + 1) * cfg.batch]
             loss = (((net(xt[sel]) - yt[sel]) / scale) ** 2).mean()
@@ -165,18 +186,28 @@ def fit_one(
     return net, record
 
 
+def draw_order(size: int, weights: FloatArray | None, gen: torch.Generator) -> torch.Tensor:
+    """One epoch's sample order: a permutation, or ``size`` draws with ``weights``."""
+    if weights is None:
+        return torch.randperm(size, generator=gen)
+    w = torch.from_numpy(np.asarray(weights, dtype=np.float64))
+    return torch.multinomial(w, size, replacement=True, generator=gen)
+
+
 def fit_corrections(
     train: Sequence[tuple[FloatArray, FloatArray]],
     val: Sequence[tuple[FloatArray, FloatArray]],
     cfg: CorrectionConfig,
     progress: bool = True,
+    weights: FloatArray | None = None,
 ) -> tuple[list[CorrectionNet], list[dict[str, Any]]]:
-    """One network per predictor from (features, targets) of the training and validation runs."""
+    """One network per predictor from (features, targets) of the training and validation runs
+    (``weights``: the training samples' draw weights, the same for every predictor)."""
     torch.set_num_threads(cfg.threads)
     nets, records = [], []
     for i, ((x, y), (xv, yv)) in enumerate(zip(train, val, strict=True)):
         start = time.perf_counter()
-        net, rec = fit_one(x, y, xv, yv, cfg, f"P_{i + 1}", progress)
+        net, rec = fit_one(x, y, xv, yv, cfg, f"P_{i + 1}", progress, weights)
         rec["wall_s"] = time.perf_counter() - start
         nets.append(net)
         records.append(rec)
