@@ -16,7 +16,7 @@ from delay_comp_ros.cli import main
 from delay_comp_ros.core.delays import CommandHistory, Delays
 from delay_comp_ros.core.errors import ConfigError
 from delay_comp_ros.core.model_rollout import applied_pieces, rollout
-from delay_comp_ros.core.neural.correction import CorrectionConfig, draw_order
+from delay_comp_ros.core.neural.correction import CorrectionConfig, fit_one
 from delay_comp_ros.core.registry import make_predictor, make_system
 from delay_comp_ros.core.robot_model import RobotModel
 from delay_comp_ros.core.scenario import Scenario
@@ -256,18 +256,19 @@ def test_a_recorded_goal_is_replayed_with_its_own_law_and_start() -> None:
     assert reference.reference == "figure8,1.000,0.500" and reference.goal is None
 
 
-def test_early_weights_draw_a_recording_s_start_more_often() -> None:
-    cfg = CorrectionConfig(early_weight=10.0, early_steps=100)
+def test_early_weights_weigh_a_recording_s_start_in_the_loss() -> None:
+    cfg = CorrectionConfig(early_weight=10.0, early_steps=100, width=8, epochs=30, batch=100)
     steps = np.arange(1000) % 500  # two recordings of 500 steps
     weights = cfg.weights(steps)
     assert weights is not None and weights.sum() == 200 * 10 + 800
-    gen = torch.Generator().manual_seed(0)
-    order = draw_order(steps.size, weights, gen).numpy()
-    early = float(np.mean(steps[order] < 100))  # expected 2000 / 2800
-    assert order.size == steps.size and 0.66 < early < 0.77, early
-    assert CorrectionConfig().weights(steps) is None  # the default: each sample once an epoch
-    plain = draw_order(steps.size, None, gen).numpy()
-    assert np.array_equal(np.sort(plain), np.arange(steps.size))
+    assert CorrectionConfig().weights(steps) is None  # the default: all alike
+    # one feature value, two targets: the start's 1, the rest's 0; the fit is the weighted mean
+    x = np.zeros((1000, 1))
+    y = (steps < 100).astype(np.float64)[:, None]
+    val = (x[:10], y[:10])
+    fitted = [fit_one(x, y, *val, c, "P_1", False, w) for c, w in ((cfg, weights), (cfg, None))]
+    weighted, plain = (float(net(torch.zeros(1, 1))) for net, _ in fitted)
+    assert 0.6 < weighted < 0.8 and 0.1 < plain < 0.3, (weighted, plain)  # 2000 / 2800 and 0.2
     for bad in ({"early_weight": float("nan")}, {"early_weight": -1.0}, {"early_steps": -2}):
         with pytest.raises(ConfigError, match="not accepted"):
             CorrectionConfig(**bad)

@@ -71,7 +71,7 @@ def register(sub: Any) -> None:
         type=float,
         default=1.0,
         help="draw training samples of steps < --early-steps with this weight (default 1; "
-        "from-bags: the command steps of each recording, its start from rest)",
+        "from-bags: they weigh this much in the loss, each recording's first steps)",
     )
     p.add_argument("--early-steps", type=int, default=0)
     p.add_argument(

@@ -39,8 +39,8 @@ class CorrectionConfig:
     weight_decay: float = 1e-5
     seed: int = 0
     threads: int = 2
-    #: training samples of command steps < early_steps (a recording's start) are drawn with
-    #: weight early_weight (1: every sample once per epoch)
+    #: training samples of command steps < early_steps (a recording's start) weigh
+    #: early_weight in the loss (1: all alike)
     early_weight: float = 1.0
     early_steps: int = 0
 
@@ -63,7 +63,7 @@ class CorrectionConfig:
             )
 
     def weights(self, steps: NDArray[np.int64]) -> FloatArray | None:
-        """Each sample's draw weight from its command step (None: all alike)."""
+        """Each sample's weight in the loss from its command step (None: all alike)."""
         if self.early_weight == 1.0 or self.early_steps == 0:
             return None
         return np.where(steps < self.early_steps, self.early_weight, 1.0)
@@ -133,7 +133,7 @@ def fit_one(
     weights: FloatArray | None = None,
 ) -> tuple[CorrectionNet, dict[str, Any]]:
     """One correction network; the epoch with the lowest validation loss is kept. ``weights``
-    (S,): each epoch draws S samples with these weights (with replacement), else all once."""
+    (S,): each training sample's weight in the loss (a batch's weighted mean)."""
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     net = CorrectionNet(x.shape[1], y.shape[1], cfg.width, cfg.depth)
@@ -142,6 +142,7 @@ def fit_one(
     net.offset.copy_(torch.from_numpy(y.mean(axis=0)))
     net.scale.copy_(torch.from_numpy(_spread(y)))
     xt, yt = torch.from_numpy(x), torch.from_numpy(y)
+    wt = None if weights is None else torch.from_numpy(np.asarray(weights, dtype=x.dtype))
     xv, yv = torch.from_numpy(x_val), torch.from_numpy(y_val)
     scale = net.scale.clone()
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -153,12 +154,12 @@ def fit_one(
     bar = tqdm(range(cfg.epochs), desc=label, unit="epoch", disable=not progress)
     for epoch in bar:
         net.train()
-        order = draw_order(x.shape[0], weights, gen)
+        order = torch.randperm(x.shape[0], generator=gen)
         for b in range(batches):
             sel = order[b * cfg.batch : (b + 1) * cfg.batch]
-            loss = (((net(xt[sel]) - yt[sel]) / scale) ** 2).mean()
+            loss = batch_loss(net(xt[sel]), yt[sel], scale, None if wt is None else wt[sel])
             opt.zero_grad()
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]
             opt.step()
             sched.step()
         net.eval()
@@ -186,12 +187,12 @@ def fit_one(
     return net, record
 
 
-def draw_order(size: int, weights: FloatArray | None, gen: torch.Generator) -> torch.Tensor:
-    """One epoch's sample order: a permutation, or ``size`` draws with ``weights``."""
-    if weights is None:
-        return torch.randperm(size, generator=gen)
-    w = torch.from_numpy(np.asarray(weights, dtype=np.float64))
-    return torch.multinomial(w, size, replacement=True, generator=gen)
+def batch_loss(
+    out: torch.Tensor, target: torch.Tensor, scale: torch.Tensor, weights: torch.Tensor | None
+) -> torch.Tensor:
+    """The batch's mean squared scaled error, weighted per sample when ``weights`` is given."""
+    per = (((out - target) / scale) ** 2).mean(dim=1)
+    return per.mean() if weights is None else (per * weights).sum() / weights.sum()
 
 
 def fit_corrections(
@@ -202,7 +203,7 @@ def fit_corrections(
     weights: FloatArray | None = None,
 ) -> tuple[list[CorrectionNet], list[dict[str, Any]]]:
     """One network per predictor from (features, targets) of the training and validation runs
-    (``weights``: the training samples' draw weights, the same for every predictor)."""
+    (``weights``: the training samples' weights in the loss, the same for every predictor)."""
     torch.set_num_threads(cfg.threads)
     nets, records = [], []
     for i, ((x, y), (xv, yv)) in enumerate(zip(train, val, strict=True)):
