@@ -272,3 +272,45 @@ def test_early_weights_weigh_a_recording_s_start_in_the_loss() -> None:
     for bad in ({"early_weight": float("nan")}, {"early_weight": -1.0}, {"early_steps": -2}):
         with pytest.raises(ConfigError, match="not accepted"):
             CorrectionConfig(**bad)
+
+
+def test_the_replay_feeds_every_recorded_state(bags: Path, tmp_path: Path) -> None:
+    """compare-learned's held-out replay gives each predictor every recorded state from the
+    first step, as the loop does (a correction reads the measured motion of its last steps),
+    and counts the errors from step d_m: its max e_1 is that of such a loop, by hand."""
+    from delay_comp_ros.recording.identify_signals import signals_from_run
+    from delay_comp_ros.recording.run import read_run
+    from delay_comp_ros.studies import learned_compare
+
+    unit = RobotModel.from_dict(UNIT)
+    unit_path = tmp_path / "unit.yaml"
+    unit_path.write_text(yaml.safe_dump(UNIT))
+    out = tmp_path / "corr.pt"
+    cfg = CorrectionConfig(width=16, epochs=3, batch=512, seed=0, threads=1)
+    train_from_bags([bags], out, "model", unit, str(unit_path), "unicycle", 0.01, cfg,
+                    motion_steps=2, progress=False)  # fmt: skip
+    one = tmp_path / "one"
+    one.mkdir()
+    entry = json.loads((bags / "runs.json").read_text())[0]
+    (one / "runs.json").write_text(json.dumps([entry]))
+    (one / entry["bag"]).symlink_to(bags / entry["bag"])
+    chosen = learned_compare.variants([str(out)], [])
+    base = Scenario(dt=0.01, T=12.0, delays=(0.25, 0.6))
+    replayed = learned_compare.replay(one, chosen, unit, base)["robot model + learned"]
+    run = read_run(one / entry["bag"])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sig = signals_from_run(run, source="pose")
+    t, x = run.odom.t, run.odom.values
+    system, controller, delays, _ = build(base)
+    predictor = make_predictor("learned", system, controller, delays, model_paths=[str(out)])
+    hist, e1 = CommandHistory(delays, capacity=sig.u.shape[0] + 8), []
+    for k in range(min(sig.u.shape[0], t.size)):
+        if t[k] + 0.6 <= t[-1]:
+            p = predictor.predict(x[k], k, hist).P
+            if k >= delays.max_steps:
+                truth = [np.interp(t[k] + 0.25, t, x[:, c]) for c in range(3)]
+                e1.append(float(np.linalg.norm(p[0] - truth)))
+        hist.record(k, sig.u[k])
+    assert replayed["samples"] == len(e1) > 1000
+    assert abs(replayed["max_error"][0] - max(e1)) <= 1e-12
+    assert abs(replayed["mean_error"][0] - float(np.mean(e1))) <= 1e-12
