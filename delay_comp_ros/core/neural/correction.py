@@ -191,8 +191,10 @@ def batch_loss(
     out: torch.Tensor, target: torch.Tensor, scale: torch.Tensor, weights: torch.Tensor | None
 ) -> torch.Tensor:
     """The batch's mean squared scaled error, weighted per sample when ``weights`` is given."""
-    per = (((out - target) / scale) ** 2).mean(dim=1)
-    return per.mean() if weights is None else (per * weights).sum() / weights.sum()
+    squared = ((out - target) / scale) ** 2
+    if weights is None:
+        return squared.mean()  # as before the weights, to the last bit
+    return (squared.mean(dim=1) * weights).sum() / weights.sum()
 
 
 def fit_corrections(
